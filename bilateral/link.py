@@ -1,0 +1,137 @@
+"""Clocks and links as the stations see them, and the delay line that emulates the network.
+
+A station never reads a clock or a socket itself: the loop runner hands it the time and the
+newest sample its :class:`Link` released. The lock-step simulator uses :class:`SimClock` and
+:class:`DelayLine`; the networked stations use a monotonic clock and a Zenoh link that feeds the
+same :class:`DelayLine` from its receive callback, so delay, jitter, loss and ordering behave
+identically in both modes.
+"""
+
+from __future__ import annotations
+
+import collections
+import random
+from typing import Generic, Protocol, TypeVar
+
+T = TypeVar("T")
+
+
+class Clock(Protocol):
+    """Monotonic time in seconds."""
+
+    def now(self) -> float:
+        """Current time [s]."""
+        ...
+
+    def sleep_until(self, t_s: float) -> None:
+        """Return at (not before) time ``t_s``."""
+        ...
+
+
+class SimClock:
+    """Simulated time: ``sleep_until`` jumps there at once."""
+
+    def __init__(self, t0_s: float = 0.0) -> None:
+        self.t_s = t0_s
+
+    def now(self) -> float:
+        return self.t_s
+
+    def sleep_until(self, t_s: float) -> None:
+        if t_s > self.t_s:
+            self.t_s = t_s
+
+
+class Received(Generic[T]):
+    """A sample as the receiving station gets it.
+
+    Attributes:
+        sample: The payload.
+        arrived_s: When it reached the receiver (receiver's clock).
+        released_s: When the delay line handed it on (arrival + delay + jitter, order kept).
+        budget_s: Delay plus jitter configured when it was released; the watchdog allows this
+            much age on top of its margin.
+    """
+
+    __slots__ = ("sample", "arrived_s", "released_s", "budget_s")
+
+    def __init__(self, sample: T, arrived_s: float, released_s: float, budget_s: float) -> None:
+        self.sample = sample
+        self.arrived_s = arrived_s
+        self.released_s = released_s
+        self.budget_s = budget_s
+
+
+class Link(Protocol[T]):
+    """One direction of the master-slave channel."""
+
+    def send(self, sample: T) -> None:
+        """Hand a sample to the channel (never blocks)."""
+        ...
+
+    def latest(self) -> "Received[T] | None":
+        """The newest sample released so far, or None if none yet (never blocks)."""
+        ...
+
+
+class DelayLine(Generic[T]):
+    """Emulated one-way network: delay, uniform jitter, Bernoulli loss, order preserved.
+
+    Delay is applied where a sample is received: it is released at arrival + delay + jitter, but
+    never before the sample ahead of it. Loss and jitter draw from a seeded generator so a
+    simulation is reproducible.
+    """
+
+    def __init__(self, clock: Clock, delay_s: float = 0.0, jitter_s: float = 0.0,
+                 loss: float = 0.0, seed: int = 0) -> None:
+        self.clock = clock
+        self._rng = random.Random(seed)
+        self._queue: collections.deque[tuple[float, float, T]] = collections.deque()
+        self._last_release = -float("inf")
+        self._newest: Received[T] | None = None
+        self.delay_s, self.jitter_s, self.loss = 0.0, 0.0, 0.0
+        self.configure(delay_s, jitter_s, loss)
+        self.arrived = 0
+        self.lost = 0
+
+    def configure(self, delay_s: float, jitter_s: float = 0.0, loss: float = 0.0) -> None:
+        """Change the emulation; samples already queued keep their release times.
+
+        Raises:
+            ValueError: Negative delay or jitter, or loss outside [0, 1].
+        """
+        if not (delay_s >= 0.0 and jitter_s >= 0.0 and 0.0 <= loss <= 1.0):
+            raise ValueError(f"bad delay settings: delay {delay_s!r} s, jitter {jitter_s!r} s, loss {loss!r}")
+        self.delay_s, self.jitter_s, self.loss = float(delay_s), float(jitter_s), float(loss)
+
+    def send(self, sample: T, arrived_s: float | None = None) -> None:
+        """A sample arrives (now, or at ``arrived_s`` on this clock)."""
+        now = self.clock.now() if arrived_s is None else arrived_s
+        self.arrived += 1
+        rng = self._rng
+        if self.loss > 0.0 and rng.random() < self.loss:
+            self.lost += 1
+            return
+        release = now + self.delay_s
+        if self.jitter_s > 0.0:
+            release += self.jitter_s * (2.0 * rng.random() - 1.0)
+        if release < now:
+            release = now
+        if release < self._last_release:
+            release = self._last_release
+        self._last_release = release
+        self._queue.append((release, now, sample))
+
+    def latest(self) -> Received[T] | None:
+        now = self.clock.now()
+        q = self._queue
+        newest = None
+        while q and q[0][0] <= now:
+            newest = q.popleft()
+        if newest is not None:
+            self._newest = Received(newest[2], newest[1], newest[0], self.delay_s + self.jitter_s)
+        return self._newest
+
+    def pending(self) -> int:
+        """Samples still held back."""
+        return len(self._queue)

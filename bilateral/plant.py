@@ -1,0 +1,226 @@
+"""The plant interface and the simulated APAM rig behind it.
+
+A station only ever sees a :class:`Plant`: it sends a pressure difference and gets back what a
+DAQ card would give (encoder angle, two pressures). :class:`SimulatedAPAM` is the rig this project
+ships; a real driver for the paper's PCI-1711 and PCI-QUAD04 cards would be another implementation.
+
+The simulated rig is deliberately *not* the nominal model of ``model.py``. It has what the control
+laws do not know (design sec. 5): muscle coefficients from the actual pressures, a first-order
+pressure-regulator lag per muscle (faster filling than exhausting), smoothed Coulomb friction, an
+inertia mismatch, valve limits, encoder and pressure quantisation, and the pressure command held
+over the control period. Pressures follow their exact exponential (the command is held), and the
+joint is integrated with fixed-step RK4 substeps, finer while a stiff load is engaged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Protocol
+
+from .environment import Load, NoLoad
+from .model import NominalParams
+from .params import Params, param
+
+
+@dataclasses.dataclass(frozen=True)
+class RigParams(Params):
+    """How the simulated rig differs from the nominal model."""
+
+    inertia_factor: float = param(1.0, 0.1, 10, unit="", doc="actual / nominal inertia (+10 % master, -10 % slave by default)")
+    t_fill_s: float = param(0.027, 0, 1, lo_open=True, unit="s", doc="regulator lag while filling, VPPM step response")
+    t_exhaust_s: float = param(0.033, 0, 1, lo_open=True, unit="s", doc="regulator lag while exhausting")
+    coulomb_nm: float = param(0.05, 0, 10, unit="N m", doc="Coulomb friction the model leaves out")
+    coulomb_v_rad_s: float = param(0.02, 0, 10, lo_open=True, unit="rad/s", doc="tanh smoothing speed of the friction")
+    encoder_counts: int = param(4096, 0, 1 << 24, integer=True, unit="counts/rev", doc="1024 pulses x4 quadrature (E40H12-1024); 0 = no quantisation")
+    pressure_bits: int = param(12, 0, 24, integer=True, unit="bit", doc="PCI-1711 12-bit inputs; 0 = no quantisation")
+    pressure_span_bar: float = param(10.0, 0, 100, lo_open=True, unit="bar", doc="pressure sensor span 0..10 bar")
+    h_max_s: float = param(0.0025, 1e-7, 0.1, unit="s", doc="largest RK4 substep in free motion")
+    contact_steps_per_period: float = param(0.2, 1e-3, 1, unit="", doc="RK4 substep x fastest load rate while a load is engaged")
+
+
+class Measurement:
+    """What the DAQ reads after a step, plus the truth a simulated rig knows.
+
+    Attributes:
+        theta_rad: Encoder angle (quantised).
+        p1_bar: Measured pressure of muscle 1 (quantised).
+        p2_bar: Measured pressure of muscle 2 (quantised).
+        truth: :class:`Truth` for a simulated rig, ``None`` for a real one.
+    """
+
+    __slots__ = ("theta_rad", "p1_bar", "p2_bar", "truth")
+
+    def __init__(self, theta_rad: float, p1_bar: float, p2_bar: float, truth: "Truth | None") -> None:
+        self.theta_rad = theta_rad
+        self.p1_bar = p1_bar
+        self.p2_bar = p2_bar
+        self.truth = truth
+
+
+class Truth:
+    """The simulated rig's true state (not available on a real rig)."""
+
+    __slots__ = ("theta_rad", "omega_rad_s", "tau_ext_nm", "p1_bar", "p2_bar")
+
+    def __init__(self, theta_rad: float, omega_rad_s: float, tau_ext_nm: float, p1_bar: float, p2_bar: float) -> None:
+        self.theta_rad = theta_rad
+        self.omega_rad_s = omega_rad_s
+        self.tau_ext_nm = tau_ext_nm
+        self.p1_bar = p1_bar
+        self.p2_bar = p2_bar
+
+
+class Plant(Protocol):
+    """An APAM joint: a simulated one or a real rig's DAQ driver."""
+
+    def reset(self) -> Measurement:
+        """Return to the balanced rest state and read it."""
+        ...
+
+    def read(self) -> Measurement:
+        """Read the sensors now, without advancing."""
+        ...
+
+    def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
+        """Hold ``delta_p_bar`` for ``dt_s`` and read the sensors at the end.
+
+        Args:
+            delta_p_bar: Antagonistic pressure difference; clamped by the plant.
+            tau_external_nm: Extra external torque held over the step (load convention);
+                a real rig ignores it, the world supplies its own.
+            dt_s: Duration [s].
+        """
+        ...
+
+
+def quantiser(step: float):  # type: ignore[no-untyped-def]
+    """Round-to-nearest quantiser with the given step (identity when step is 0)."""
+    if step <= 0.0:
+        return lambda x: x
+    inv = 1.0 / step
+    return lambda x: round(x * inv) * step
+
+
+class SimulatedAPAM:
+    """The simulated rig (see module docstring). Not thread-safe; one owner steps it."""
+
+    def __init__(
+        self,
+        nominal: NominalParams = NominalParams(),
+        rig: RigParams = RigParams(),
+        load: Load | None = None,
+    ) -> None:
+        self.nominal = nominal
+        self.rig = rig
+        self.load: Load = load if load is not None else NoLoad()
+        m, r = nominal.muscle, nominal.r_m
+        self._j = nominal.j_kgm2 * rig.inertia_factor
+        self._rf1 = r * m.f1
+        self._c0 = nominal.zeta_nms + 2 * r * r * m.b0
+        self._c1 = r * r * m.b1
+        self._k0 = 2 * r * r * m.k0
+        self._k1 = r * r * m.k1
+        self._q_theta = quantiser(2 * math.pi / rig.encoder_counts if rig.encoder_counts else 0.0)
+        span = rig.pressure_span_bar
+        levels = (1 << rig.pressure_bits) - 1 if rig.pressure_bits else 0
+        q_p = quantiser(span / levels if levels else 0.0)
+        self._q_p = lambda p: q_p(0.0 if p < 0.0 else span if p > span else p)
+        self.reset()
+
+    def reset(self) -> Measurement:
+        p0 = self.nominal.p0_bar
+        self.t_s = 0.0
+        self.theta = 0.0
+        self.omega = 0.0
+        self.p1 = p0
+        self.p2 = p0
+        self.tau_ext = self.load.torque(0.0, 0.0, 0.0)
+        return self.read()
+
+    def read(self) -> Measurement:
+        truth = Truth(self.theta, self.omega, self.tau_ext, self.p1, self.p2)
+        return Measurement(self._q_theta(self.theta), self._q_p(self.p1), self._q_p(self.p2), truth)
+
+    def valve_commands(self, delta_p_bar: float) -> tuple[float, float]:
+        """Clamped muscle pressure commands P0 +- dP [bar]."""
+        n = self.nominal
+        lim = n.dp_max_bar
+        dp = lim if delta_p_bar > lim else -lim if delta_p_bar < -lim else delta_p_bar
+        if dp != dp:  # NaN never reaches the valves
+            dp = 0.0
+        lo, hi = n.p_min_bar, n.p_max_bar
+        pc1, pc2 = n.p0_bar + dp, n.p0_bar - dp
+        return min(max(pc1, lo), hi), min(max(pc2, lo), hi)
+
+    def accel(self, t_s: float, theta: float, omega: float, p1: float, p2: float, tau_const: float) -> float:
+        """Joint acceleration of the rig [rad/s^2] (shared with the reference integrators)."""
+        ps = p1 + p2
+        tau = (
+            self._rf1 * (p1 - p2)
+            - (self._c0 + self._c1 * ps) * omega
+            - (self._k0 + self._k1 * ps) * theta
+            - self.rig.coulomb_nm * math.tanh(omega / self.rig.coulomb_v_rad_s)
+            - tau_const
+            - self.load.torque(t_s, theta, omega)
+        )
+        return tau / self._j
+
+    def substeps(self, dt_s: float) -> int:
+        """Number of RK4 substeps for the next period."""
+        h = self.rig.h_max_s
+        load = self.load
+        k, b = load.stiffness(), load.damping()
+        if k > 0.0 or b > 0.0:
+            engaged = getattr(load, "in_contact", None)
+            reach = self.theta + abs(self.omega) * dt_s
+            if engaged is None or engaged(reach):
+                rate = max(math.sqrt(k / self._j), b / self._j)
+                if rate > 0.0:
+                    h = min(h, self.rig.contact_steps_per_period / rate)
+        return max(1, math.ceil(dt_s / h - 1e-9))
+
+    def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
+        pc1, pc2 = self.valve_commands(delta_p_bar)
+        rig = self.rig
+        tau_c = tau_external_nm if tau_external_nm == tau_external_nm else 0.0
+        p1i, p2i = self.p1, self.p2
+        a1 = 1.0 / (rig.t_fill_s if pc1 > p1i else rig.t_exhaust_s)
+        a2 = 1.0 / (rig.t_fill_s if pc2 > p2i else rig.t_exhaust_s)
+        d1, d2 = p1i - pc1, p2i - pc2
+        n = self.substeps(dt_s)
+        h = dt_s / n
+        t0 = self.t_s
+        th, om = self.theta, self.omega
+        acc = self.accel
+        exp = math.exp
+        for i in range(n):
+            ti = i * h
+            tm = ti + 0.5 * h
+            te = ti + h
+            # Pressures are exact: the command is held, so each muscle relaxes exponentially.
+            p1a, p2a = pc1 + d1 * exp(-a1 * ti), pc2 + d2 * exp(-a2 * ti)
+            p1m, p2m = pc1 + d1 * exp(-a1 * tm), pc2 + d2 * exp(-a2 * tm)
+            p1e, p2e = pc1 + d1 * exp(-a1 * te), pc2 + d2 * exp(-a2 * te)
+            k1x, k1v = om, acc(t0 + ti, th, om, p1a, p2a, tau_c)
+            k2x = om + 0.5 * h * k1v
+            k2v = acc(t0 + tm, th + 0.5 * h * k1x, k2x, p1m, p2m, tau_c)
+            k3x = om + 0.5 * h * k2v
+            k3v = acc(t0 + tm, th + 0.5 * h * k2x, k3x, p1m, p2m, tau_c)
+            k4x = om + h * k3v
+            k4v = acc(t0 + te, th + h * k3x, k4x, p1e, p2e, tau_c)
+            th += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+            om += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        self.t_s = t0 + dt_s
+        self.theta, self.omega = th, om
+        self.p1, self.p2 = pc1 + d1 * exp(-a1 * dt_s), pc2 + d2 * exp(-a2 * dt_s)
+        self.tau_ext = tau_c + self.load.torque(self.t_s, th, om)
+        return self.read()
+
+    def rhs(self, t_s: float, x: "list[float]", pc1: float, pc2: float, tau_const: float) -> list[float]:
+        """Full continuous state derivative [theta, omega, p1, p2] for reference integrators."""
+        th, om, p1, p2 = x[0], x[1], x[2], x[3]
+        rig = self.rig
+        dp1 = (pc1 - p1) / (rig.t_fill_s if pc1 > p1 else rig.t_exhaust_s)
+        dp2 = (pc2 - p2) / (rig.t_fill_s if pc2 > p2 else rig.t_exhaust_s)
+        return [om, self.accel(t_s, th, om, p1, p2, tau_const), dp1, dp2]

@@ -1,0 +1,294 @@
+"""Master and slave station logic: one control tick from sensor reading to valve command.
+
+This is the code both modes run unchanged: the lock-step simulator calls :meth:`step` with a
+simulated clock and an in-memory delay line, the networked stations call it with a monotonic clock
+and a Zenoh link. A station holds no clock and does no I/O; it is told the time, handed the newest
+peer sample (or None), and returns the pressure difference and the sample to send.
+
+Each tick:
+    encoder -> filtered velocity; measured pressures -> torque; all three observers step;
+    reference (master: theta_d or the impedance filter's theta_mf; slave: the received theta_m
+    through the state-variable filter) -> selected controller -> torque -> clamped delta P.
+
+Watchdog (design sec. 6): when the newest peer sample is older than its configured delay plus a
+margin, the slave holds its last reference and the master fades the reflected torque to zero; when
+samples return the slave glides back onto the live reference and the master fades back in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .controllers import CONTROLLERS, ControlInput, ControllerParams, make_controller
+from .environment import min_jerk
+from .filters import SecondOrderZOH, VelocityEstimator
+from .link import Received
+from .model import NominalParams
+from .observers import OBSERVERS, JointSample, ObserverBank, ObserverParams
+from .params import Params, choice, param
+from .scenarios import Reference, zero_reference
+
+
+class Sample:
+    """The control sample each station sends its peer every tick (both directions).
+
+    Attributes:
+        seq: Sender's sequence number, +1 per tick.
+        t_s: Sender's monotonic time at sending [s] (sender's clock; never compared across hosts).
+        theta_rad: Sender's encoder angle.
+        omega_rad_s: Sender's filtered velocity.
+        tau_hat_nm: Sender's selected external-torque estimate (tau_hat_md or tau_hat_sd).
+        echo_seq: Last sequence number the sender received from its peer (-1: none yet).
+        echo_hold_s: How long the sender held that sample before sending this one [s].
+    """
+
+    __slots__ = ("seq", "t_s", "theta_rad", "omega_rad_s", "tau_hat_nm", "echo_seq", "echo_hold_s")
+
+    def __init__(self, seq: int, t_s: float, theta_rad: float, omega_rad_s: float,
+                 tau_hat_nm: float, echo_seq: int, echo_hold_s: float) -> None:
+        self.seq = seq
+        self.t_s = t_s
+        self.theta_rad = theta_rad
+        self.omega_rad_s = omega_rad_s
+        self.tau_hat_nm = tau_hat_nm
+        self.echo_seq = echo_seq
+        self.echo_hold_s = echo_hold_s
+
+    def __repr__(self) -> str:
+        fields = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.__slots__)
+        return f"Sample({fields})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sample) and all(getattr(self, k) == getattr(other, k) for k in self.__slots__)
+
+
+@dataclasses.dataclass(frozen=True)
+class SideParams(Params):
+    """Everything one station's control loop needs to know about its own side."""
+
+    controller: str = choice("fntsmc", CONTROLLERS, doc="the law driving this arm")
+    observer: str = choice("afob", OBSERVERS, doc="the estimate fed to the controller (and reflected)")
+    gains: ControllerParams = ControllerParams()
+    observers: ObserverParams = ObserverParams()
+    velocity_cutoff_rad_s: float = param(200.0, 0, 1e5, lo_open=True, unit="rad/s", doc="low-pass on the encoder difference, design sec. 5")
+
+
+@dataclasses.dataclass(frozen=True)
+class ImpedanceParams(Params):
+    """Impedance filter of eq. 23 in joint space (paper's M_d, B_d, K_d at a 0.1 m lever)."""
+
+    j_d: float = param(0.015, 0, 100, lo_open=True, unit="kg m^2", doc="1.5 kg at 0.1 m, paper Sec. IV")
+    b_d: float = param(2.5, 0, 1e4, unit="N m s/rad", doc="0.25 N s/mm at 0.1 m, paper Sec. IV")
+    k_d: float = param(10.0, 0, 1e5, lo_open=True, unit="N m/rad", doc="1 N/mm at 0.1 m, paper Sec. IV")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceFilterParams(Params):
+    """The slave's critically damped state-variable filter on the received theta_m."""
+
+    omega_rad_s: float = param(40.0, 0, 1e4, lo_open=True, unit="rad/s", doc="bandwidth, design sec. 5")
+
+
+@dataclasses.dataclass(frozen=True)
+class WatchdogParams(Params):
+    """Link supervision (design sec. 6)."""
+
+    timeout_margin_s: float = param(0.1, 0.001, 60, unit="s", doc="allowed sample age beyond the configured delay")
+    fade_s: float = param(0.2, 0.001, 60, unit="s", doc="master: reflected torque fades out/in over this time")
+    resume_rate_deg_s: float = param(20.0, 0.01, 1e4, unit="deg/s", doc="slave: glide speed back onto the live reference")
+
+
+LINK_WAITING, LINK_OK, LINK_LOST = "waiting", "ok", "lost"
+_RING = 4096  # sent-time ring for RTT: covers 4 s of delay at 1 kHz
+
+
+class Station:
+    """What master and slave share: sensing, observers, controller, link bookkeeping."""
+
+    def __init__(self, side: SideParams, nominal: NominalParams, watchdog: WatchdogParams,
+                 encoder_quantum_rad: float) -> None:
+        self.nominal = nominal
+        self.watchdog = watchdog
+        self._quantum = encoder_quantum_rad
+        self.side = side
+        self.vel = VelocityEstimator(side.velocity_cutoff_rad_s)
+        self.bank = ObserverBank(side.observers, nominal, encoder_quantum_rad)
+        self.controller = make_controller(side.controller, side.gains, nominal)
+        self._js = JointSample(0.0, 0.0, 0.0)
+        self._ci = ControlInput(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._sent_seq = [-1] * _RING
+        self._sent_t = [0.0] * _RING
+        self.reset_link()
+        self.theta_rad = self.omega_rad_s = self.tau_meas_nm = self.tau_hat_nm = 0.0
+        self.tau_cmd_nm = self.delta_p_bar = 0.0
+        self.ref = (0.0, 0.0, 0.0)
+
+    def reset_link(self) -> None:
+        """Forget the peer (sequence numbers, RTT, link state)."""
+        self.seq = 0
+        self.link = LINK_WAITING
+        self.rtt_s = math.nan
+        self.peer_seq = -1
+        self._peer_released_s = 0.0
+        self.link_trips = 0
+
+    def apply_side(self, side: SideParams) -> None:
+        """Swap controller/observer choice and gains at a tick boundary.
+
+        A changed controller starts from reset; changed observer gains rebuild the observers
+        (their estimates restart from zero), unchanged ones keep running.
+        """
+        if side.observers != self.side.observers:
+            self.bank = ObserverBank(side.observers, self.nominal, self._quantum)
+        if side.controller != self.side.controller or side.gains != self.side.gains:
+            self.controller = make_controller(side.controller, side.gains, self.nominal)
+        self.side = side
+
+    def _sense(self, theta_rad: float, p1_bar: float, p2_bar: float, dt: float) -> None:
+        js = self._js
+        js.theta_rad = self.theta_rad = theta_rad
+        js.omega_rad_s = self.omega_rad_s = self.vel.step(theta_rad, dt)
+        js.tau_nm = self.tau_meas_nm = self.nominal.tau_from_pressures(p1_bar, p2_bar)
+        est = self.bank.step(js, dt)
+        self.tau_hat_nm = est[self.side.observer]
+
+    def _link(self, rx: "Received[Sample] | None", now_s: float) -> bool:
+        """Update link state and RTT from the newest peer sample; True while the link is fresh."""
+        if rx is None:
+            return False
+        s = rx.sample
+        if s.seq != self.peer_seq:
+            self.peer_seq = s.seq
+            self._peer_released_s = rx.released_s
+            e = s.echo_seq
+            if e >= 0 and self._sent_seq[e % _RING] == e:
+                self.rtt_s = now_s - self._sent_t[e % _RING] - s.echo_hold_s
+        fresh = now_s - rx.arrived_s <= rx.budget_s + self.watchdog.timeout_margin_s
+        if fresh:
+            self.link = LINK_OK
+        elif self.link == LINK_OK:
+            self.link = LINK_LOST
+            self.link_trips += 1
+        return fresh
+
+    def _actuate(self, ref: tuple[float, float, float], dt: float) -> float:
+        ci = self._ci
+        ci.theta_rad, ci.omega_rad_s = self.theta_rad, self.omega_rad_s
+        ci.ref_rad, ci.ref_rate, ci.ref_acc = ref
+        ci.tau_hat_nm = self.tau_hat_nm
+        self.ref = ref
+        tau = self.controller.step(ci, dt)
+        if tau != tau:  # a law must never hand NaN to the valves
+            tau = 0.0
+            self.controller.reset()
+        self.tau_cmd_nm = tau
+        self.delta_p_bar = self.nominal.delta_p_for(tau)
+        return self.delta_p_bar
+
+    def _sample(self, now_s: float) -> Sample:
+        seq = self.seq
+        self.seq = seq + 1
+        self._sent_seq[seq % _RING] = seq
+        self._sent_t[seq % _RING] = now_s
+        hold = now_s - self._peer_released_s if self.peer_seq >= 0 else 0.0
+        return Sample(seq, now_s, self.theta_rad, self.omega_rad_s, self.tau_hat_nm, self.peer_seq, hold)
+
+
+class MasterStation(Station):
+    """The operator's side: tracks theta_d, or the impedance filter's theta_mf in contact work."""
+
+    def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
+                 impedance: ImpedanceParams = ImpedanceParams(), watchdog: WatchdogParams = WatchdogParams(),
+                 encoder_quantum_rad: float = 2 * math.pi / 4096) -> None:
+        super().__init__(side, nominal, watchdog, encoder_quantum_rad)
+        self.impedance_params = impedance
+        self.filter = SecondOrderZOH(impedance.j_d, impedance.b_d, impedance.k_d)
+        self.set_task(zero_reference, impedance=False, now_s=0.0)
+        self.fade = 0.0
+        self.tau_sd_hat_nm = 0.0
+
+    def set_task(self, reference: Reference, impedance: bool, now_s: float) -> None:
+        """Start following a new theta_d (scenario time restarts at ``now_s``)."""
+        self.reference = reference
+        self.impedance = impedance
+        self.t0_s = now_s
+        self.filter.reset()
+        self.controller.reset()
+
+    def set_impedance(self, params: ImpedanceParams) -> None:
+        """New impedance parameters; the filter state carries over."""
+        y, v = self.filter.y, self.filter.v
+        self.impedance_params = params
+        self.filter = SecondOrderZOH(params.j_d, params.b_d, params.k_d)
+        self.filter.reset(y, v)
+
+    def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
+             rx: "Received[Sample] | None", now_s: float, dt: float) -> tuple[float, Sample]:
+        """One tick.
+
+        Args:
+            theta_rad: Encoder angle.
+            p1_bar: Measured pressure, muscle 1.
+            p2_bar: Measured pressure, muscle 2.
+            rx: Newest sample from the slave, or None.
+            now_s: Station time.
+            dt: Control period.
+
+        Returns:
+            (delta P command [bar], sample to send).
+        """
+        self._sense(theta_rad, p1_bar, p2_bar, dt)
+        fresh = self._link(rx, now_s)
+        step = dt / self.watchdog.fade_s
+        self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
+        self.tau_sd_hat_nm = rx.sample.tau_hat_nm * self.fade if rx is not None else 0.0
+        th, dth, ddth = self.reference(now_s - self.t0_s)
+        if self.impedance:
+            f = self.filter
+            # eq. 23 with a consistent sign: operator's applied torque minus environment reaction.
+            f.step(-self.tau_hat_nm - self.tau_sd_hat_nm, dt)
+            th, dth, ddth = th + f.y, dth + f.v, ddth + f.acc
+        return self._actuate((th, dth, ddth), dt), self._sample(now_s)
+
+
+class SlaveStation(Station):
+    """The remote side: tracks the received theta_m through a state-variable filter."""
+
+    def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
+                 reference_filter: ReferenceFilterParams = ReferenceFilterParams(),
+                 watchdog: WatchdogParams = WatchdogParams(),
+                 encoder_quantum_rad: float = 2 * math.pi / 4096) -> None:
+        super().__init__(side, nominal, watchdog, encoder_quantum_rad)
+        w = reference_filter.omega_rad_s
+        self.svf = SecondOrderZOH(1.0, 2.0 * w, w * w, w * w)
+        self.held_rad: float | None = None
+        self._glide = (0.0, 0.0, 0.0)  # (offset at resume, start time, duration)
+        self._was_fresh = False
+
+    def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
+             rx: "Received[Sample] | None", now_s: float, dt: float) -> tuple[float, Sample]:
+        """One tick (arguments as :meth:`MasterStation.step`; ``rx`` comes from the master)."""
+        self._sense(theta_rad, p1_bar, p2_bar, dt)
+        if self.held_rad is None:  # first tick: hold where the arm is
+            self.held_rad = theta_rad
+            self.svf.reset(theta_rad)
+        fresh = self._link(rx, now_s)
+        if fresh:
+            theta_m = rx.sample.theta_rad  # type: ignore[union-attr]
+            if not self._was_fresh:
+                offset = self.held_rad - theta_m
+                rate = self.watchdog.resume_rate_deg_s * math.pi / 180.0
+                self._glide = (offset, now_s, abs(offset) / rate)
+            offset, t0, dur = self._glide
+            if offset != 0.0:
+                s = min_jerk((now_s - t0) / dur)[0] if dur > 0.0 else 1.0
+                if s >= 1.0:
+                    self._glide = (0.0, 0.0, 0.0)
+                offset *= 1.0 - s
+            self.held_rad = theta_m + offset
+        self._was_fresh = fresh
+        f = self.svf
+        f.step(self.held_rad, dt)
+        return self._actuate((f.y, f.v, f.acc), dt), self._sample(now_s)
+
