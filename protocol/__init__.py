@@ -1,0 +1,1 @@
+"""Wire messages, codec, validation and key expressions shared by stations, dashboard and CLI."""

@@ -1,0 +1,1 @@
+"""The Viser dashboard process."""

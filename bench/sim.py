@@ -1,0 +1,124 @@
+"""Simulator speed and accuracy beside a scipy baseline (``teleop bench sim``).
+
+Prints, asserts nothing:
+
+* simulated seconds per wall second for the 30 s free-space and stiff-contact scenarios
+  (one core, the fixed-step RK4 rig);
+* the same closed loop with each rig integrated by ``scipy.integrate.solve_ivp`` (LSODA, restarted
+  every control period, rtol 1e-6), its speed, and the largest true-angle difference between the
+  two runs; plus a tight LSODA run (rtol 1e-10) both are compared with, so "equal accuracy" is a
+  measured statement;
+* the per-step cost of each law, observer, filter and the rig step in microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from bilateral.config import SimConfig
+from bilateral.controllers import ControlInput, Fntsmc, Pid
+from bilateral.environment import Load
+from bilateral.filters import SecondOrderZOH
+from bilateral.model import NominalParams
+from bilateral.observers import Afob, JointSample, Ndo, Rtob
+from bilateral.plant import Measurement, RigParams, SimulatedAPAM
+from bilateral.simulator import SimResult, simulate
+
+RAD2DEG = 180.0 / math.pi
+
+
+class IvpAPAM(SimulatedAPAM):
+    """The same rig, each control period integrated by solve_ivp (LSODA) from scratch."""
+
+    def __init__(self, nominal: NominalParams, rig: RigParams, load: Load | None,
+                 rtol: float = 1e-6, atol: float = 1e-9) -> None:
+        super().__init__(nominal, rig, load)
+        self.rtol, self.atol = rtol, atol
+
+    def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
+        pc1, pc2 = self.valve_commands(delta_p_bar)
+        x0 = [self.theta, self.omega, self.p1, self.p2]
+        sol = solve_ivp(self.rhs, (self.t_s, self.t_s + dt_s), x0, method="LSODA",
+                        args=(pc1, pc2, tau_external_nm), rtol=self.rtol, atol=self.atol)
+        self.theta, self.omega, self.p1, self.p2 = (float(v) for v in sol.y[:, -1])
+        self.t_s += dt_s
+        self.tau_ext = tau_external_nm + self.load.torque(self.t_s, self.theta, self.omega)
+        return self.read()
+
+
+def _timed(fn: Callable[[], SimResult]) -> tuple[SimResult, float]:
+    t0 = time.perf_counter()
+    r = fn()
+    return r, time.perf_counter() - t0
+
+
+def _max_diff_deg(a: SimResult, b: SimResult) -> float:
+    d = max(np.max(np.abs(a.series["theta_m"] - b.series["theta_m"])),
+            np.max(np.abs(a.series["theta_s"] - b.series["theta_s"])))
+    return float(d) * RAD2DEG
+
+
+def per_step_costs(n: int = 20000) -> list[tuple[str, float]]:
+    """Mean cost [us] of one step of each law on a moving synthetic state."""
+    nominal = NominalParams()
+    rng = np.random.default_rng(0)
+    th = np.cumsum(rng.normal(0, 1e-3, n))
+    samples = [JointSample(float(th[i]), float(th[i] * 10), float(th[i] * 3)) for i in range(n)]
+    inputs = [ControlInput(float(th[i]), float(th[i] * 5), float(th[i] * 0.9), 0.1, 0.0, 0.05) for i in range(n)]
+    dt = 0.005
+    out = []
+
+    def cost(name: str, step: Callable[[int], object]) -> None:
+        t0 = time.perf_counter()
+        for i in range(n):
+            step(i)
+        out.append((name, (time.perf_counter() - t0) / n * 1e6))
+
+    afob, ndo, rtob = Afob(), Ndo(), Rtob()
+    cost("AFOB observer", lambda i: afob.step(samples[i], dt))
+    cost("NDO observer", lambda i: ndo.step(samples[i], dt))
+    cost("RTOB observer (with Kalman)", lambda i: rtob.step(samples[i], dt))
+    fnt, tsmc, pid = Fntsmc(), Fntsmc(use_observer=False, reaching=False), Pid()
+    cost("FNTSMC controller", lambda i: fnt.step(inputs[i], dt))
+    cost("TSMC controller", lambda i: tsmc.step(inputs[i], dt))
+    cost("PID controller", lambda i: pid.step(inputs[i], dt))
+    z = SecondOrderZOH(0.015, 2.5, 10.0)
+    cost("impedance filter (ZOH)", lambda i: z.step(float(th[i]), dt))
+    plant = SimulatedAPAM(nominal, RigParams())
+    cost("rig step (RK4, 5 ms)", lambda i: plant.step(0.1 * math.sin(i * 0.01), 0.0, dt))
+    return out
+
+
+def main(quick: bool = False) -> int:
+    """Run the benchmark and print its figures."""
+    duration = 6.0 if quick else 30.0
+    print(f"# teleop bench sim ({duration:g} s scenarios, 5 ms control period, one process)\n")
+    rows = []
+    for scn in ("free-space", "contact-stiff"):
+        cfg = SimConfig(scenario=scn, duration_s=duration)
+        rk4, t_rk4 = min((_timed(lambda: simulate(cfg)) for _ in range(3)), key=lambda x: x[1])
+        ivp, t_ivp = _timed(lambda: simulate(cfg, plant_factory=lambda n, r, l: IvpAPAM(n, r, l)))
+        ref, _ = _timed(lambda: simulate(cfg, plant_factory=lambda n, r, l: IvpAPAM(n, r, l, 1e-10, 1e-13)))
+        rows.append((scn, duration / t_rk4, duration / t_ivp, t_ivp / t_rk4,
+                     _max_diff_deg(rk4, ivp), _max_diff_deg(rk4, ref), _max_diff_deg(ivp, ref)))
+    print("| scenario | RK4 rig (x real time) | solve_ivp LSODA (x real time) | speed-up | "
+          "max |Δθ| RK4 vs LSODA (deg) | RK4 vs tight (deg) | LSODA vs tight (deg) |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for scn, a, b, sp, d1, d2, d3 in rows:
+        print(f"| {scn} | {a:.0f} | {b:.1f} | {sp:.0f}x | {d1:.2e} | {d2:.2e} | {d3:.2e} |")
+    print("\n(closed loop: angle differences include controller reactions to encoder counts that"
+          " flip differently; 'tight' is LSODA with rtol 1e-10, atol 1e-13)\n")
+    print("| per-step cost | µs |")
+    print("|---|---:|")
+    for name, us in per_step_costs(4000 if quick else 20000):
+        print(f"| {name} | {us:.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

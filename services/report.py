@@ -1,0 +1,96 @@
+"""Writing runs to disk: one CSV of every channel per run, and PNG plots when matplotlib is there.
+
+Lives in ``services`` because it does file I/O; the library hands it finished results.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from bilateral.simulator import SimResult
+
+RAD2DEG = 180.0 / math.pi
+ANGLE_CHANNELS = {"theta_d", "theta_mf", "theta_m", "theta_s", "theta_m_enc", "theta_s_enc", "theta_sd"}
+
+
+def write_csv(result: SimResult, path: Path) -> None:
+    """All channels of a run as CSV (angles in degrees, labelled in the header)."""
+    names = list(result.series)
+    cols = []
+    header = []
+    for n in names:
+        v = result.series[n]
+        if n in ANGLE_CHANNELS:
+            cols.append(v * RAD2DEG)
+            header.append(f"{n}_deg")
+        else:
+            cols.append(v)
+            header.append(n)
+    np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(header), comments="", fmt="%.7g")
+
+
+def write_plot(result: SimResult, path: Path, title: str) -> bool:
+    """Angles, errors, torques and pressures of a run as one PNG; False if matplotlib is missing."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    s = result.series
+    t = s["t"]
+    fig, ax = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
+    ax[0].plot(t, s["theta_d"] * RAD2DEG, "k--", lw=1, label="θd")
+    ax[0].plot(t, s["theta_mf"] * RAD2DEG, color="0.6", lw=1, label="θmf (master ref)")
+    ax[0].plot(t, s["theta_m"] * RAD2DEG, label="θm")
+    ax[0].plot(t, s["theta_s"] * RAD2DEG, label="θs")
+    if result.wall_theta_rad is not None:
+        ax[0].axhline(result.wall_theta_rad * RAD2DEG, color="r", lw=0.8, label="wall")
+    ax[0].set_ylabel("angle [deg]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    ax[1].plot(t, (s["theta_m"] - s["theta_s"]) * RAD2DEG, label="θm−θs")
+    ax[1].plot(t, (s["theta_d"] - s["theta_s"]) * RAD2DEG, label="θd−θs")
+    ax[1].set_ylabel("error [deg]")
+    ax[1].legend(loc="upper right", fontsize=8)
+    ax[2].plot(t, s["tau_hat_md"], label="τ̂md")
+    ax[2].plot(t, -s["tau_hat_sd"], label="−τ̂sd")
+    ax[2].plot(t, s["tau_md"], "--", lw=0.8, label="τmd (true)")
+    ax[2].plot(t, -s["tau_sd"], "--", lw=0.8, label="−τsd (true)")
+    ax[2].set_ylabel("torque [N m]")
+    ax[2].legend(loc="upper right", fontsize=8)
+    ax[3].plot(t, s["dp_m"], label="ΔP master")
+    ax[3].plot(t, s["dp_s"], label="ΔP slave")
+    ax[3].set_ylabel("ΔP [bar]")
+    ax[3].set_xlabel("time [s]")
+    ax[3].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def write_runs(results: dict[str, SimResult], out: Path) -> list[Path]:
+    """CSV and (if possible) PNG for each labelled run; returns the files written."""
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    plots_ok = True
+    for label, r in results.items():
+        stem = label.replace("/", "_")
+        csv = out / f"{stem}.csv"
+        write_csv(r, csv)
+        written.append(csv)
+        if plots_ok:
+            png = out / f"{stem}.png"
+            plots_ok = write_plot(r, png, label)
+            if plots_ok:
+                written.append(png)
+    if not plots_ok:
+        print("teleop: matplotlib is not installed, so no PNG plots were written "
+              "(pip install 'bilateral-teleop[plots]')", file=sys.stderr)
+    return written
