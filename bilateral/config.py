@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from pathlib import Path
 from typing import Any, Mapping
 
 from .environment import WALL_PRESETS, OperatorParams, WallParams, wall_preset
@@ -95,17 +94,19 @@ def apply(config: SimConfig, values: Mapping[str, Any]) -> SimConfig:
     return out
 
 
-def load_toml(path: str | Path, base: SimConfig = SimConfig()) -> SimConfig:
-    """Read a TOML file over ``base``.
+def parse_toml(text: str, source: str = "config", base: SimConfig = SimConfig()) -> SimConfig:
+    """Apply TOML text over ``base`` (the caller reads the file; this library does no I/O).
+
+    Args:
+        text: The TOML document.
+        source: Name used in error messages (usually the file path).
+        base: Configuration the file's values override.
 
     Raises:
-        ConfigError: Unreadable file, TOML syntax, unknown key or invalid value.
+        ConfigError: TOML syntax, unknown key or invalid value.
     """
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as err:
-        raise ConfigError(str(path), f"cannot read: {err.strerror}") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(str(path), f"not valid TOML: {err}") from None
+        raise ConfigError(source, f"not valid TOML: {err}") from None
     return apply(base, data)

@@ -34,6 +34,10 @@ class Load(Protocol):
         """Largest d(tau)/d(omega) [N m s/rad] (sizes the integrator step)."""
         ...
 
+    # A load that switches branch (a unilateral contact) may also define
+    # ``switch(theta, omega) -> float``, continuous and > 0 exactly on the active branch; the
+    # plant then locates the switching instant instead of stepping across the kink.
+
 
 @dataclasses.dataclass(frozen=True)
 class WallParams(Params):
@@ -82,6 +86,17 @@ class Wall:
             return 0.0
         f = self.ke * pen + self.be * omega_rad_s
         return f if f > 0.0 else 0.0
+
+    def switch(self, theta_rad: float, omega_rad_s: float) -> float:
+        """Continuous function that is > 0 exactly while the wall pushes.
+
+        min(pen, pen + (Be/Ke) omega): positive iff pen > 0 and Ke pen + Be omega > 0. The
+        integrator splits its substep where this changes sign.
+        """
+        pen = theta_rad - self.theta_w
+        if self.ke <= 0.0:
+            return pen if omega_rad_s > 0.0 else min(pen, 0.0)
+        return min(pen, pen + self.be / self.ke * omega_rad_s)
 
     def in_contact(self, theta_rad: float) -> bool:
         """True while the arm penetrates the wall."""

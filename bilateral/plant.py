@@ -36,6 +36,7 @@ class RigParams(Params):
     pressure_bits: int = param(12, 0, 24, integer=True, unit="bit", doc="PCI-1711 12-bit inputs; 0 = no quantisation")
     pressure_span_bar: float = param(10.0, 0, 100, lo_open=True, unit="bar", doc="pressure sensor span 0..10 bar")
     h_max_s: float = param(0.0025, 1e-7, 0.1, unit="s", doc="largest RK4 substep in free motion")
+    h_contact_s: float = param(0.001, 1e-7, 0.1, unit="s", doc="largest RK4 substep while a contact load may be engaged (its branch switches)")
     contact_steps_per_period: float = param(0.2, 1e-3, 1, unit="", doc="RK4 substep x fastest load rate while a load is engaged")
 
 
@@ -167,18 +168,68 @@ class SimulatedAPAM:
         return tau / self._j
 
     def substeps(self, dt_s: float) -> int:
-        """Number of RK4 substeps for the next period."""
+        """Number of RK4 substeps for the next period: finer while a contact may be engaged."""
         h = self.rig.h_max_s
         load = self.load
-        k, b = load.stiffness(), load.damping()
-        if k > 0.0 or b > 0.0:
-            engaged = getattr(load, "in_contact", None)
-            reach = self.theta + abs(self.omega) * dt_s
-            if engaged is None or engaged(reach):
-                rate = max(math.sqrt(k / self._j), b / self._j)
-                if rate > 0.0:
-                    h = min(h, self.rig.contact_steps_per_period / rate)
+        engaged = getattr(load, "in_contact", None)
+        if engaged is not None and engaged(self.theta + abs(self.omega) * dt_s):
+            h = min(h, self.rig.h_contact_s)
+            rate = max(math.sqrt(load.stiffness() / self._j), load.damping() / self._j)
+            if rate > 0.0:
+                h = min(h, self.rig.contact_steps_per_period / rate)
         return max(1, math.ceil(dt_s / h - 1e-9))
+
+    def _rk4(self, ti: float, h: float, th: float, om: float) -> tuple[float, float]:
+        """One RK4 step of length ``h`` from offset ``ti`` into the current period."""
+        pc1, d1, a1, pc2, d2, a2, t0, tau_c = self._period
+        exp = math.exp
+        tm, te = ti + 0.5 * h, ti + h
+        # Pressures are exact: the command is held, so each muscle relaxes exponentially.
+        p1a, p2a = pc1 + d1 * exp(-a1 * ti), pc2 + d2 * exp(-a2 * ti)
+        p1m, p2m = pc1 + d1 * exp(-a1 * tm), pc2 + d2 * exp(-a2 * tm)
+        p1e, p2e = pc1 + d1 * exp(-a1 * te), pc2 + d2 * exp(-a2 * te)
+        acc = self.accel
+        k1v = acc(t0 + ti, th, om, p1a, p2a, tau_c)
+        k2x = om + 0.5 * h * k1v
+        k2v = acc(t0 + tm, th + 0.5 * h * om, k2x, p1m, p2m, tau_c)
+        k3x = om + 0.5 * h * k2v
+        k3v = acc(t0 + tm, th + 0.5 * h * k2x, k3x, p1m, p2m, tau_c)
+        k4x = om + h * k3v
+        k4v = acc(t0 + te, th + h * k3x, k4x, p1e, p2e, tau_c)
+        return (th + h / 6.0 * (om + 2.0 * k2x + 2.0 * k3x + k4x),
+                om + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+
+    def _across(self, switch, ti: float, h: float, th: float, om: float,  # type: ignore[no-untyped-def]
+                s0: float, s1: float) -> tuple[float, float]:
+        """Integrate a substep in which the load switches branch (e.g. touches the wall).
+
+        RK4 loses its order across a kink, so the switching instant is located (regula falsi
+        with the Illinois correction, which keeps one end of the bracket from sticking) and the
+        substep is split there.
+        """
+        lo, hi, slo, shi = 0.0, h, s0, s1
+        side0 = s0 > 0.0
+        last = 0
+        for _ in range(30):
+            root = lo + (hi - lo) * slo / (slo - shi) if slo != shi else 0.5 * (lo + hi)
+            thf, omf = self._rk4(ti, root, th, om)
+            sf = switch(thf, omf)
+            if (sf > 0.0) == side0:
+                lo, slo = root, sf
+                if last == 1:
+                    shi *= 0.5
+                last = 1
+            else:
+                hi, shi = root, sf
+                if last == -1:
+                    slo *= 0.5
+                last = -1
+            if hi - lo < 1e-9 * h or sf == 0.0:
+                break
+        # Split at the first point found on the new branch, so the second piece's first stage
+        # already sees the switched load (at the boundary itself it would see the old one).
+        thc, omc = self._rk4(ti, hi, th, om)
+        return self._rk4(ti + hi, h - hi, thc, omc)
 
     def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
         pc1, pc2 = self.valve_commands(delta_p_bar)
@@ -188,32 +239,26 @@ class SimulatedAPAM:
         a1 = 1.0 / (rig.t_fill_s if pc1 > p1i else rig.t_exhaust_s)
         a2 = 1.0 / (rig.t_fill_s if pc2 > p2i else rig.t_exhaust_s)
         d1, d2 = p1i - pc1, p2i - pc2
+        self._period = (pc1, d1, a1, pc2, d2, a2, self.t_s, tau_c)
         n = self.substeps(dt_s)
         h = dt_s / n
-        t0 = self.t_s
         th, om = self.theta, self.omega
-        acc = self.accel
-        exp = math.exp
+        switch = getattr(self.load, "switch", None)
+        rk4 = self._rk4
+        s0 = switch(th, om) if switch is not None else 0.0
         for i in range(n):
             ti = i * h
-            tm = ti + 0.5 * h
-            te = ti + h
-            # Pressures are exact: the command is held, so each muscle relaxes exponentially.
-            p1a, p2a = pc1 + d1 * exp(-a1 * ti), pc2 + d2 * exp(-a2 * ti)
-            p1m, p2m = pc1 + d1 * exp(-a1 * tm), pc2 + d2 * exp(-a2 * tm)
-            p1e, p2e = pc1 + d1 * exp(-a1 * te), pc2 + d2 * exp(-a2 * te)
-            k1x, k1v = om, acc(t0 + ti, th, om, p1a, p2a, tau_c)
-            k2x = om + 0.5 * h * k1v
-            k2v = acc(t0 + tm, th + 0.5 * h * k1x, k2x, p1m, p2m, tau_c)
-            k3x = om + 0.5 * h * k2v
-            k3v = acc(t0 + tm, th + 0.5 * h * k2x, k3x, p1m, p2m, tau_c)
-            k4x = om + h * k3v
-            k4v = acc(t0 + te, th + h * k3x, k4x, p1e, p2e, tau_c)
-            th += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-            om += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        self.t_s = t0 + dt_s
+            th1, om1 = rk4(ti, h, th, om)
+            if switch is not None:
+                s1 = switch(th1, om1)
+                if (s0 > 0.0) != (s1 > 0.0):
+                    th1, om1 = self._across(switch, ti, h, th, om, s0, s1)
+                    s1 = switch(th1, om1)
+                s0 = s1
+            th, om = th1, om1
+        self.t_s += dt_s
         self.theta, self.omega = th, om
-        self.p1, self.p2 = pc1 + d1 * exp(-a1 * dt_s), pc2 + d2 * exp(-a2 * dt_s)
+        self.p1, self.p2 = pc1 + d1 * math.exp(-a1 * dt_s), pc2 + d2 * math.exp(-a2 * dt_s)
         self.tau_ext = tau_c + self.load.torque(self.t_s, th, om)
         return self.read()
 

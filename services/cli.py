@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from bilateral.config import SimConfig, apply, load_toml
+from bilateral.config import SimConfig, apply, parse_toml
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from bilateral.params import ConfigError
@@ -60,9 +60,21 @@ class Progress:
             print(f"[{i + 1}/{n}] {label} done", file=sys.stderr, flush=True)
 
 
+def load_config_file(path: str | None) -> SimConfig:
+    """The reference configuration, overridden by a TOML file if one is given."""
+    if not path:
+        return SimConfig()
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(path, f"cannot read the configuration file: {err.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(path, "the configuration file is not UTF-8 text") from None
+    return parse_toml(text, path)
+
+
 def _base_config(args: argparse.Namespace) -> SimConfig:
-    cfg = load_toml(args.config) if getattr(args, "config", None) else SimConfig()
-    return cfg
+    return load_config_file(getattr(args, "config", None))
 
 
 def cmd_sim(args: argparse.Namespace) -> int:

@@ -1,0 +1,120 @@
+"""The fixed-step simulated rig against scipy's Radau at tight tolerances, and its sensors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from bilateral.environment import Wall, wall_preset
+from bilateral.model import NominalParams
+from bilateral.plant import RigParams, SimulatedAPAM
+
+DT = 0.005
+
+
+def chirp_dp(k: int, bias: float) -> float:
+    """Open-loop delta P chirp, 0.2 -> 3 Hz over 6 s, 0.15 bar, held per period."""
+    t = k * DT
+    return bias + 0.15 * math.sin(2 * math.pi * (0.2 * t + 0.5 * (2.8 / 6.0) * t * t))
+
+
+def radau_reference(wall: Wall | None, bias: float, steps: int) -> np.ndarray:
+    """The rig's angle at each period end, integrated by Radau (rtol 1e-10) as a hybrid system.
+
+    The wall's branch (pushing or not) is carried explicitly and switched at located events, so
+    the reference never evaluates the kink itself; with the branch left to the right-hand side,
+    solve_ivp's first stage after a touch sees the old branch and its error estimate misses it.
+    """
+    ref = SimulatedAPAM(NominalParams(), RigParams(inertia_factor=0.9), None)
+    x = np.array([0.0, 0.0, 3.0, 3.0])
+    pushing = False
+    out = []
+    for k in range(steps):
+        pc1, pc2 = ref.valve_commands(chirp_dp(k, bias))
+        t, t_end = k * DT, (k + 1) * DT
+        while t < t_end - 1e-15:
+            def rhs(tt, xx, pushing=pushing):  # type: ignore[no-untyped-def]
+                tau_w = 0.0
+                if wall is not None and pushing:
+                    tau_w = wall.ke * (xx[0] - wall.theta_w) + wall.be * xx[1]
+                return ref.rhs(tt, xx, pc1, pc2, tau_w)
+
+            events = []
+            if wall is not None:
+                def switch(tt, xx):  # type: ignore[no-untyped-def]
+                    return wall.switch(xx[0], xx[1])
+                switch.terminal = True  # type: ignore[attr-defined]
+                switch.direction = -1.0 if pushing else 1.0  # type: ignore[attr-defined]
+                events = [switch]
+            sol = solve_ivp(rhs, (t, t_end), x, method="Radau", events=events, rtol=1e-10, atol=1e-12)
+            x, t = sol.y[:, -1], float(sol.t[-1])
+            if sol.status == 1:
+                pushing = not pushing
+        out.append(x[0])
+    return np.array(out)
+
+
+def run_both(wall: Wall | None, bias: float, steps: int = 1200):  # type: ignore[no-untyped-def]
+    rig = SimulatedAPAM(NominalParams(), RigParams(inertia_factor=0.9), wall)
+    th_rk4 = []
+    for k in range(steps):
+        rig.step(chirp_dp(k, bias), 0.0, DT)
+        th_rk4.append(rig.theta)
+    return np.array(th_rk4), radau_reference(wall, bias, steps), rig
+
+
+ENCODER_COUNT_RAD = 2 * math.pi / 4096
+TOL_RAD = 0.01 * ENCODER_COUNT_RAD  # 1 % of one encoder count = 1.5e-5 rad
+
+
+def test_rk4_matches_radau_in_free_motion() -> None:
+    a, b, _ = run_both(None, 0.0)
+    assert np.max(np.abs(b)) > math.radians(20)  # the chirp really swings the arm
+    # 2.5 ms RK4 substeps, exact pressures: measured 2.9e-6 rad over 6 s; bound 1 % of a count.
+    assert np.max(np.abs(a - b)) < TOL_RAD
+
+
+@pytest.mark.parametrize("preset", ["soft", "stiff", "stiff-literal"])
+def test_rk4_matches_radau_into_a_wall(preset: str) -> None:
+    wall = Wall(wall_preset(preset))
+    a, b, rig = run_both(wall, 0.35, steps=800)
+    inside = b > wall.theta_w
+    assert 0.5 < np.mean(inside) < 1.0  # it hits the wall and spends most of the run pushing
+    # Located switching instants and 1 ms substeps near contact: measured 6.4e-6 rad (soft),
+    # 1.8e-7 rad (stiff, stiff-literal); bound 1 % of an encoder count.
+    assert np.max(np.abs(a - b)) < TOL_RAD
+
+
+def test_encoder_and_pressure_quantisation() -> None:
+    rig = SimulatedAPAM()
+    rig.theta = 0.0123
+    m = rig.read()
+    q = 2 * math.pi / 4096
+    assert m.theta_rad == pytest.approx(round(0.0123 / q) * q, abs=1e-15)
+    assert abs(m.theta_rad - 0.0123) <= q / 2
+    rig.p1 = 3.33333
+    p = rig.read().p1_bar
+    assert p == pytest.approx(round(3.33333 / 10 * 4095) * 10 / 4095, abs=1e-12)
+    assert m.truth is not None and m.truth.theta_rad == 0.0123
+
+
+def test_delta_p_limits_and_nan_hold() -> None:
+    rig = SimulatedAPAM()
+    assert rig.valve_commands(10.0) == (6.0, 0.0)
+    assert rig.valve_commands(-10.0) == (0.0, 6.0)
+    assert rig.valve_commands(float("nan")) == (3.0, 3.0)
+    for _ in range(200):
+        m = rig.step(float("nan"), float("nan"), DT)
+    assert math.isfinite(m.theta_rad) and abs(m.theta_rad) < 1e-9
+
+
+def test_regulator_lag_fills_faster_than_it_exhausts() -> None:
+    rig = SimulatedAPAM()
+    rig.step(1.0, 0.0, 0.027)  # one filling time constant on muscle 1, 27/33 of one on muscle 2
+    rise = (rig.p1 - 3.0) / 1.0
+    fall = (3.0 - rig.p2) / 1.0
+    assert rise == pytest.approx(1 - math.exp(-1), rel=1e-9)
+    assert fall == pytest.approx(1 - math.exp(-27 / 33), rel=1e-9)
