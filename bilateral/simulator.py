@@ -92,6 +92,7 @@ def simulate(
     rec: dict[str, list[float]] = {c: [] for c in CHANNELS}
     ap = {c: rec[c].append for c in CHANNELS}
     reference = scn.reference
+    transport = config.link.transport_s
     mm, ms = mp.read(), sp.read()
     every = max(1, n // 50)
     m_est, s_est = master.bank.estimates, slave.bank.estimates
@@ -100,8 +101,8 @@ def simulate(
         clock.t_s = t
         dpm, sample_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, s2m.latest(), t, dt)
         dps, sample_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, m2s.latest(), t, dt)
-        m2s.send(sample_m)
-        s2m.send(sample_s)
+        m2s.send(sample_m, t + transport)
+        s2m.send(sample_s, t + transport)
         tm, ts = mm.truth, ms.truth
         ap["t"](t)
         ap["theta_d"](reference(t)[0])

@@ -213,6 +213,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `teleop experiment paper | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
+from bench.sim import IvpAPAM
 from bilateral.environment import Wall, wall_preset
 from bilateral.model import NominalParams
 from bilateral.plant import RigParams, SimulatedAPAM
@@ -22,38 +22,16 @@ def chirp_dp(k: int, bias: float) -> float:
 
 
 def radau_reference(wall: Wall | None, bias: float, steps: int) -> np.ndarray:
-    """The rig's angle at each period end, integrated by Radau (rtol 1e-10) as a hybrid system.
+    """The rig's angle at each period end, integrated by Radau (rtol 1e-10, atol 1e-12).
 
-    The wall's branch (pushing or not) is carried explicitly and switched at located events, so
-    the reference never evaluates the kink itself; with the branch left to the right-hand side,
-    solve_ivp's first stage after a touch sees the old branch and its error estimate misses it.
+    The wall is a hybrid system there: its branch is switched at located events (see
+    ``bench.sim.IvpAPAM``), so the reference never integrates across the kink.
     """
-    ref = SimulatedAPAM(NominalParams(), RigParams(inertia_factor=0.9), None)
-    x = np.array([0.0, 0.0, 3.0, 3.0])
-    pushing = False
+    ref = IvpAPAM(NominalParams(), RigParams(inertia_factor=0.9), wall, "Radau", 1e-10, 1e-12)
     out = []
     for k in range(steps):
-        pc1, pc2 = ref.valve_commands(chirp_dp(k, bias))
-        t, t_end = k * DT, (k + 1) * DT
-        while t < t_end - 1e-15:
-            def rhs(tt, xx, pushing=pushing):  # type: ignore[no-untyped-def]
-                tau_w = 0.0
-                if wall is not None and pushing:
-                    tau_w = wall.ke * (xx[0] - wall.theta_w) + wall.be * xx[1]
-                return ref.rhs(tt, xx, pc1, pc2, tau_w)
-
-            events = []
-            if wall is not None:
-                def switch(tt, xx):  # type: ignore[no-untyped-def]
-                    return wall.switch(xx[0], xx[1])
-                switch.terminal = True  # type: ignore[attr-defined]
-                switch.direction = -1.0 if pushing else 1.0  # type: ignore[attr-defined]
-                events = [switch]
-            sol = solve_ivp(rhs, (t, t_end), x, method="Radau", events=events, rtol=1e-10, atol=1e-12)
-            x, t = sol.y[:, -1], float(sol.t[-1])
-            if sol.status == 1:
-                pushing = not pushing
-        out.append(x[0])
+        ref.step(chirp_dp(k, bias), 0.0, DT)
+        out.append(ref.theta)
     return np.array(out)
 
 

@@ -1,0 +1,68 @@
+"""The `teleop` command as a user runs it: a real subprocess, its output parsed."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def teleop(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[1])
+    if check and proc.returncode != 0:
+        raise AssertionError(f"teleop {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
+    return proc
+
+
+def test_sim_json_has_the_documented_fields() -> None:
+    out = json.loads(teleop("sim", "--scenario", "contact-soft", "--controller", "fntsmc", "--observer", "ndo",
+                            "--duration", "14", "--json", "--quiet").stdout)
+    for key in ("scenario", "controller", "observer", "duration_s", "wall_s", "metrics"):
+        assert key in out
+    assert out["scenario"] == "contact-soft" and out["observer"] == "ndo" and out["duration_s"] == pytest.approx(14.0)
+    m = out["metrics"]
+    for key in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg", "l2_dm_deg", "emax_dm_deg",
+                "transparency_rms_nm", "contact_episodes"):
+        assert isinstance(m[key], (int, float)), key
+    assert set(m["observers"]) == {"afob", "ndo", "rtob"}
+    for o in m["observers"].values():
+        assert o["rmse_slave_nm"] >= 0 and o["rmse_master_nm"] >= 0
+    assert m["contact_episodes"] == 1
+
+
+def test_sim_human_output_and_delay(tmp_path: Path) -> None:
+    proc = teleop("sim", "--scenario", "free-space", "--duration", "3", "--delay-ms", "40", "--out", str(tmp_path))
+    assert "θm − θs" in proc.stdout and "AFOB (selected)" in proc.stdout and "40 ms" in proc.stdout
+    csv = next(tmp_path.glob("*.csv"))
+    header = csv.read_text().splitlines()[0].split(",")
+    assert "theta_m_deg" in header and "tau_hat_sd" in header
+
+
+def test_bad_config_file_gives_one_line_and_status_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[slave.gains.fntsmc]\nalpha = 1.5\n")
+    proc = teleop("sim", "--config", str(bad), check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "teleop: error: slave.gains.fntsmc.alpha: 1.5 is out of range (allowed (0.5, 1))"]
+    proc = teleop("sim", "--config", str(tmp_path / "missing.toml"), check=False)
+    assert proc.returncode == 2 and "cannot read" in proc.stderr
+    proc = teleop("sim", "--scenario", "manual", check=False)
+    assert proc.returncode == 2 and "duration" in proc.stderr
+
+
+def test_experiment_paper_json_and_tables(tmp_path: Path) -> None:
+    proc = teleop("experiment", "paper", "--json", "--out", str(tmp_path))
+    out = json.loads(proc.stdout)
+    assert set(out["table3"]) == {"pid", "tsmc", "fntsmc"}
+    assert out["table3"]["pid"]["paper"]["l2_ms_deg"] == 0.6496
+    assert {c["reproduced"] for c in out["claims"]} <= {True, False} and len(out["claims"]) >= 8
+    assert "done" in proc.stderr  # progress went to stderr
+    assert len(list(tmp_path.glob("*.csv"))) == 5
+    md = teleop("experiment", "paper", "--quiet").stdout
+    assert "## Table 3" in md and "| PID sim | paper |" in md.replace("  ", " ")
+    assert "NOT reproduced" in md or "reproduced" in md

@@ -1,0 +1,36 @@
+"""bilateral/ imports nothing but numpy, scipy and the standard library's pure modules."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ALLOWED = {"numpy", "scipy", "__future__", "dataclasses", "math", "typing", "collections", "random",
+           "tomllib", "functools", "itertools", "enum", "abc", "bisect", "heapq", "operator"}
+ROOT = Path(__file__).resolve().parents[1] / "bilateral"
+
+
+def imported_roots(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def test_bilateral_is_pure() -> None:
+    files = sorted(ROOT.glob("*.py"))
+    assert len(files) >= 10
+    bad = {f.name: sorted(imported_roots(f) - ALLOWED) for f in files if imported_roots(f) - ALLOWED}
+    assert bad == {}
+
+
+def test_bilateral_calls_no_clock_print_or_open() -> None:
+    forbidden = {"print", "open", "input"}
+    for f in ROOT.glob("*.py"):
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+                assert node.func.id not in forbidden, f"{f.name}:{node.lineno} calls {node.func.id}()"

@@ -1,0 +1,118 @@
+"""Closed-loop runs of the lock-step simulator: ordering, stability, determinism, delay, watchdog."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bilateral.config import SimConfig
+from bilateral.link import DelayLine, SimClock
+from bilateral.simulator import simulate
+from conftest import run
+
+
+def test_free_space_pid_error_exceeds_fntsmc() -> None:
+    pid, fnt = run("free-space", "pid").metrics, run("free-space", "fntsmc").metrics
+    for idx in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg"):
+        assert pid[idx] > 1.5 * fnt[idx], idx
+
+
+def test_free_space_master_tracks_its_chirp() -> None:
+    m = run("free-space", "fntsmc").metrics
+    assert m["l2_dm_deg"] < 0.5  # the chirp's amplitude is 12.6 deg
+    assert m["contact_episodes"] == 0
+
+
+@pytest.mark.parametrize("scenario,start,end", [("contact-soft", 12.0, 18.0), ("contact-stiff", 13.0, 19.0)])
+def test_contact_runs_are_stable_with_one_episode(scenario: str, start: float, end: float) -> None:
+    r = run(scenario)
+    m, s = r.metrics, r.series
+    assert m["contact_episodes"] == 1
+    (a, b), = m["contact_intervals_s"]
+    assert abs(a - start) < 0.5 and abs(b - end) < 0.5  # timed as the design asks
+    assert np.all(np.abs(s["theta_m"]) < math.radians(20)) and np.all(np.abs(s["theta_s"]) < math.radians(20))
+    assert np.max(np.abs(s["dp_m"])) <= 3.0 and np.max(np.abs(s["dp_s"])) <= 3.0
+    # after release the arms come home and settle
+    tail = s["t"] > s["t"][-1] - 2.0
+    assert np.max(np.abs(s["theta_s"][tail])) < math.radians(1.0)
+    # signs (design sec. 4): the operator pushes +theta -> tau_md < 0; the wall resists -> tau_sd > 0
+    hold = (s["t"] > a + 1.5) & (s["t"] < b - 0.5)
+    assert np.all(s["tau_md"][hold] < 0) and np.all(s["tau_sd"][hold] > 0)
+    assert np.all(s["tau_hat_sd"][hold] > 0)
+
+
+def test_literal_stiff_wall_is_stable() -> None:
+    r = run("contact-stiff-literal")
+    assert r.metrics["contact_episodes"] >= 1
+    assert r.metrics["max_penetration_deg"] < 0.05  # 28 000 N m/rad: rigid at encoder resolution
+    assert np.all(np.isfinite(r.series["theta_s"]))
+
+
+def test_same_config_and_seed_give_identical_runs() -> None:
+    cfg = SimConfig(scenario="contact-soft", duration_s=14.0, seed=7).replace(
+        link={"m2s_delay_s": 0.03, "s2m_delay_s": 0.02, "jitter_s": 0.005, "loss": 0.05})
+    a, b = simulate(cfg), simulate(cfg)
+    for name in a.series:
+        np.testing.assert_array_equal(a.series[name], b.series[name], err_msg=name)
+    c = simulate(cfg.replace(seed=8))
+    assert not np.array_equal(a.series["theta_s"], c.series["theta_s"])
+
+
+def test_delay_raises_measured_rtt() -> None:
+    cfg = SimConfig(scenario="free-space", duration_s=3.0)
+    base = simulate(cfg).series["rtt_m"]
+    slow = simulate(cfg.replace(link={"m2s_delay_s": 0.1, "s2m_delay_s": 0.1})).series["rtt_m"]
+    # RTT at zero delay: 2 x 0.1 ms transport + the master's wait for its next tick
+    assert np.nanmedian(base) == pytest.approx(0.0051, abs=1e-9)
+    assert np.nanmedian(slow) - np.nanmedian(base) == pytest.approx(0.2, abs=1e-9)
+
+
+def test_delay_line_preserves_order_and_drops_requested_fraction() -> None:
+    clock = SimClock()
+    line: DelayLine[int] = DelayLine(clock, delay_s=0.05, jitter_s=0.02, loss=0.2, seed=3)
+    seen = []
+    for k in range(20000):
+        clock.t_s = k * 0.001
+        line.send(k)
+        rx = line.latest()
+        if rx is not None and (not seen or seen[-1] != rx.sample):
+            seen.append(rx.sample)
+            assert rx.released_s >= rx.arrived_s + 0.03 - 1e-12
+    assert seen == sorted(seen)
+    assert line.lost / line.arrived == pytest.approx(0.2, abs=0.015)
+
+
+def test_watchdog_holds_slave_and_fades_master_when_link_dies() -> None:
+    """Cut master->slave for 0.5 s mid-contact: the slave holds, the master fades, both recover."""
+    from bilateral.simulator import build
+
+    cfg = SimConfig(scenario="contact-soft")
+    scn, clock, master, slave, mp, sp, m2s, s2m, _ = build(cfg)
+    dt = cfg.dt_s
+    mm, ms = mp.read(), sp.read()
+    refs, fades, dps = [], [], []
+    for k in range(int(16.0 / dt)):
+        t = k * dt
+        clock.t_s = t
+        dpm, out_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, s2m.latest(), t, dt)
+        dps_, out_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, m2s.latest(), t, dt)
+        if not 14.0 <= t < 14.5:  # both directions cut for half a second
+            m2s.send(out_m, t + 1e-4)
+            s2m.send(out_s, t + 1e-4)
+        refs.append(slave.ref[0])
+        fades.append(master.fade)
+        dps.append(dps_)
+        mm, ms = mp.step(dpm, 0.0, dt), sp.step(dps_, 0.0, dt)
+    t = np.arange(len(refs)) * dt
+    refs, fades, dps = np.array(refs), np.array(fades), np.array(dps)
+    assert master.link_trips == 1 and slave.link_trips == 1
+    # the trip happens within the 100 ms timeout (+ one tick) of the cut
+    tripped = t[(fades < 1.0) & (t > 14.0)][0]
+    assert tripped <= 14.0 + 0.1 + 2 * dt
+    assert fades[(t > 14.35) & (t < 14.5)].max() == 0.0  # force fully faded out
+    assert fades[-1] == 1.0 and master.link == "ok" and slave.link == "ok"
+    # the slave's reference moves smoothly throughout: no step bigger than 0.05 deg per tick
+    assert np.max(np.abs(np.diff(refs[t > 13.5]))) < math.radians(0.05)
+    assert np.max(np.abs(np.diff(dps[t > 13.5]))) < 0.5
