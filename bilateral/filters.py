@@ -33,6 +33,11 @@ class SecondOrderZOH:
         self.y, self.v = y, v
         self.acc = 0.0
 
+    def prepare(self, dt: float) -> None:
+        """Discretise for ``dt`` now (a real-time loop calls this before its first tick)."""
+        if dt != self._dt:
+            self._discretise(dt)
+
     def _discretise(self, dt: float) -> None:
         a = np.array([[0.0, 1.0], [-self.k / self.m, -self.b / self.m]])
         bvec = np.array([0.0, self.g / self.m])

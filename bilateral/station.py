@@ -100,6 +100,36 @@ class WatchdogParams(Params):
 
 
 LINK_WAITING, LINK_OK, LINK_LOST = "waiting", "ok", "lost"
+
+
+class Glide:
+    """An offset that fades to zero along a minimum-jerk path at a bounded speed.
+
+    Used wherever a reference would otherwise jump: the slave re-joining the live master angle
+    after a link loss, and the master changing task (scenario start or stop).
+    """
+
+    __slots__ = ("rate", "offset", "t0", "dur")
+
+    def __init__(self, rate_rad_s: float) -> None:
+        self.rate = rate_rad_s
+        self.offset = 0.0
+        self.t0 = 0.0
+        self.dur = 0.0
+
+    def start(self, offset: float, now_s: float) -> None:
+        """Begin fading ``offset`` out from ``now_s``."""
+        self.offset, self.t0, self.dur = offset, now_s, abs(offset) / self.rate
+
+    def value(self, now_s: float) -> tuple[float, float]:
+        """Current offset and its rate."""
+        if self.offset == 0.0:
+            return 0.0, 0.0
+        if self.dur <= 0.0 or now_s >= self.t0 + self.dur:
+            self.offset = 0.0
+            return 0.0, 0.0
+        s, ds = min_jerk((now_s - self.t0) / self.dur)
+        return self.offset * (1.0 - s), -self.offset * ds / self.dur
 _RING = 4096  # sent-time ring for RTT: covers 4 s of delay at 1 kHz
 
 
@@ -132,6 +162,12 @@ class Station:
         self.peer_seq = -1
         self._peer_released_s = 0.0
         self.link_trips = 0
+
+    def prepare(self, dt: float) -> None:
+        """Do the one-off work (filter discretisation) before the first real-time tick."""
+        for f in (getattr(self, "filter", None), getattr(self, "svf", None)):
+            if f is not None:
+                f.prepare(dt)
 
     def apply_side(self, side: SideParams) -> None:
         """Swap controller/observer choice and gains at a tick boundary.
@@ -191,7 +227,8 @@ class Station:
         self.seq = seq + 1
         self._sent_seq[seq % _RING] = seq
         self._sent_t[seq % _RING] = now_s
-        hold = now_s - self._peer_released_s if self.peer_seq >= 0 else 0.0
+        # (clamped: a sample released a hair after this tick's clock reading must not give < 0)
+        hold = max(0.0, now_s - self._peer_released_s) if self.peer_seq >= 0 else 0.0
         return Sample(seq, now_s, self.theta_rad, self.omega_rad_s, self.tau_hat_nm, self.peer_seq, hold)
 
 
@@ -204,24 +241,37 @@ class MasterStation(Station):
         super().__init__(side, nominal, watchdog, encoder_quantum_rad)
         self.impedance_params = impedance
         self.filter = SecondOrderZOH(impedance.j_d, impedance.b_d, impedance.k_d)
-        self.set_task(zero_reference, impedance=False, now_s=0.0)
+        self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
+        self.reference: Reference = zero_reference
+        self.impedance = False
+        self.t0_s = 0.0
         self.fade = 0.0
         self.tau_sd_hat_nm = 0.0
+        self._started = False
 
     def set_task(self, reference: Reference, impedance: bool, now_s: float) -> None:
-        """Start following a new theta_d (scenario time restarts at ``now_s``)."""
+        """Start following a new theta_d; scenario time restarts at ``now_s``.
+
+        Once running, the reference glides from where it was onto the new one (at the
+        watchdog's resume speed) instead of jumping; the impedance filter keeps its state.
+        """
+        if self._started:
+            old = self.ref[0]
+            self.glide.start(old - reference(0.0)[0] - (self.filter.y if impedance else 0.0), now_s)
+        if not impedance:
+            self.filter.reset()
         self.reference = reference
         self.impedance = impedance
         self.t0_s = now_s
-        self.filter.reset()
-        self.controller.reset()
 
-    def set_impedance(self, params: ImpedanceParams) -> None:
-        """New impedance parameters; the filter state carries over."""
+    def set_impedance(self, params: ImpedanceParams, dt: float | None = None) -> None:
+        """New impedance parameters; the filter state carries over (discretised for ``dt``)."""
         y, v = self.filter.y, self.filter.v
         self.impedance_params = params
         self.filter = SecondOrderZOH(params.j_d, params.b_d, params.k_d)
         self.filter.reset(y, v)
+        if dt is not None:
+            self.filter.prepare(dt)
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
              rx: "Received[Sample] | None", now_s: float, dt: float) -> tuple[float, Sample]:
@@ -243,7 +293,10 @@ class MasterStation(Station):
         step = dt / self.watchdog.fade_s
         self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
         self.tau_sd_hat_nm = rx.sample.tau_hat_nm * self.fade if rx is not None else 0.0
+        self._started = True
         th, dth, ddth = self.reference(now_s - self.t0_s)
+        g, dg = self.glide.value(now_s)
+        th, dth = th + g, dth + dg
         if self.impedance:
             f = self.filter
             # eq. 23 with a consistent sign: operator's applied torque minus environment reaction.
@@ -263,7 +316,7 @@ class SlaveStation(Station):
         w = reference_filter.omega_rad_s
         self.svf = SecondOrderZOH(1.0, 2.0 * w, w * w, w * w)
         self.held_rad: float | None = None
-        self._glide = (0.0, 0.0, 0.0)  # (offset at resume, start time, duration)
+        self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self._was_fresh = False
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
@@ -277,16 +330,8 @@ class SlaveStation(Station):
         if fresh:
             theta_m = rx.sample.theta_rad  # type: ignore[union-attr]
             if not self._was_fresh:
-                offset = self.held_rad - theta_m
-                rate = self.watchdog.resume_rate_deg_s * math.pi / 180.0
-                self._glide = (offset, now_s, abs(offset) / rate)
-            offset, t0, dur = self._glide
-            if offset != 0.0:
-                s = min_jerk((now_s - t0) / dur)[0] if dur > 0.0 else 1.0
-                if s >= 1.0:
-                    self._glide = (0.0, 0.0, 0.0)
-                offset *= 1.0 - s
-            self.held_rad = theta_m + offset
+                self.glide.start(self.held_rad - theta_m, now_s)
+            self.held_rad = theta_m + self.glide.value(now_s)[0]
         self._was_fresh = fresh
         f = self.svf
         f.step(self.held_rad, dt)

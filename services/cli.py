@@ -1,5 +1,13 @@
 """The ``teleop`` command: one entry point, one subcommand per thing a user does.
 
+    teleop demo        master and slave (and the dashboard) as separate processes on this machine
+    teleop master      the master station (operator side), real time over Zenoh
+    teleop slave       the slave station (environment side)
+    teleop router      a Zenoh router for setups that need one
+    teleop delay       show or set the emulated network delay, jitter and loss
+    teleop gains       show or set controller, observer and impedance gains
+    teleop scenario    start or stop a scenario on both stations
+    teleop status      both stations at a glance (or --json)
     teleop sim         one lock-step simulation, metrics in degrees and N m
     teleop experiment  the paper's comparisons beside its published values
     teleop bench       benchmarks that print their figures
@@ -168,7 +176,238 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from bench import sim
 
         return sim.main(quick=args.quick)
-    raise ConfigError("bench", f"{args.which!r} is not one of: sim")
+    if args.which == "loop":
+        from bench import loop
+
+        return loop.main(quick=args.quick)
+    if args.which == "link":
+        from bench import link
+
+        return link.main(quick=args.quick)
+    raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link")
+
+
+def parse_duration_ms(text: str) -> float:
+    """``80ms``, ``0.08s``, ``80`` (ms) -> milliseconds."""
+    t = text.strip().lower()
+    try:
+        if t.endswith("ms"):
+            return float(t[:-2])
+        if t.endswith("s"):
+            return float(t[:-1]) * 1e3
+        return float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a duration like 80ms or 0.08s") from None
+
+
+def parse_fraction(text: str) -> float:
+    """``1%`` or ``0.01`` -> 0.01."""
+    t = text.strip()
+    try:
+        return float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a fraction like 1% or 0.01") from None
+
+
+def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
+    cfg = _base_config(args)
+    over: dict[str, Any] = {}
+    sel = {k: v for k, v in (("controller", args.controller), ("observer", args.observer)) if v}
+    if sel:
+        over[side] = sel
+    if args.link_timeout_ms is not None:
+        over["watchdog"] = {"timeout_margin_s": args.link_timeout_ms / 1e3}
+    return apply(cfg, over)
+
+
+def cmd_station(args: argparse.Namespace) -> int:
+    from services.station import run_station
+    from services.zenoh_setup import make_config
+
+    if not 1.0 <= args.rate_hz <= 1000.0:
+        raise ConfigError("rate_hz", f"{args.rate_hz!r} is out of range (allowed [1, 1000])")
+    cfg = _station_config(args, args.command)
+    return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from services.zenoh_setup import make_config, open_session
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    session = open_session(make_config(args, "router"))
+    try:
+        print(f"teleop router: {session.zid()} listening on {args.listen or ['tcp/127.0.0.1:7446']}",
+              file=sys.stderr, flush=True)
+        stop.wait()
+    finally:
+        session.close()
+    return 0
+
+
+def _tool_session(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from services.zenoh_setup import make_config, open_session
+
+    return open_session(make_config(args, "tool"))
+
+
+def _sides(arg: str | None) -> list[str]:
+    return ["master", "slave"] if arg in (None, "both") else [arg]
+
+
+def _report(replies: dict[str, Any], as_json: bool, show: Any) -> int:
+    ok = all(r.ok for r in replies.values())
+    if as_json:
+        _print_json({side: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error})
+                     for side, r in replies.items()})
+    else:
+        for side, r in replies.items():
+            if r.ok:
+                print(f"{side}: {show(r.data)}")
+            else:
+                print(f"{side}: error: {r.error}", file=sys.stderr)
+    return 0 if ok else 1
+
+
+def _fmt_delay(d: dict[str, Any]) -> str:
+    return (f"m2s {d['m2s']:g} ms, s2m {d['s2m']:g} ms, jitter {d['jitter']:g} ms, loss {d['loss'] * 100:g} %")
+
+
+def cmd_delay(args: argparse.Namespace) -> int:
+    from services.client import ask
+
+    session = _tool_session(args)
+    try:
+        if args.action == "show":
+            replies = {s: ask(session, args.rig, s, "delay.show") for s in _sides(args.side)}
+        else:
+            req: dict[str, Any] = {}
+            for key, val in (("m2s_ms", args.m2s), ("s2m_ms", args.s2m), ("jitter_ms", args.jitter), ("loss", args.loss)):
+                if val is not None:
+                    req[key] = val
+            if not req:
+                raise ConfigError("delay", "give at least one of --m2s, --s2m, --jitter, --loss")
+            replies = {s: ask(session, args.rig, s, "delay.set", req) for s in _sides(args.side)}
+        return _report(replies, args.json, _fmt_delay)
+    finally:
+        session.close()
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    from protocol.gains import FieldSpec, parse_assignments
+    from services.client import ask
+
+    session = _tool_session(args)
+    try:
+        if args.action == "show":
+            replies = {s: ask(session, args.rig, s, "gains.show") for s in _sides(args.side)}
+
+            def show(d: dict[str, Any]) -> str:
+                lines = [f"controller {d['controller']}, observer {d['observer']}"]
+                for f in map(FieldSpec.from_wire, d["fields"]):
+                    lines.append(f"  {f.group:<18} {f.label():<28} {f.value:<12g} (default {f.default:g}, "
+                                 f"allowed {'(' if f.lo_open else '['}{f.lo:g}, {f.hi:g}{')' if f.hi_open else ']'})")
+                return "\n".join(lines)
+            return _report(replies, args.json, show)
+        if args.side not in ("master", "slave"):
+            raise ConfigError("side", "gains set needs --side master or --side slave")
+        try:
+            values = parse_assignments(args.values)
+        except ValueError as err:
+            raise ConfigError("gains", str(err)) from None
+        if not values and not (args.controller or args.observer):
+            raise ConfigError("gains", "give name=value pairs (e.g. lambda=8) or --controller/--observer")
+        replies = {}
+        if args.controller or args.observer:
+            sel = {k: v for k, v in (("controller", args.controller), ("observer", args.observer)) if v}
+            replies[args.side] = ask(session, args.rig, args.side, "select", sel)
+        if values and (not replies or replies[args.side].ok):
+            replies[args.side] = ask(session, args.rig, args.side, "gains.set", {"values": values})
+        return _report(replies, args.json, lambda d: "applied " + ", ".join(f"{k}={v}" for k, v in d.get("applied", d).items()))
+    finally:
+        session.close()
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    from services.client import ask
+
+    session = _tool_session(args)
+    try:
+        if args.action == "start":
+            req = {"name": args.name, **({"wall": args.wall} if args.wall else {})}
+            replies = {s: ask(session, args.rig, s, "scenario.start", req) for s in ("master", "slave")}
+        else:
+            replies = {s: ask(session, args.rig, s, "scenario.stop") for s in ("master", "slave")}
+        return _report(replies, args.json, lambda d: f"scenario {d['scenario']}" + (f", wall {d['wall']}" if d.get("wall") else ""))
+    finally:
+        session.close()
+
+
+STATUS_KEYS = ("online", "rate_hz", "deadline_misses", "rtt_ms", "link", "delay_ms", "tracking_error_deg")
+
+
+def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str, dict[str, Any]]:
+    """Both stations' status, ``online`` from liveliness (see README for the fields)."""
+    from services.client import ask, online
+
+    alive = online(session, rig)
+    out: dict[str, dict[str, Any]] = {}
+    for side in ("master", "slave"):
+        if side in alive:
+            r = ask(session, rig, side, "status", timeout_s=timeout_s)
+            if r.ok:
+                out[side] = {**r.data, "online": True}
+                continue
+            out[side] = {"online": True, "error": r.error}
+        else:
+            out[side] = {"online": False}
+        for k in STATUS_KEYS:
+            out[side].setdefault(k, None)
+        out[side]["link"] = out[side]["link"] or "lost"
+    return out
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    session = _tool_session(args)
+    try:
+        while True:
+            snap = status_snapshot(session, args.rig)
+            if args.json:
+                _print_json(snap)
+            else:
+                for side, st in snap.items():
+                    if not st["online"]:
+                        print(f"{side:<6}  OFFLINE")
+                        continue
+                    if "error" in st:
+                        print(f"{side:<6}  online, but: {st['error']}")
+                        continue
+                    rtt = st["rtt_ms"]
+                    print(f"{side:<6}  online  {st['rate_hz']:7.1f} Hz  misses {st['deadline_misses']:<5} "
+                          f"rtt {'-' if rtt is None else f'{rtt:.1f} ms':<9} link {st['link']:<5} "
+                          f"delay {_fmt_delay(st['delay_ms'])}")
+                    print(f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s), {st['controller']}+"
+                          f"{st['observer']}, θ {st['theta_deg']:+.2f} deg, tracking error "
+                          f"{st['tracking_error_deg']:+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
+                          f"drops {sum(st['sample_drops'].values())}")
+            if not args.watch:
+                return 0
+            time.sleep(1.0)
+            print()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        session.close()
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from services.demo import run_demo
+
+    return run_demo(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,15 +436,83 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_experiment)
 
+    from services.zenoh_setup import add_zenoh_arguments
+
+    for side in ("master", "slave"):
+        st = sub.add_parser(side, help=f"run the {side} station (real time, Zenoh)")
+        st.add_argument("--rate-hz", type=float, default=200.0, help="control rate (default 200 Hz, the paper's 5 ms; up to 1000)")
+        st.add_argument("--config", help="TOML file with any parameters")
+        st.add_argument("--scenario", default="manual", choices=SCENARIOS, help="scenario to start in (default manual: hold home)")
+        st.add_argument("--controller", choices=CONTROLLERS)
+        st.add_argument("--observer", choices=OBSERVERS)
+        st.add_argument("--link-timeout-ms", type=float, help="watchdog margin beyond the configured delay (default 100)")
+        add_zenoh_arguments(st)
+        st.set_defaults(func=cmd_station)
+
+    r = sub.add_parser("router", help="run a Zenoh router")
+    add_zenoh_arguments(r)
+    r.set_defaults(func=cmd_router)
+
+    d = sub.add_parser("delay", help="show or set the emulated network delay")
+    d.add_argument("action", choices=["show", "set"])
+    d.add_argument("--m2s", type=parse_duration_ms, metavar="80ms", help="master -> slave one-way delay")
+    d.add_argument("--s2m", type=parse_duration_ms, metavar="80ms", help="slave -> master one-way delay")
+    d.add_argument("--jitter", type=parse_duration_ms, metavar="5ms", help="uniform +- jitter, both directions")
+    d.add_argument("--loss", type=parse_fraction, metavar="1%%", help="sample loss, both directions")
+    d.add_argument("--side", choices=["master", "slave", "both"], default="both")
+    d.add_argument("--json", action="store_true")
+    add_zenoh_arguments(d)
+    d.set_defaults(func=cmd_delay)
+
+    gn = sub.add_parser("gains", help="show or set gains (validated by the station)")
+    gn.add_argument("action", choices=["show", "set"])
+    gn.add_argument("values", nargs="*", metavar="name=value", help="e.g. lambda=8 rho1=10 afob.delta=12")
+    gn.add_argument("--side", choices=["master", "slave", "both"], default=None)
+    gn.add_argument("--controller", choices=CONTROLLERS, help="switch controller (set only)")
+    gn.add_argument("--observer", choices=OBSERVERS, help="switch observer (set only)")
+    gn.add_argument("--json", action="store_true")
+    add_zenoh_arguments(gn)
+    gn.set_defaults(func=cmd_gains)
+
+    sc = sub.add_parser("scenario", help="start or stop a scenario on both stations")
+    sc.add_argument("action", choices=["start", "stop"])
+    sc.add_argument("name", nargs="?", choices=[x for x in SCENARIOS], default="manual")
+    sc.add_argument("--wall", choices=["soft", "stiff", "soft-literal", "stiff-literal"])
+    sc.add_argument("--json", action="store_true")
+    add_zenoh_arguments(sc)
+    sc.set_defaults(func=cmd_scenario)
+
+    stt = sub.add_parser("status", help="both stations at a glance")
+    stt.add_argument("--json", action="store_true", help="one JSON object with master and slave (see README)")
+    stt.add_argument("--watch", action="store_true", help="repeat every second")
+    add_zenoh_arguments(stt)
+    stt.set_defaults(func=cmd_status)
+
+    dm = sub.add_parser("demo", help="master and slave (and the dashboard) on this machine")
+    dm.add_argument("--rate-hz", type=float, default=200.0)
+    dm.add_argument("--scenario", default="manual", choices=SCENARIOS)
+    dm.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
+    dm.add_argument("--port", type=int, default=8080, help="dashboard port")
+    dm.add_argument("--duration", type=float, help="stop by itself after this many seconds")
+    dm.add_argument("--rig", default="default")
+    dm.set_defaults(func=cmd_demo)
+
     b = sub.add_parser("bench", help="benchmarks (print figures, assert nothing)")
-    b.add_argument("which", choices=["sim"])
+    b.add_argument("which", choices=["sim", "loop", "link"])
     b.add_argument("--quick", action="store_true", help="shorter runs")
     b.set_defaults(func=cmd_bench)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # `gains set --side slave lambda=8 rho1=10`: the name=value pairs may follow options
+        if getattr(args, "command", None) == "gains" and all("=" in x and not x.startswith("-") for x in extra):
+            args.values = [*args.values, *extra]
+        else:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args))
     except ConfigError as err:

@@ -1,0 +1,108 @@
+"""The run-time gain schema: which parameters can be changed while the stations run, by what name.
+
+Every way of changing gains (``teleop gains set``, the dashboard, a script's query) uses these
+names. The *bounds, units and defaults* are not repeated here: their single source is the frozen
+parameter dataclasses of the control library, and a station ships them with every
+``gains.show`` reply as :class:`FieldSpec` entries, so a dashboard can build its sliders without
+importing the library and can never disagree with the station that validates the change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+#: name -> (group, path inside the station's parameters). Groups become dashboard folders.
+GAINS: dict[str, tuple[str, str]] = {
+    # FNTSMC and TSMC surface and reaching gains (paper Sec. IV-B)
+    "lambda": ("controller.fntsmc", "gains.fntsmc.lambda_"),
+    "alpha": ("controller.fntsmc", "gains.fntsmc.alpha"),
+    "varsigma": ("controller.fntsmc", "gains.fntsmc.varsigma"),
+    "nu": ("controller.fntsmc", "gains.fntsmc.nu"),
+    "epsilon": ("controller.fntsmc", "gains.fntsmc.epsilon"),
+    "rho1": ("controller.fntsmc", "gains.fntsmc.rho1"),
+    "rho2": ("controller.fntsmc", "gains.fntsmc.rho2"),
+    # PID baseline
+    "kp": ("controller.pid", "gains.pid.kp"),
+    "ki": ("controller.pid", "gains.pid.ki"),
+    "kd": ("controller.pid", "gains.pid.kd"),
+    # observers
+    "afob.m": ("observer.afob", "observers.afob.m"),
+    "afob.a": ("observer.afob", "observers.afob.a"),
+    "afob.kappa0": ("observer.afob", "observers.afob.kappa0"),
+    "afob.eta": ("observer.afob", "observers.afob.eta"),
+    "afob.delta": ("observer.afob", "observers.afob.delta"),
+    "ndo.gain": ("observer.ndo", "observers.ndo.gain"),
+    "rtob.cutoff": ("observer.rtob", "observers.rtob.cutoff_rad_s"),
+    "rtob.sigma_a": ("observer.rtob", "observers.rtob.sigma_a_rad_s2"),
+    # master only: the impedance filter of eq. 23
+    "j_d": ("impedance", "impedance.j_d"),
+    "b_d": ("impedance", "impedance.b_d"),
+    "k_d": ("impedance", "impedance.k_d"),
+}
+MASTER_ONLY = {"j_d", "b_d", "k_d"}
+
+
+@dataclasses.dataclass(frozen=True)
+class FieldSpec:
+    """One settable gain as a station describes it (values from the library's dataclasses)."""
+
+    name: str
+    group: str
+    value: float
+    default: float
+    lo: float
+    hi: float
+    lo_open: bool
+    hi_open: bool
+    unit: str
+    doc: str
+
+    def label(self) -> str:
+        """``name [unit]`` for a slider or a table."""
+        return f"{self.name} [{self.unit}]" if self.unit else self.name
+
+    def admits(self, x: float) -> bool:
+        """Whether ``x`` is inside the range (the station still has the final word)."""
+        if not math.isfinite(x):
+            return False
+        lo_ok = x > self.lo if self.lo_open else x >= self.lo
+        hi_ok = x < self.hi if self.hi_open else x <= self.hi
+        return lo_ok and hi_ok
+
+    def to_wire(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for k in ("lo", "hi"):
+            if not math.isfinite(d[k]):
+                d[k] = None
+        return d
+
+    @classmethod
+    def from_wire(cls, d: Mapping[str, Any]) -> "FieldSpec":
+        lo = d.get("lo")
+        hi = d.get("hi")
+        return cls(name=str(d["name"]), group=str(d["group"]), value=float(d["value"]), default=float(d["default"]),
+                   lo=-math.inf if lo is None else float(lo), hi=math.inf if hi is None else float(hi),
+                   lo_open=bool(d["lo_open"]), hi_open=bool(d["hi_open"]), unit=str(d["unit"]), doc=str(d["doc"]))
+
+
+def parse_assignments(items: list[str]) -> dict[str, float]:
+    """``["lambda=8", "rho1=10"]`` -> ``{"lambda": 8.0, "rho1": 10.0}``.
+
+    Raises:
+        ValueError: Not ``name=number``, or an unknown name (the message lists the known ones).
+    """
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ValueError(f"{item!r} is not name=value")
+        if name not in GAINS:
+            raise ValueError(f"{name!r} is not a run-time gain (known: {', '.join(GAINS)})")
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ValueError(f"{name}: {value!r} is not a number") from None
+    return out

@@ -1,0 +1,48 @@
+"""What the CLI (and tests) use to talk to running stations: queries, liveliness, telemetry.
+
+A station that is not running, or not reachable, shows up as a reply error naming the side and
+"no reply", never as a hang: every query has a timeout.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from protocol import keys
+from protocol.messages import DecodeError, Reply, Request
+
+
+def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None = None,
+        timeout_s: float = 2.0) -> Reply:
+    """Send one control request to a station and return its reply.
+
+    Returns:
+        The station's reply, or a not-ok reply saying why none came back.
+    """
+    payload = Request(op, args or {}).encode()
+    try:
+        replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s)
+        for r in replies:
+            body = r.ok if r.ok is not None else r.err
+            try:
+                return Reply.decode(body.payload.to_bytes())
+            except DecodeError as err:
+                return Reply(False, error=f"{side}: unreadable reply ({err})")
+    except Exception as err:
+        return Reply(False, error=f"{side}: query failed: {err}")
+    return Reply(False, error=f"{side}: no reply within {timeout_s:g} s (is `teleop {side}` running and reachable?)")
+
+
+def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:
+    """The sides whose liveliness token is visible."""
+    out: set[str] = set()
+    try:
+        for r in session.liveliness().get(keys.alive(rig), timeout=timeout_s):
+            if r.ok is not None:
+                try:
+                    out.add(keys.side_of(str(r.ok.key_expr)))
+                except ValueError:
+                    pass
+    except Exception:
+        pass
+    return out

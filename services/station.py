@@ -1,0 +1,529 @@
+"""A station process: the simulated rig, the station logic and a real-time loop, on Zenoh.
+
+Threads and who owns what:
+
+* the **loop** (main thread) owns every piece of control state. Each tick it advances the rig to
+  now, swaps in a pending control change (if any), drains newly arrived samples into the delay
+  line, steps the station logic, publishes its sample, and appends a telemetry row;
+* the **Zenoh receive callback** only decodes and validates a peer sample and appends it, with its
+  arrival time, to a bounded inbox; malformed ones are dropped and counted;
+* the **control thread** answers queries: it validates a request against a read-only snapshot,
+  hands a complete change to the single-slot mailbox, waits for the loop to apply it at a tick
+  boundary, and replies with what was applied (or the reason nothing was);
+* the **telemetry thread** encodes and publishes the batched rows, so the loop never waits on it.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from bilateral.config import LinkParams, SimConfig
+from bilateral.controllers import CONTROLLERS
+from bilateral.environment import WALL_PRESETS, HeldIntent, NoLoad, Operator, Wall, wall_preset
+from bilateral.link import DelayLine, Received
+from bilateral.observers import OBSERVERS
+from bilateral.params import ConfigError, Params, with_values
+from bilateral.plant import SimulatedAPAM
+from bilateral.scenarios import SCENARIOS, make_scenario
+from bilateral.station import ImpedanceParams, MasterStation, Sample, SideParams, SlaveStation
+from protocol import keys
+from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
+from protocol.messages import ControlSample, DecodeError, Reply, Request, Telemetry
+from services.loop import LoopTimer, MonotonicClock
+
+RAD2DEG = 180.0 / math.pi
+TELEMETRY_HZ = 50.0
+
+#: Per-tick telemetry channels (SI units, named with them).
+CHANNELS = ("t_s", "theta_rad", "theta_enc_rad", "ref_rad", "theta_d_rad", "tau_hat_nm", "afob_nm", "ndo_nm",
+            "rtob_nm", "tau_ext_nm", "delta_p_bar", "p1_bar", "p2_bar", "peer_theta_rad", "peer_tau_nm",
+            "rtt_s", "late_s")
+
+
+def to_wire(s: Sample) -> bytes:
+    return ControlSample(s.seq, s.t_s, s.theta_rad, s.omega_rad_s, s.tau_hat_nm, s.echo_seq, s.echo_hold_s).encode()
+
+
+def from_wire(c: ControlSample) -> Sample:
+    return Sample(c.seq, c.t_s, c.theta_rad, c.omega_rad_s, c.tau_hat_nm, c.echo_seq, c.echo_hold_s)
+
+
+class ZenohLink:
+    """Inbound samples: Zenoh callback -> bounded inbox -> (loop) delay line -> newest released."""
+
+    def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, seed: int = 0) -> None:
+        self.direction = direction  # the inbound direction this link emulates ("m2s" at the slave)
+        self.line: DelayLine[Sample] = DelayLine(clock)
+        self.configure(link)
+        self._inbox: collections.deque[tuple[Sample, float]] = collections.deque(maxlen=4096)
+        self.received = 0
+        self.drops: collections.Counter[str] = collections.Counter()
+
+    def configure(self, link: LinkParams) -> None:
+        """Apply this direction's delay, the jitter and the loss."""
+        delay = link.m2s_delay_s if self.direction == "m2s" else link.s2m_delay_s
+        self.line.configure(delay, link.jitter_s, link.loss)
+
+    def on_sample(self, zsample: Any) -> None:
+        """Zenoh callback: decode, validate, stamp the arrival, hand over. Never raises."""
+        now = time.monotonic()
+        try:
+            c = ControlSample.decode(zsample.payload.to_bytes())
+        except DecodeError as err:
+            self.drops[err.reason] += 1
+            return
+        except Exception:  # a callback must not die of its input
+            self.drops["undecodable"] += 1
+            return
+        self.received += 1
+        self._inbox.append((from_wire(c), now))
+
+    def poll(self) -> Received[Sample] | None:
+        """(Loop) move arrivals into the delay line; the newest released sample."""
+        inbox = self._inbox
+        while inbox:
+            s, arrived = inbox.popleft()
+            self.line.send(s, arrived)
+        return self.line.latest()
+
+
+@dataclasses.dataclass
+class Change:
+    """A validated change waiting in the mailbox; the loop applies it and fills ``result``."""
+
+    apply: Callable[[], dict[str, Any]]
+    done: threading.Event = dataclasses.field(default_factory=threading.Event)
+    result: dict[str, Any] | None = None
+    error: str = ""
+
+
+def gain_specs(side: str, params: SideParams, impedance: ImpedanceParams) -> list[FieldSpec]:
+    """The run-time gains of a side with their current values and the library's bounds."""
+    out = []
+    for name, (group, path) in GAINS.items():
+        if side == "slave" and name in MASTER_ONLY:
+            continue
+        parts = path.split(".")
+        holder: Params = impedance if parts[0] == "impedance" else params
+        for p in parts[1:-1] if parts[0] == "impedance" else parts[:-1]:
+            holder = getattr(holder, p)
+        f = next(f for f in dataclasses.fields(holder) if f.name == parts[-1])
+        m = f.metadata
+        out.append(FieldSpec(name, group, float(getattr(holder, parts[-1])), float(f.default), m["lo"], m["hi"],
+                             m["lo_open"], m["hi_open"], m["unit"], m["doc"]))
+    return out
+
+
+def nested(path: str, value: Any) -> dict[str, Any]:
+    """``"a.b.c", v`` -> ``{"a": {"b": {"c": v}}}``."""
+    out: dict[str, Any] = {}
+    cur = out
+    parts = path.split(".")
+    for p in parts[:-1]:
+        cur = cur.setdefault(p, {})
+    cur[parts[-1]] = value
+    return out
+
+
+def merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    for k, v in b.items():
+        if isinstance(v, dict) and isinstance(a.get(k), dict):
+            merge(a[k], v)
+        else:
+            a[k] = v
+    return a
+
+
+class StationRuntime:
+    """One station (master or slave) running in real time over Zenoh."""
+
+    def __init__(self, side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
+                 scenario: str = "manual") -> None:
+        if side not in keys.SIDES:
+            raise ValueError(side)
+        self.side = side
+        self.rig = rig
+        self.config = config
+        self.period_s = 1.0 / rate_hz
+        self.zconf = zconf
+        self.clock = MonotonicClock()
+        self.link_params = config.link
+        self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s", config.seed)
+        rig_params = config.master_rig if side == "master" else config.slave_rig
+        self.plant = SimulatedAPAM(config.nominal, rig_params)
+        q = config.encoder_quantum(side)
+        if side == "master":
+            self.station: MasterStation | SlaveStation = MasterStation(
+                config.master, config.nominal, config.impedance, config.watchdog, q)
+        else:
+            self.station = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q)
+        self.mailbox: Change | None = None
+        self._mail_lock = threading.Lock()
+        self.stop_event = threading.Event()
+        self.request_drops: collections.Counter[str] = collections.Counter()
+        self.requests_ok = 0
+        self.status: dict[str, Any] = {}
+        self.scenario_name = ""
+        self.scenario_t0 = 0.0
+        self.scenario_duration = math.inf
+        self.wall_name = ""
+        self.hand: HeldIntent | None = None
+        self._telemetry_q: queue.SimpleQueue[tuple[dict[str, list[float]], dict[str, Any]] | None] = queue.SimpleQueue()
+        self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)
+        self._initial_scenario = scenario
+        self.timer: LoopTimer | None = None
+
+    # ----- scenario handling (loop thread) -----
+    def _start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
+        scn = make_scenario(name, self.config.scenarios, wall_preset(wall) if wall else None)
+        if self.side == "master":
+            assert isinstance(self.station, MasterStation)
+            self.station.set_task(scn.reference, scn.impedance, now)
+            if scn.intent is not None:
+                intent = scn.intent
+                if isinstance(intent, HeldIntent):  # manual: the hand starts where the arm is
+                    intent = self.hand = HeldIntent(0.0)
+                    self.hand.value_rad = self.plant.theta
+                else:
+                    self.hand = None
+                t0 = self.plant.t_s  # the rig's own time base
+                self.plant.load = Operator(self.config.operator, lambda t, f=intent, t0=t0: f(t - t0))
+            else:
+                self.hand = None
+                self.plant.load = NoLoad()
+        else:
+            self.plant.load = Wall(scn.wall) if scn.wall is not None else NoLoad()
+        self.scenario_name = name
+        self.wall_name = wall or ("" if scn.wall is None else next(
+            (k for k, v in WALL_PRESETS.items() if v == scn.wall), "custom"))
+        self.scenario_t0 = now
+        self.scenario_duration = scn.duration_s
+        return {"scenario": name, "wall": self.wall_name, "duration_s": scn.duration_s}
+
+    # ----- control requests (control thread) -----
+    def _on_query(self, query: Any) -> None:
+        try:
+            self._queries.put_nowait(query)
+        except queue.Full:
+            self.request_drops["busy"] += 1
+            try:
+                query.reply_err(Reply(False, error="busy: too many requests in flight").encode())
+            except Exception:
+                pass
+
+    def _post(self, apply: Callable[[], dict[str, Any]], timeout: float = 2.0) -> Reply:
+        change = Change(apply)
+        with self._mail_lock:  # one change in flight at a time
+            self.mailbox = change
+            if not change.done.wait(timeout):
+                self.mailbox = None
+                return Reply(False, error="the control loop did not take the change in time; nothing applied")
+        if change.error:
+            return Reply(False, error=change.error)
+        return Reply(True, data=change.result or {})
+
+    def handle(self, req: Request) -> Reply:
+        """Validate a request against the current state; post changes to the loop."""
+        st = self.station
+        a = req.args
+        if req.op == "status":
+            return Reply(True, data=dict(self.status))
+        if req.op == "gains.show":
+            imp = st.impedance_params if isinstance(st, MasterStation) else ImpedanceParams()
+            return Reply(True, data={"side": self.side, "controller": st.side.controller, "observer": st.side.observer,
+                                     "fields": [f.to_wire() for f in gain_specs(self.side, st.side, imp)]})
+        if req.op == "gains.set":
+            values = a.get("values")
+            if not isinstance(values, dict) or not values:
+                return Reply(False, error="gains.set needs values: {name: number}")
+            side_changes: dict[str, Any] = {}
+            imp_changes: dict[str, Any] = {}
+            for name, v in values.items():
+                if name not in GAINS:
+                    return Reply(False, error=f"{name}: not a run-time gain (known: {', '.join(GAINS)})")
+                if name in MASTER_ONLY and self.side != "master":
+                    return Reply(False, error=f"{name}: only the master has an impedance filter")
+                path = GAINS[name][1]
+                if path.startswith("impedance."):
+                    merge(imp_changes, nested(path.removeprefix("impedance."), v))
+                else:
+                    merge(side_changes, nested(path, v))
+            try:
+                new_side = with_values(st.side, side_changes, self.side)
+                new_imp = with_values(st.impedance_params, imp_changes, "impedance") if imp_changes else None  # type: ignore[union-attr]
+            except ConfigError as err:
+                return Reply(False, error=f"{err.key.split('.')[-1].rstrip('_')}: {err.reason}; nothing changed")
+
+            def apply() -> dict[str, Any]:
+                st.apply_side(new_side)
+                if new_imp is not None and isinstance(st, MasterStation):
+                    st.set_impedance(new_imp, self.period_s)
+                return {"applied": values}
+            return self._post(apply)
+        if req.op == "select":
+            changes = {k: a[k] for k in ("controller", "observer") if k in a}
+            if not changes or set(a) - {"controller", "observer"}:
+                return Reply(False, error="select takes controller and/or observer")
+            try:
+                new_side = st.side.replace(**changes)
+            except ConfigError as err:
+                return Reply(False, error=f"{err}; nothing changed")
+
+            def apply() -> dict[str, Any]:
+                st.apply_side(new_side)
+                return {"controller": new_side.controller, "observer": new_side.observer}
+            return self._post(apply)
+        if req.op == "delay.show":
+            return Reply(True, data=delay_dict(self.link_params))
+        if req.op == "delay.set":
+            unknown = set(a) - {"m2s_ms", "s2m_ms", "jitter_ms", "loss"}
+            if unknown:
+                return Reply(False, error=f"{sorted(unknown)[0]}: unknown delay setting (m2s_ms, s2m_ms, jitter_ms, loss)")
+            changes = {}
+            for key, field, scale in (("m2s_ms", "m2s_delay_s", 1e-3), ("s2m_ms", "s2m_delay_s", 1e-3),
+                                      ("jitter_ms", "jitter_s", 1e-3), ("loss", "loss", 1.0)):
+                if key in a:
+                    v = a[key]
+                    if isinstance(v, bool) or not isinstance(v, (int, float)):
+                        return Reply(False, error=f"{key}: {v!r} is not a number; nothing changed")
+                    changes[field] = v * scale
+            try:
+                new_link = self.link_params.replace(**changes)
+            except ConfigError as err:
+                label = {"m2s_delay_s": "m2s", "s2m_delay_s": "s2m", "jitter_s": "jitter", "loss": "loss"}[err.key]
+                return Reply(False, error=f"{label}: {err.reason} (in seconds/fraction); nothing changed")
+
+            def apply() -> dict[str, Any]:
+                self.link_params = new_link
+                self.link.configure(new_link)
+                return delay_dict(new_link)
+            return self._post(apply)
+        if req.op == "scenario.start":
+            name = a.get("name")
+            wall = a.get("wall")
+            if name not in SCENARIOS:
+                return Reply(False, error=f"name: {name!r} is not one of: {', '.join(SCENARIOS)}")
+            if wall is not None and wall not in WALL_PRESETS:
+                return Reply(False, error=f"wall: {wall!r} is not one of: {', '.join(WALL_PRESETS)}")
+            return self._post(lambda: self._start_scenario(name, wall, self.clock.now()))
+        if req.op in ("scenario.stop", "safe"):
+            return self._post(lambda: self._start_scenario("manual", self.wall_name or None, self.clock.now()))
+        if req.op == "hand":
+            if self.side != "master":
+                return Reply(False, error="hand: only the master has an operator")
+            v = a.get("angle_deg")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not -45.0 <= v <= 45.0:
+                return Reply(False, error=f"angle_deg: {v!r} must be a number in [-45, 45]; nothing changed")
+
+            def apply() -> dict[str, Any]:
+                if self.hand is None:
+                    raise ConfigError("hand", "the hand can only be moved in the manual scenario")
+                self.hand.target_rad = v * math.pi / 180.0
+                return {"angle_deg": v}
+            return self._post(apply)
+        return Reply(False, error=f"{req.op}: not handled")
+
+    def _control_thread(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                query = self._queries.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                try:
+                    req = Request.decode(payload)
+                except DecodeError as err:
+                    self.request_drops[err.reason] += 1
+                    reply = Reply(False, error=f"rejected request ({err}); nothing changed")
+                else:
+                    reply = self.handle(req)
+                    if reply.ok:
+                        self.requests_ok += 1
+                    else:
+                        self.request_drops["rejected"] += 1
+                query.reply(keys.control(self.rig, self.side), reply.encode())
+            except Exception as err:  # never let one request kill the control thread
+                self.request_drops["error"] += 1
+                print(f"teleop {self.side}: request failed: {err!r}", file=sys.stderr)
+            finally:
+                del query
+
+    def _telemetry_thread(self, publisher: Any) -> None:
+        seq = 0
+        while True:
+            item = self._telemetry_q.get()
+            if item is None:
+                return
+            rows, status = item
+            msg = Telemetry(self.side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()}, status)
+            try:
+                publisher.put(msg.encode())
+            except Exception as err:
+                print(f"teleop {self.side}: telemetry publish failed: {err!r}", file=sys.stderr)
+            seq += 1
+
+    # ----- the loop -----
+    def _status(self, now: float, timing: dict[str, float]) -> dict[str, Any]:
+        st = self.station
+        own_err = st.ref[0] - st.theta_rad
+        rx = self.link.line.latest()
+        peer = rx.sample if rx is not None else None
+        pair_err = ((st.theta_rad - peer.theta_rad) if self.side == "master" else (peer.theta_rad - st.theta_rad)) \
+            if peer is not None else math.nan
+        return {
+            "side": self.side, "rig": self.rig, "online": True, "uptime_s": now - self.t_start,
+            "t_start_mono": self.t_start,  # telemetry t_s is relative to this (same-host alignment)
+            "rate_target_hz": 1.0 / self.period_s, **timing,
+            "rtt_ms": st.rtt_s * 1e3, "link": st.link if st.link != "waiting" else "lost", "link_state": st.link,
+            "link_trips": st.link_trips, "delay_ms": delay_dict(self.link_params),
+            "tracking_error_deg": own_err * RAD2DEG, "pair_error_deg": pair_err * RAD2DEG,
+            "theta_deg": st.theta_rad * RAD2DEG, "tau_hat_nm": st.tau_hat_nm,
+            "estimates_nm": dict(st.bank.estimates), "delta_p_bar": st.delta_p_bar,
+            "controller": st.side.controller, "observer": st.side.observer,
+            "scenario": self.scenario_name, "wall": self.wall_name,
+            "scenario_time_s": now - self.scenario_t0,
+            "samples_received": self.link.received, "sample_drops": dict(self.link.drops),
+            "samples_lost_emulated": self.link.line.lost,
+            "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
+            "fade": getattr(st, "fade", None),
+        }
+
+    def run(self) -> int:
+        """Open the session, run until SIGINT/SIGTERM or :attr:`stop_event`, close everything."""
+        sys.setswitchinterval(2e-4)  # keep GIL hand-offs to the network threads short
+        session = zenoh.open(self.zconf)
+        try:
+            return self._run(session)
+        finally:
+            session.close()
+
+    def _run(self, session: Any) -> int:
+        rig, side = self.rig, self.side
+        pub = session.declare_publisher(keys.outbound(rig, side), express=True, priority=zenoh.Priority.REAL_TIME,
+                                        congestion_control=zenoh.CongestionControl.DROP)
+        tpub = session.declare_publisher(keys.telemetry(rig, side), congestion_control=zenoh.CongestionControl.DROP)
+        sub = session.declare_subscriber(keys.inbound(rig, side), self.link.on_sample)
+        qbl = session.declare_queryable(keys.control(rig, side), self._on_query)
+        token = session.liveliness().declare_token(keys.alive(rig, side))
+        threads = [threading.Thread(target=self._control_thread, name="control", daemon=True),
+                   threading.Thread(target=self._telemetry_thread, args=(tpub,), name="telemetry", daemon=True)]
+        for th in threads:
+            th.start()
+        try:
+            self._loop(pub)
+        finally:
+            self.stop_event.set()
+            self._telemetry_q.put(None)
+            for th in threads:
+                th.join(timeout=2.0)
+            for entity in (token, qbl, sub, tpub, pub):
+                try:
+                    entity.undeclare()
+                except Exception:
+                    pass
+        return 0
+
+    def _loop(self, pub: Any) -> None:
+        dt = self.period_s
+        clock = self.clock
+        self.timer = timer = LoopTimer(clock, dt)
+        self.t_start = clock.now()
+        self._start_scenario(self._initial_scenario, None, self.t_start)
+        st = self.station
+        st.prepare(dt)
+        plant = self.plant
+        rows: dict[str, list[float]] = {c: [] for c in CHANNELS}
+        batch = max(1, int(round(1.0 / (TELEMETRY_HZ * dt))))
+        status_every = max(1, int(round(0.1 / dt)))  # live fields at 10 Hz
+        timing_every = max(1, int(round(1.0 / dt)))  # percentiles once a second (they cost ~50 us)
+        timing = timer.stats.summary()
+        last_plant_t = self.t_start
+        dp = 0.0
+        n = 0
+        while not self.stop_event.is_set():
+            now = timer.wait()
+            # the rig: hold the previous command over the real elapsed time (capped after a stall)
+            elapsed = min(max(now - last_plant_t, 0.0), 4 * dt)
+            last_plant_t = now
+            meas = plant.step(dp, 0.0, elapsed) if elapsed > 0 else plant.read()
+            change = self.mailbox
+            if change is not None:
+                self.mailbox = None
+                try:
+                    change.result = change.apply()
+                except ConfigError as err:
+                    change.error = f"{err}; nothing changed"
+                except Exception as err:  # a change must never kill the loop
+                    change.error = f"{type(err).__name__}: {err}; nothing changed"
+                change.done.set()
+            if now - self.scenario_t0 > self.scenario_duration:
+                self._start_scenario("manual", self.wall_name or None, now)
+            rx = self.link.poll()
+            dp, sample = st.step(meas.theta_rad, meas.p1_bar, meas.p2_bar, rx, now, dt)
+            try:
+                pub.put(to_wire(sample))
+            except Exception:
+                pass  # the loop keeps its rate; the peer's watchdog will notice
+            truth = meas.truth
+            peer = rx.sample if rx is not None else None
+            est = st.bank.estimates
+            r = rows
+            r["t_s"].append(now - self.t_start)
+            r["theta_rad"].append(truth.theta_rad if truth else meas.theta_rad)
+            r["theta_enc_rad"].append(meas.theta_rad)
+            r["ref_rad"].append(st.ref[0])
+            r["theta_d_rad"].append(st.reference(now - st.t0_s)[0] if isinstance(st, MasterStation) else math.nan)
+            r["tau_hat_nm"].append(st.tau_hat_nm)
+            r["afob_nm"].append(est["afob"])
+            r["ndo_nm"].append(est["ndo"])
+            r["rtob_nm"].append(est["rtob"])
+            r["tau_ext_nm"].append(truth.tau_ext_nm if truth else math.nan)
+            r["delta_p_bar"].append(dp)
+            r["p1_bar"].append(truth.p1_bar if truth else meas.p1_bar)
+            r["p2_bar"].append(truth.p2_bar if truth else meas.p2_bar)
+            r["peer_theta_rad"].append(peer.theta_rad if peer else math.nan)
+            r["peer_tau_nm"].append(st.tau_sd_hat_nm if isinstance(st, MasterStation) else
+                                    (peer.tau_hat_nm if peer else math.nan))
+            r["rtt_s"].append(st.rtt_s)
+            r["late_s"].append(now - timer.deadline)
+            n += 1
+            if n % timing_every == 0:
+                timing = timer.stats.summary()
+            if n % status_every == 0 or not self.status:
+                self.status = self._status(now, timing)
+            if n % batch == 0:
+                self._telemetry_q.put((rows, self.status))
+                rows = {c: [] for c in CHANNELS}
+            timer.done()
+
+
+def delay_dict(link: LinkParams) -> dict[str, float]:
+    """Configured emulation in milliseconds (as the CLI and dashboard show it)."""
+    return {"m2s": link.m2s_delay_s * 1e3, "s2m": link.s2m_delay_s * 1e3, "jitter": link.jitter_s * 1e3,
+            "loss": link.loss}
+
+
+def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
+                scenario: str = "manual") -> int:
+    """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
+    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario)
+
+    def stop(signum: int, frame: Any) -> None:
+        rt.stop_event.set()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    print(f"teleop {side}: rig {rig!r}, {rate_hz:g} Hz, scenario {scenario}", file=sys.stderr, flush=True)
+    return rt.run()
