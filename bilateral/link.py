@@ -49,8 +49,8 @@ class Received(Generic[T]):
         sample: The payload.
         arrived_s: When it reached the receiver (receiver's clock).
         released_s: When the delay line handed it on (arrival + delay + jitter, order kept).
-        budget_s: Delay plus jitter configured when it was released; the watchdog allows this
-            much age on top of its margin.
+        budget_s: Delay plus jitter as configured now; the watchdog allows this much age on top
+            of its margin.
     """
 
     __slots__ = ("sample", "arrived_s", "released_s", "budget_s")
@@ -130,6 +130,9 @@ class DelayLine(Generic[T]):
             newest = q.popleft()
         if newest is not None:
             self._newest = Received(newest[2], newest[1], newest[0], self.delay_s + self.jitter_s)
+        elif self._newest is not None:
+            # the budget follows the configuration: raising the delay is not a link loss
+            self._newest.budget_s = self.delay_s + self.jitter_s
         return self._newest
 
     def pending(self) -> int:

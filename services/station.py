@@ -48,7 +48,7 @@ TELEMETRY_HZ = 50.0
 #: Per-tick telemetry channels (SI units, named with them).
 CHANNELS = ("t_s", "theta_rad", "theta_enc_rad", "ref_rad", "theta_d_rad", "tau_hat_nm", "afob_nm", "ndo_nm",
             "rtob_nm", "tau_ext_nm", "delta_p_bar", "p1_bar", "p2_bar", "peer_theta_rad", "peer_tau_nm",
-            "rtt_s", "late_s")
+            "rtt_s", "late_s", "link_ok")
 
 
 def to_wire(s: Sample) -> bytes:
@@ -498,6 +498,7 @@ class StationRuntime:
                                     (peer.tau_hat_nm if peer else math.nan))
             r["rtt_s"].append(st.rtt_s)
             r["late_s"].append(now - timer.deadline)
+            r["link_ok"].append(1.0 if st.link == "ok" else 0.0)
             n += 1
             if n % timing_every == 0:
                 timing = timer.stats.summary()

@@ -1,0 +1,153 @@
+"""Helpers for tests that run real station processes over real Zenoh on loopback.
+
+Every test rig gets its own free TCP ports and rig name, scouting stays off, and every process
+and session is closed at the end, whatever happened.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import zenoh
+
+from protocol import keys
+from protocol.messages import Telemetry
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Rig:
+    """Ports, rig name and the processes of one test setup."""
+
+    def __init__(self) -> None:
+        self.name = "t" + uuid.uuid4().hex[:8]
+        self.ports = {"master": free_port(), "slave": free_port()}
+        self.procs: dict[str, subprocess.Popen[str]] = {}
+
+    def endpoint(self, side: str) -> str:
+        return f"tcp/127.0.0.1:{self.ports[side]}"
+
+    def station_args(self, side: str) -> list[str]:
+        other = "slave" if side == "master" else "master"
+        return [side, "--rig", self.name, "--listen", self.endpoint(side), "--connect", self.endpoint(other)]
+
+    def tool_args(self) -> list[str]:
+        return ["--rig", self.name, "--connect", self.endpoint("master"), "--connect", self.endpoint("slave")]
+
+    def start(self, side: str, *extra: str) -> subprocess.Popen[str]:
+        p = subprocess.Popen([sys.executable, "-m", "services.cli", *self.station_args(side), *extra],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.procs[side] = p
+        return p
+
+    def stop(self, side: str, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
+        p = self.procs.pop(side)
+        if p.poll() is None:
+            p.send_signal(sig)
+        try:
+            return p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            raise AssertionError(f"{side} did not stop within {timeout} s after signal {sig}")
+
+    def stop_all(self) -> None:
+        for side in list(self.procs):
+            with contextlib.suppress(Exception):
+                self.stop(side)
+
+    def session(self) -> Any:
+        c = zenoh.Config()
+        c.insert_json5("mode", '"peer"')
+        c.insert_json5("listen/endpoints", "[]")
+        c.insert_json5("connect/endpoints", json.dumps([self.endpoint("master"), self.endpoint("slave")]))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        return zenoh.open(c)
+
+
+def teleop(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """Run a `teleop` command to completion."""
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def wait_until(pred: Any, timeout: float, every: float = 0.05, what: str = "condition") -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+class TelemetryLog:
+    """Collects both stations' telemetry from a session subscription (thread-safe appends)."""
+
+    def __init__(self, session: Any, rig: str) -> None:
+        self.batches: dict[str, list[Telemetry]] = {"master": [], "slave": []}
+        self._lock = threading.Lock()
+        self.sub = session.declare_subscriber(keys.telemetry(rig), self._on)
+
+    def _on(self, s: Any) -> None:
+        t = Telemetry.decode(s.payload.to_bytes())
+        with self._lock:
+            self.batches[t.side].append(t)
+
+    def series(self, side: str) -> dict[str, np.ndarray]:
+        """Concatenated channels, plus ``mono`` = absolute monotonic time (one host)."""
+        with self._lock:
+            batches = list(self.batches[side])
+        if not batches:
+            return {}
+        out = {k: np.concatenate([b.channels[k].astype(float) for b in batches]) for k in batches[0].channels}
+        # each batch against its own process's start (a restarted station has a new one)
+        out["mono"] = np.concatenate([b.channels["t_s"].astype(float) + b.status.get("t_start_mono", 0.0)
+                                      for b in batches])
+        return out
+
+    def last_status(self, side: str) -> dict[str, Any]:
+        with self._lock:
+            return dict(self.batches[side][-1].status) if self.batches[side] else {}
+
+    def close(self) -> None:
+        self.sub.undeclare()
+
+
+@contextlib.contextmanager
+def running_rig(*extra: str) -> Iterator[tuple[Rig, Any]]:
+    """Master and slave running on fresh ports; yields the rig and an open tool session."""
+    rig = Rig()
+    rig.start("master", *extra)
+    rig.start("slave", *extra)
+    session = rig.session()
+    try:
+        from services.client import online
+
+        wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
+        from services.client import ask
+
+        wait_until(lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
+                   15.0, 0.1, "both links ok")
+        yield rig, session
+    finally:
+        session.close()
+        rig.stop_all()
+

@@ -1,0 +1,251 @@
+"""Real station processes over real Zenoh on loopback (scouting off, explicit ports).
+
+These take real time (the stations run at 200 Hz); each test says what it measures and the
+tolerance it allows. No test asserts how fast anything is: loop timing lives in `teleop bench loop`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+
+import msgpack
+import numpy as np
+import pytest
+
+from bilateral.config import SimConfig
+from bilateral.simulator import simulate
+from netutil import TelemetryLog, running_rig, teleop, wait_until
+from protocol import keys
+from protocol.messages import SCHEMA_VERSION, ControlSample, Request
+from services.client import ask
+
+RAD2DEG = 180.0 / math.pi
+
+
+def l2(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(e)))) * RAD2DEG
+
+
+@pytest.fixture(scope="module")
+def rig():  # type: ignore[no-untyped-def]
+    """One running master+slave pair shared by the tests that do not kill a station."""
+    with running_rig() as pair:
+        yield pair
+
+
+def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type: ignore[no-untyped-def]
+    r, s = rig
+    log = TelemetryLog(s, r.name)
+    try:
+        for side in ("slave", "master"):
+            assert ask(s, r.name, side, "scenario.start", {"name": "free-space"}).ok
+        time.sleep(10.6)
+        m, sl = log.series("master"), log.series("slave")
+    finally:
+        log.close()
+        for side in ("master", "slave"):
+            ask(s, r.name, side, "scenario.stop")
+    assert m and sl, "telemetry flowed from both stations"
+    i0 = int(np.argmax(np.abs(m["theta_d_rad"]) > 0))  # first tick of the chirp
+    t0 = m["mono"][i0] - 0.005
+    sel = (m["mono"] >= t0) & (m["mono"] < t0 + 10.0)
+    tm, th_m, th_d = m["mono"][sel], m["theta_rad"][sel], m["theta_d_rad"][sel]
+    th_s = np.interp(tm, sl["mono"], sl["theta_rad"])  # same host: one monotonic clock
+    net = {"ms": l2(th_m - th_s), "ds": l2(th_d - th_s), "dm": l2(th_d - th_m)}
+    sim = simulate(SimConfig(scenario="free-space", duration_s=10.0)).metrics
+    # Measured on the development machine: ms 1.139 vs 1.144 deg, ds 1.172 vs 1.177, dm 0.090 vs
+    # 0.085. Allowed: 10 % or 0.02 deg, for scheduling jitter and the slave's sampling offset.
+    for k in ("ms", "ds", "dm"):
+        assert abs(net[k] - sim[f"l2_{k}_deg"]) <= max(0.10 * sim[f"l2_{k}_deg"], 0.02), (k, net, sim)
+    assert np.isfinite(m["peer_theta_rad"][sel]).all() and np.isfinite(sl["peer_theta_rad"]).any()  # both ways
+
+
+def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # type: ignore[no-untyped-def]
+    r, s = rig
+    base = wait_until(lambda: ask(s, r.name, "master", "status").data.get("rtt_ms"), 5.0, what="an RTT")
+    proc = teleop("delay", "set", "--m2s", "100ms", "--s2m", "100ms", *r.tool_args())
+    t_set = time.monotonic()
+    assert proc.returncode == 0, proc.stderr
+    assert "m2s 100 ms, s2m 100 ms" in proc.stdout
+    try:
+        rtt = wait_until(lambda: (v := ask(s, r.name, "master", "status").data.get("rtt_ms")) and v > base + 150 and v,
+                         5.0, 0.02, "RTT to rise")
+        took = time.monotonic() - t_set
+        # 2 x 100 ms added; allowed +-10 ms (tick quantisation at 5 ms on each side)
+        assert rtt - base == pytest.approx(200.0, abs=10.0)
+        # "within a second": delay applies at the next tick and the first delayed echo returns 200 ms
+        # later; status refreshes at 10 Hz. (A functional bound with a wide margin, not a benchmark.)
+        assert took < 1.0 + 0.5
+        shown = json.loads(teleop("delay", "show", "--json", *r.tool_args()).stdout)
+        assert shown["master"]["m2s"] == 100.0 and shown["slave"]["s2m"] == 100.0
+        st = ask(s, r.name, "slave", "status").data
+        assert st["link"] == "ok" and st["link_trips"] == 0  # raising the delay is not a link loss
+    finally:
+        assert teleop("delay", "set", "--m2s", "0ms", "--s2m", "0ms", *r.tool_args()).returncode == 0
+
+
+def test_loss_drops_about_the_requested_fraction(rig) -> None:  # type: ignore[no-untyped-def]
+    r, s = rig
+    before = ask(s, r.name, "slave", "status").data
+    assert teleop("delay", "set", "--loss", "10%", *r.tool_args()).returncode == 0
+    time.sleep(3.0)
+    assert teleop("delay", "set", "--loss", "0", *r.tool_args()).returncode == 0
+    after = ask(s, r.name, "slave", "status").data
+    lost = after["samples_lost_emulated"] - before["samples_lost_emulated"]
+    seen = after["samples_received"] - before["samples_received"]
+    assert seen > 400
+    # binomial: with ~600 samples the 3-sigma band around 10 % is about +-3.7 %
+    assert lost / seen == pytest.approx(0.10, abs=0.04)
+
+
+def test_invalid_gain_and_delay_requests_are_rejected_naming_the_field(rig) -> None:  # type: ignore[no-untyped-def]
+    r, s = rig
+    proc = teleop("gains", "set", "--side", "slave", "alpha=1.5", *r.tool_args())
+    assert proc.returncode == 1 and "alpha" in proc.stderr and "(0.5, 1)" in proc.stderr and "nothing changed" in proc.stderr
+    proc = teleop("gains", "set", "--side", "slave", "lambda=-2", "rho1=12", *r.tool_args())
+    assert proc.returncode == 1 and "lambda" in proc.stderr
+    proc = teleop("delay", "set", "--m2s=-5ms", *r.tool_args())
+    assert proc.returncode == 1 and "m2s" in proc.stderr
+    proc = teleop("delay", "set", "--loss", "150%", *r.tool_args())
+    assert proc.returncode == 1 and "loss" in proc.stderr
+    rep = ask(s, r.name, "slave", "gains.set", {"values": {"j_d": 0.02}})
+    assert not rep.ok and "j_d" in rep.error and "master" in rep.error
+    # nothing changed: the half-valid request above (lambda bad, rho1 good) left rho1 alone
+    fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
+    assert fields["rho1"] == 10.0 and fields["lambda"] == 8.0 and fields["alpha"] == pytest.approx(5 / 7)
+    assert ask(s, r.name, "master", "delay.show").data["m2s"] == 0.0
+    # and a valid one is applied and reported
+    proc = teleop("gains", "set", "--side", "slave", "lambda=7.5", "rho1=11", *r.tool_args())
+    assert proc.returncode == 0 and "lambda=7.5" in proc.stdout
+    fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
+    assert fields["lambda"] == 7.5 and fields["rho1"] == 11.0
+    assert teleop("gains", "set", "--side", "slave", "lambda=8", "rho1=10", *r.tool_args()).returncode == 0
+
+
+def hostile_payloads() -> list[bytes]:
+    rng = np.random.default_rng(1)
+    good = ControlSample(5, 1.0, 0.1, 0.0, 0.0, -1, 0.0).encode()
+    out = [bytes(rng.integers(0, 256, n, dtype=np.uint8)) for n in (0, 1, 7, 60, 300)]
+    out += [good[:-3], good[:5], good + b"\x00" * 400]  # truncated, oversized
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION + 1, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0]))  # wrong version
+    out.append(msgpack.packb(["xx", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0]))  # wrong tag
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, float("nan"), 0.0, 0.0, -1, 0.0]))
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, 0.1, float("inf"), 0.0, -1, 0.0]))
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, 50.0, 0.0, 0.0, -1, 0.0]))  # 50 rad: out of range
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, -4, 1.0, 0.1, 0.0, 0.0, -1, 0.0]))  # negative seq
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, "0.1", 0.0, 0.0, -1, 0.0]))  # wrong type
+    out.append(msgpack.packb({"t": "cs"}))
+    return out
+
+
+def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None:  # type: ignore[no-untyped-def]
+    r, s = rig
+    before = {side: ask(s, r.name, side, "status").data for side in ("master", "slave")}
+    gains_before = ask(s, r.name, "slave", "gains.show").data
+    pubs = [s.declare_publisher(keys.samples(r.name, d)) for d in ("m2s", "s2m")]
+    try:
+        payloads = hostile_payloads()
+        for p in payloads:
+            for pub in pubs:
+                pub.put(p)
+        rng = np.random.default_rng(2)
+        for i in range(10_000):  # a flood: random garbage on both sample keys
+            pubs[i % 2].put(bytes(rng.integers(0, 256, 1 + i % 80, dtype=np.uint8)))
+        # hostile control requests
+        bad_requests = [b"", b"\xff\xfe", msgpack.packb({"t": "rq", "v": 99, "op": "status"}),
+                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "format-disk"}),
+                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set",
+                                       "args": {"values": {"lambda": float("nan")}}}),
+                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set", "args": {"values": {"lambda": 1e9}}}),
+                        Request("delay.set", {"m2s_ms": "fast"}).encode(), b"\x00" * 70_000]
+        for payload in bad_requests:
+            for rep in s.get(keys.control(r.name, "slave"), payload=payload, timeout=3.0):
+                assert rep.ok is not None  # answered, with an error reply
+        time.sleep(1.5)
+    finally:
+        for pub in pubs:
+            pub.undeclare()
+    after = {side: ask(s, r.name, side, "status").data for side in ("master", "slave")}
+    for side in ("master", "slave"):
+        b, a = before[side], after[side]
+        drops = sum(a["sample_drops"].values()) - sum(b["sample_drops"].values())
+        assert drops >= 5000, (side, a["sample_drops"])  # each side got half the flood (and dropped it)
+        for reason in ("undecodable", "wrong_version", "non_finite", "out_of_range", "oversized", "bad_type"):
+            assert a["sample_drops"].get(reason, 0) > 0, (side, reason, a["sample_drops"])
+        assert a["link"] == "ok" and a["link_trips"] == b["link_trips"]
+        assert a["ticks"] > b["ticks"] + 100  # the loop kept ticking through it all (figures refresh at 1 Hz)
+        assert a["rate_hz"] > 150.0  # loose functional bound (target 200 Hz); timing is benchmarked
+    assert sum(after["slave"]["request_drops"].values()) >= len(bad_requests) - 1
+    assert ask(s, r.name, "slave", "gains.show").data == gains_before
+
+
+def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() -> None:
+    with running_rig() as (r, s):
+        log = TelemetryLog(s, r.name)
+        try:
+            for side in ("master", "slave"):
+                assert ask(s, r.name, side, "scenario.start", {"name": "manual"}).ok
+            assert ask(s, r.name, "master", "hand", {"angle_deg": 8.0}).ok  # the operator holds the stick at 8 deg
+            time.sleep(2.5)
+            t_kill = time.monotonic()
+            os.kill(r.procs["slave"].pid, signal.SIGKILL)
+            r.procs.pop("slave").wait()
+            st = wait_until(lambda: (d := ask(s, r.name, "master", "status").data).get("link") == "lost" and d,
+                            5.0, 0.02, "master watchdog")
+            assert st["link_trips"] == 1
+            time.sleep(0.5)
+            r.start("slave")
+            wait_until(lambda: ask(s, r.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "restarted slave")
+            wait_until(lambda: ask(s, r.name, "master", "status").data.get("link") == "ok", 5.0, 0.05, "master link")
+            time.sleep(2.5)
+            m, sl = log.series("master"), log.series("slave")
+        finally:
+            log.close()
+    # the watchdog tripped within the link timeout (100 ms beyond the 0 ms delay), allowing
+    # 30 ms for the last sample in flight and two ticks of scheduling
+    after = m["mono"] > t_kill
+    t_trip = m["mono"][after & (m["link_ok"] == 0)][0]
+    assert t_trip - t_kill <= 0.100 + 0.030
+    assert m["link_ok"][-1] == 1.0 and np.isfinite(m["rtt_s"][-10:]).all()  # picked up again, RTT measured
+    # No jump in commanded pressure. The master's delta P chatters by up to ~0.2 bar per tick in
+    # steady state (the eps sign(s) term on quantised velocity); through the kill and the restart
+    # its steps stay within that envelope + 0.05 bar. The new slave glides onto the master's angle
+    # (20 deg/s): its steps stay below 0.5 bar, where a jump onto a 4 deg step would need > 1 bar.
+    steady = (m["mono"][1:] > t_kill - 2.0) & (m["mono"][1:] < t_kill)
+    events = m["mono"][1:] > t_kill
+    steps = np.abs(np.diff(m["delta_p_bar"]))
+    assert steps[events].max() <= steps[steady].max() + 0.05
+    new = sl["mono"][1:] > t_kill
+    assert np.abs(np.diff(sl["delta_p_bar"]))[new].max() < 0.5
+    # and ends up tracking the master again (within 0.5 deg)
+    assert abs(sl["theta_rad"][-1] - m["theta_rad"][-1]) * RAD2DEG < 0.5
+    assert abs(m["theta_rad"][-1]) * RAD2DEG > 2.0  # the master really was away from home
+
+
+def test_demo_starts_and_stops_cleanly() -> None:
+    import subprocess
+    import sys
+
+    from netutil import ROOT
+
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", "demo-test"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()  # type: ignore[union-attr]
+        assert "master (pid" in line and "slave (pid" in line
+        pids = [int(x.split(")")[0]) for x in line.split("pid ")[1:]]
+        time.sleep(4.0)
+        st = json.loads(teleop("status", "--json", "--rig", "demo-test").stdout)
+        assert st["master"]["online"] and st["slave"]["online"]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    for pid in pids:  # nothing left behind
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
