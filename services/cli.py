@@ -227,7 +227,8 @@ def cmd_station(args: argparse.Namespace) -> int:
     if not 1.0 <= args.rate_hz <= 1000.0:
         raise ConfigError("rate_hz", f"{args.rate_hz!r} is out of range (allowed [1, 1000])")
     cfg = _station_config(args, args.command)
-    return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario)
+    return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario,
+                       args.rt_priority)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -446,6 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
         st.add_argument("--controller", choices=CONTROLLERS)
         st.add_argument("--observer", choices=OBSERVERS)
         st.add_argument("--link-timeout-ms", type=float, help="watchdog margin beyond the configured delay (default 100)")
+        st.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
         add_zenoh_arguments(st)
         st.set_defaults(func=cmd_station)
 

@@ -9,10 +9,7 @@ the schedule skips to the next deadline in the future and the skipped ticks coun
 
 from __future__ import annotations
 
-import collections
 import time
-
-import numpy as np
 
 
 class MonotonicClock:
@@ -33,46 +30,19 @@ class MonotonicClock:
 
 
 class LoopStats:
-    """Rolling timing figures of a loop (last ``window`` ticks) and totals since start."""
+    """Totals since start: ticks and deadline misses (a tick whose work ends after the next
+    deadline). Per-tick lateness and compute time go out with the telemetry, where percentiles
+    are computed off the loop thread."""
 
-    def __init__(self, period_s: float, window: int = 2000) -> None:
+    def __init__(self, period_s: float) -> None:
         self.period_s = period_s
-        self.lateness = collections.deque(maxlen=window)  # tick start - its deadline [s]
-        self.compute = collections.deque(maxlen=window)  # work per tick [s]
-        self.starts = collections.deque(maxlen=window)
         self.ticks = 0
         self.misses = 0
 
     def record(self, deadline: float, start: float, end: float) -> None:
         self.ticks += 1
-        self.lateness.append(start - deadline)
-        self.compute.append(end - start)
-        self.starts.append(start)
         if end > deadline + self.period_s:
             self.misses += 1
-
-    def rate_hz(self) -> float:
-        """Ticks per second over the window."""
-        if len(self.starts) < 2:
-            return 0.0
-        span = self.starts[-1] - self.starts[0]
-        return (len(self.starts) - 1) / span if span > 0 else 0.0
-
-    def summary(self) -> dict[str, float]:
-        """Rate, misses and percentiles in milliseconds."""
-        late = np.asarray(self.lateness) * 1e3
-        comp = np.asarray(self.compute) * 1e3
-        pct = (lambda a, q: float(np.percentile(a, q)) if a.size else 0.0)
-        return {
-            "rate_hz": self.rate_hz(),
-            "ticks": self.ticks,
-            "deadline_misses": self.misses,
-            "period_error_p50_ms": pct(late, 50),
-            "period_error_p99_ms": pct(late, 99),
-            "period_error_max_ms": float(late.max()) if late.size else 0.0,
-            "compute_p50_ms": pct(comp, 50),
-            "compute_max_ms": float(comp.max()) if comp.size else 0.0,
-        }
 
 
 class LoopTimer:
@@ -87,12 +57,13 @@ class LoopTimer:
             timer.done()
     """
 
-    def __init__(self, clock: MonotonicClock, period_s: float, window: int = 2000) -> None:
+    def __init__(self, clock: MonotonicClock, period_s: float) -> None:
         self.clock = clock
         self.period_s = period_s
-        self.stats = LoopStats(period_s, window)
+        self.stats = LoopStats(period_s)
         self.deadline = clock.now() + period_s
         self._start = 0.0
+        self.last_compute_s = 0.0
 
     def wait(self) -> float:
         """Sleep to the next deadline; returns the time the tick started."""
@@ -103,6 +74,7 @@ class LoopTimer:
     def done(self) -> None:
         """Close the tick: record its timing and schedule the next deadline."""
         end = self.clock.now()
+        self.last_compute_s = end - self._start
         self.stats.record(self.deadline, self._start, end)
         self.deadline += self.period_s
         if end > self.deadline:  # overran: skip to the next deadline still ahead

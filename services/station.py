@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import gc
 import math
+import os
 import queue
 import signal
 import sys
@@ -29,10 +31,8 @@ import numpy as np
 import zenoh
 
 from bilateral.config import LinkParams, SimConfig
-from bilateral.controllers import CONTROLLERS
 from bilateral.environment import WALL_PRESETS, HeldIntent, NoLoad, Operator, Wall, wall_preset
 from bilateral.link import DelayLine, Received
-from bilateral.observers import OBSERVERS
 from bilateral.params import ConfigError, Params, with_values
 from bilateral.plant import SimulatedAPAM
 from bilateral.scenarios import SCENARIOS, make_scenario
@@ -48,7 +48,7 @@ TELEMETRY_HZ = 50.0
 #: Per-tick telemetry channels (SI units, named with them).
 CHANNELS = ("t_s", "theta_rad", "theta_enc_rad", "ref_rad", "theta_d_rad", "tau_hat_nm", "afob_nm", "ndo_nm",
             "rtob_nm", "tau_ext_nm", "delta_p_bar", "p1_bar", "p2_bar", "peer_theta_rad", "peer_tau_nm",
-            "rtt_s", "late_s", "link_ok")
+            "rtt_s", "late_s", "compute_s", "link_ok")
 
 
 def to_wire(s: Sample) -> bytes:
@@ -60,15 +60,26 @@ def from_wire(c: ControlSample) -> Sample:
 
 
 class ZenohLink:
-    """Inbound samples: Zenoh callback -> bounded inbox -> (loop) delay line -> newest released."""
+    """Inbound samples: Zenoh callback -> bounded inbox -> (loop) decode -> delay line -> newest.
+
+    The callback only stamps the arrival time and appends the raw bytes (about a microsecond
+    under the interpreter lock); decoding and validation run in the loop, at most ``PER_TICK``
+    payloads a tick, so a flood costs the loop a bounded amount of time. The inbox keeps the
+    newest ``INBOX`` payloads; anything pushed out is counted as ``overflow``, so every message
+    that ever arrived is either used or counted under a drop reason.
+    """
+
+    INBOX = 1024
+    PER_TICK = 64
 
     def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, seed: int = 0) -> None:
         self.direction = direction  # the inbound direction this link emulates ("m2s" at the slave)
-        self.line: DelayLine[Sample] = DelayLine(clock)
+        self.line: DelayLine[Sample] = DelayLine(clock, seed=seed)
         self.configure(link)
-        self._inbox: collections.deque[tuple[Sample, float]] = collections.deque(maxlen=4096)
+        self._inbox: collections.deque[tuple[bytes, float]] = collections.deque(maxlen=self.INBOX)
         self.received = 0
         self.drops: collections.Counter[str] = collections.Counter()
+        self._overflow = 0  # written by the callback thread only
 
     def configure(self, link: LinkParams) -> None:
         """Apply this direction's delay, the jitter and the loss."""
@@ -76,25 +87,35 @@ class ZenohLink:
         self.line.configure(delay, link.jitter_s, link.loss)
 
     def on_sample(self, zsample: Any) -> None:
-        """Zenoh callback: decode, validate, stamp the arrival, hand over. Never raises."""
-        now = time.monotonic()
+        """Zenoh callback: stamp and hand over the raw payload. Never raises."""
         try:
-            c = ControlSample.decode(zsample.payload.to_bytes())
+            if len(self._inbox) >= self.INBOX:
+                self._overflow += 1
+            self._inbox.append((zsample.payload.to_bytes(), time.monotonic()))
+        except Exception:
+            self._overflow += 1
+
+    def accept(self, payload: bytes, arrived_s: float) -> None:
+        """Decode and validate one payload; a good one enters the delay line. Never raises."""
+        try:
+            c = ControlSample.decode(payload)
         except DecodeError as err:
             self.drops[err.reason] += 1
             return
-        except Exception:  # a callback must not die of its input
+        except Exception:  # the loop must not die of its input
             self.drops["undecodable"] += 1
             return
         self.received += 1
-        self._inbox.append((from_wire(c), now))
+        self.line.send(from_wire(c), arrived_s)
 
     def poll(self) -> Received[Sample] | None:
-        """(Loop) move arrivals into the delay line; the newest released sample."""
+        """(Loop) take in up to ``PER_TICK`` arrivals; the newest released sample."""
         inbox = self._inbox
-        while inbox:
-            s, arrived = inbox.popleft()
-            self.line.send(s, arrived)
+        for _ in range(min(len(inbox), self.PER_TICK)):
+            payload, arrived = inbox.popleft()
+            self.accept(payload, arrived)
+        if self._overflow:
+            self.drops["overflow"] = self._overflow
         return self.line.latest()
 
 
@@ -149,9 +170,11 @@ class StationRuntime:
     """One station (master or slave) running in real time over Zenoh."""
 
     def __init__(self, side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                 scenario: str = "manual") -> None:
+                 scenario: str = "manual", rt_priority: int = 0) -> None:
         if side not in keys.SIDES:
             raise ValueError(side)
+        self.rt_priority = rt_priority
+        self.scheduling = "normal"
         self.side = side
         self.rig = rig
         self.config = config
@@ -174,13 +197,14 @@ class StationRuntime:
         self.request_drops: collections.Counter[str] = collections.Counter()
         self.requests_ok = 0
         self.status: dict[str, Any] = {}
+        self.timing: dict[str, float] = {"rate_hz": 0.0}
         self.scenario_name = ""
         self.scenario_t0 = 0.0
         self.scenario_duration = math.inf
         self.wall_name = ""
         self.hand: HeldIntent | None = None
         self._telemetry_q: queue.SimpleQueue[tuple[dict[str, list[float]], dict[str, Any]] | None] = queue.SimpleQueue()
-        self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)
+        self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)  # None stops the control thread
         self._initial_scenario = scenario
         self.timer: LoopTimer | None = None
 
@@ -238,7 +262,7 @@ class StationRuntime:
         st = self.station
         a = req.args
         if req.op == "status":
-            return Reply(True, data=dict(self.status))
+            return Reply(True, data=self.snapshot())
         if req.op == "gains.show":
             imp = st.impedance_params if isinstance(st, MasterStation) else ImpedanceParams()
             return Reply(True, data={"side": self.side, "controller": st.side.controller, "observer": st.side.observer,
@@ -335,11 +359,10 @@ class StationRuntime:
         return Reply(False, error=f"{req.op}: not handled")
 
     def _control_thread(self) -> None:
-        while not self.stop_event.is_set():
-            try:
-                query = self._queries.get(timeout=0.1)
-            except queue.Empty:
-                continue
+        while True:
+            query = self._queries.get()  # blocks without holding the interpreter lock
+            if query is None:
+                return
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 try:
@@ -360,14 +383,46 @@ class StationRuntime:
             finally:
                 del query
 
+    def snapshot(self) -> dict[str, Any]:
+        """The status the loop last wrote, with the timing figures this thread computes."""
+        out = dict(self.status)
+        out.update(self.timing)
+        if self.timer is not None:
+            out["ticks"] = self.timer.stats.ticks
+            out["deadline_misses"] = self.timer.stats.misses
+        return out
+
     def _telemetry_thread(self, publisher: Any) -> None:
+        """Publish telemetry batches; keep the loop-timing percentiles (off the loop thread)."""
         seq = 0
+        window = max(100, int(2.0 / self.period_s))  # last 2 s of ticks
+        late: collections.deque[float] = collections.deque(maxlen=window)
+        comp: collections.deque[float] = collections.deque(maxlen=window)
+        starts: collections.deque[float] = collections.deque(maxlen=window)
+        last_summary = 0.0
         while True:
             item = self._telemetry_q.get()
             if item is None:
                 return
-            rows, status = item
-            msg = Telemetry(self.side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()}, status)
+            rows, _ = item
+            late.extend(rows["late_s"])
+            comp.extend(rows["compute_s"])
+            starts.extend(rows["t_s"])
+            now = time.monotonic()
+            if now - last_summary >= 0.5:
+                last_summary = now
+                lat, cmp_ = np.asarray(late) * 1e3, np.asarray(comp) * 1e3
+                span = starts[-1] - starts[0] if len(starts) > 1 else 0.0
+                self.timing = {
+                    "rate_hz": (len(starts) - 1) / span if span > 0 else 0.0,
+                    "period_error_p50_ms": float(np.percentile(lat, 50)),
+                    "period_error_p99_ms": float(np.percentile(lat, 99)),
+                    "period_error_max_ms": float(lat.max()),
+                    "compute_p50_ms": float(np.percentile(cmp_, 50)),
+                    "compute_max_ms": float(cmp_.max()),
+                }
+            msg = Telemetry(self.side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()},
+                            self.snapshot())
             try:
                 publisher.put(msg.encode())
             except Exception as err:
@@ -375,7 +430,7 @@ class StationRuntime:
             seq += 1
 
     # ----- the loop -----
-    def _status(self, now: float, timing: dict[str, float]) -> dict[str, Any]:
+    def _status(self, now: float) -> dict[str, Any]:
         st = self.station
         own_err = st.ref[0] - st.theta_rad
         rx = self.link.line.latest()
@@ -385,7 +440,7 @@ class StationRuntime:
         return {
             "side": self.side, "rig": self.rig, "online": True, "uptime_s": now - self.t_start,
             "t_start_mono": self.t_start,  # telemetry t_s is relative to this (same-host alignment)
-            "rate_target_hz": 1.0 / self.period_s, **timing,
+            "rate_target_hz": 1.0 / self.period_s,
             "rtt_ms": st.rtt_s * 1e3, "link": st.link if st.link != "waiting" else "lost", "link_state": st.link,
             "link_trips": st.link_trips, "delay_ms": delay_dict(self.link_params),
             "tracking_error_deg": own_err * RAD2DEG, "pair_error_deg": pair_err * RAD2DEG,
@@ -397,7 +452,7 @@ class StationRuntime:
             "samples_received": self.link.received, "sample_drops": dict(self.link.drops),
             "samples_lost_emulated": self.link.line.lost,
             "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
-            "fade": getattr(st, "fade", None),
+            "fade": getattr(st, "fade", None), "scheduling": self.scheduling,
         }
 
     def run(self) -> int:
@@ -426,6 +481,10 @@ class StationRuntime:
         finally:
             self.stop_event.set()
             self._telemetry_q.put(None)
+            try:
+                self._queries.put(None, timeout=1.0)
+            except queue.Full:
+                pass
             for th in threads:
                 th.join(timeout=2.0)
             for entity in (token, qbl, sub, tpub, pub):
@@ -436,6 +495,30 @@ class StationRuntime:
         return 0
 
     def _loop(self, pub: Any) -> None:
+        # The cyclic collector would pause the loop for milliseconds at random; the loop makes no
+        # reference cycles, so it is frozen and disabled here, and generation 0 is swept once a
+        # second at a known point instead.
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        self._realtime()
+        try:
+            self._ticks(pub)
+        finally:
+            gc.enable()
+
+    def _realtime(self) -> None:
+        """Put the loop thread (only it) under SCHED_FIFO if asked and permitted."""
+        if self.rt_priority <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            self.scheduling = f"fifo:{self.rt_priority}"
+        except (AttributeError, PermissionError, OSError) as err:
+            print(f"teleop {self.side}: real-time priority {self.rt_priority} not available ({err}); "
+                  "running with normal scheduling", file=sys.stderr, flush=True)
+
+    def _ticks(self, pub: Any) -> None:
         dt = self.period_s
         clock = self.clock
         self.timer = timer = LoopTimer(clock, dt)
@@ -447,8 +530,7 @@ class StationRuntime:
         rows: dict[str, list[float]] = {c: [] for c in CHANNELS}
         batch = max(1, int(round(1.0 / (TELEMETRY_HZ * dt))))
         status_every = max(1, int(round(0.1 / dt)))  # live fields at 10 Hz
-        timing_every = max(1, int(round(1.0 / dt)))  # percentiles once a second (they cost ~50 us)
-        timing = timer.stats.summary()
+        gc_every = max(1, int(round(1.0 / dt)))
         last_plant_t = self.t_start
         dp = 0.0
         n = 0
@@ -498,12 +580,13 @@ class StationRuntime:
                                     (peer.tau_hat_nm if peer else math.nan))
             r["rtt_s"].append(st.rtt_s)
             r["late_s"].append(now - timer.deadline)
+            r["compute_s"].append(timer.last_compute_s)  # the previous tick's
             r["link_ok"].append(1.0 if st.link == "ok" else 0.0)
             n += 1
-            if n % timing_every == 0:
-                timing = timer.stats.summary()
+            if n % gc_every == 0:
+                gc.collect(0)
             if n % status_every == 0 or not self.status:
-                self.status = self._status(now, timing)
+                self.status = self._status(now)
             if n % batch == 0:
                 self._telemetry_q.put((rows, self.status))
                 rows = {c: [] for c in CHANNELS}
@@ -517,9 +600,9 @@ def delay_dict(link: LinkParams) -> dict[str, float]:
 
 
 def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                scenario: str = "manual") -> int:
+                scenario: str = "manual", rt_priority: int = 0) -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
-    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario)
+    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority)
 
     def stop(signum: int, frame: Any) -> None:
         rt.stop_event.set()

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
 import time
 
 import msgpack
@@ -18,7 +16,7 @@ import pytest
 
 from bilateral.config import SimConfig
 from bilateral.simulator import simulate
-from netutil import TelemetryLog, running_rig, teleop, wait_until
+from bench.harness import TelemetryLog, running_rig, teleop, wait_until
 from protocol import keys
 from protocol.messages import SCHEMA_VERSION, ControlSample, Request
 from services.client import ask
@@ -181,71 +179,3 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
         assert a["rate_hz"] > 150.0  # loose functional bound (target 200 Hz); timing is benchmarked
     assert sum(after["slave"]["request_drops"].values()) >= len(bad_requests) - 1
     assert ask(s, r.name, "slave", "gains.show").data == gains_before
-
-
-def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() -> None:
-    with running_rig() as (r, s):
-        log = TelemetryLog(s, r.name)
-        try:
-            for side in ("master", "slave"):
-                assert ask(s, r.name, side, "scenario.start", {"name": "manual"}).ok
-            assert ask(s, r.name, "master", "hand", {"angle_deg": 8.0}).ok  # the operator holds the stick at 8 deg
-            time.sleep(2.5)
-            t_kill = time.monotonic()
-            os.kill(r.procs["slave"].pid, signal.SIGKILL)
-            r.procs.pop("slave").wait()
-            st = wait_until(lambda: (d := ask(s, r.name, "master", "status").data).get("link") == "lost" and d,
-                            5.0, 0.02, "master watchdog")
-            assert st["link_trips"] == 1
-            time.sleep(0.5)
-            r.start("slave")
-            wait_until(lambda: ask(s, r.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "restarted slave")
-            wait_until(lambda: ask(s, r.name, "master", "status").data.get("link") == "ok", 5.0, 0.05, "master link")
-            time.sleep(2.5)
-            m, sl = log.series("master"), log.series("slave")
-        finally:
-            log.close()
-    # the watchdog tripped within the link timeout (100 ms beyond the 0 ms delay), allowing
-    # 30 ms for the last sample in flight and two ticks of scheduling
-    after = m["mono"] > t_kill
-    t_trip = m["mono"][after & (m["link_ok"] == 0)][0]
-    assert t_trip - t_kill <= 0.100 + 0.030
-    assert m["link_ok"][-1] == 1.0 and np.isfinite(m["rtt_s"][-10:]).all()  # picked up again, RTT measured
-    # No jump in commanded pressure. The master's delta P chatters by up to ~0.2 bar per tick in
-    # steady state (the eps sign(s) term on quantised velocity); through the kill and the restart
-    # its steps stay within that envelope + 0.05 bar. The new slave glides onto the master's angle
-    # (20 deg/s): its steps stay below 0.5 bar, where a jump onto a 4 deg step would need > 1 bar.
-    steady = (m["mono"][1:] > t_kill - 2.0) & (m["mono"][1:] < t_kill)
-    events = m["mono"][1:] > t_kill
-    steps = np.abs(np.diff(m["delta_p_bar"]))
-    assert steps[events].max() <= steps[steady].max() + 0.05
-    new = sl["mono"][1:] > t_kill
-    assert np.abs(np.diff(sl["delta_p_bar"]))[new].max() < 0.5
-    # and ends up tracking the master again (within 0.5 deg)
-    assert abs(sl["theta_rad"][-1] - m["theta_rad"][-1]) * RAD2DEG < 0.5
-    assert abs(m["theta_rad"][-1]) * RAD2DEG > 2.0  # the master really was away from home
-
-
-def test_demo_starts_and_stops_cleanly() -> None:
-    import subprocess
-    import sys
-
-    from netutil import ROOT
-
-    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", "demo-test"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = proc.stdout.readline()  # type: ignore[union-attr]
-        assert "master (pid" in line and "slave (pid" in line
-        pids = [int(x.split(")")[0]) for x in line.split("pid ")[1:]]
-        time.sleep(4.0)
-        st = json.loads(teleop("status", "--json", "--rig", "demo-test").stdout)
-        assert st["master"]["online"] and st["slave"]["online"]
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=15) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    for pid in pids:  # nothing left behind
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)

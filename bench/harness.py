@@ -1,4 +1,4 @@
-"""Helpers for tests that run real station processes over real Zenoh on loopback.
+"""Real station processes over real Zenoh on loopback, for the tests and the benchmarks.
 
 Every test rig gets its own free TCP ports and rig name, scouting stays off, and every process
 and session is closed at the end, whatever happened.

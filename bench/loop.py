@@ -1,0 +1,103 @@
+"""Loop timing of both stations running together (``teleop bench loop``).
+
+Starts a real master and slave on loopback at 200 Hz and then at 1 kHz, collects every tick's
+period error (start minus absolute deadline) and compute time from their telemetry, and prints
+p50/p99/max, deadline misses per 10,000 ticks and compute per tick. Prints, asserts nothing.
+Targets (issue 3): at 1 kHz, p99 period error < 0.25 ms and < 10 misses per 10,000 ticks.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from bench.harness import TelemetryLog, running_rig
+from services.client import ask
+
+
+def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:
+    """Per-side timing figures of one run."""
+    with running_rig("--rate-hz", str(rate_hz), *extra) as (rig, s):
+        time.sleep(1.0)  # let start-up settle
+        before = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
+        log = TelemetryLog(s, rig.name)
+        time.sleep(seconds)
+        log.close()
+        after = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
+        out = []
+        for side in ("master", "slave"):
+            ser = log.series(side)
+            late = ser["late_s"] * 1e3
+            comp = ser["compute_s"] * 1e3
+            ticks = after[side]["ticks"] - before[side]["ticks"]
+            misses = after[side]["deadline_misses"] - before[side]["deadline_misses"]
+            out.append({"side": side, "rate": rate_hz, "ticks": len(late),
+                        "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                        "max": float(late.max()), "misses_per_10k": misses / max(ticks, 1) * 1e4,
+                        "comp_p50": float(np.percentile(comp, 50)), "comp_p99": float(np.percentile(comp, 99)),
+                        "achieved": after[side]["rate_hz"]})
+        return out
+
+
+def print_table(rows: list[dict[str, float]], title: str) -> None:
+    print(f"## {title}\n")
+    print("| station | rate (Hz) | achieved | ticks | period error p50 (ms) | p99 (ms) | max (ms) | "
+          "misses / 10k ticks | compute p50 (ms) | compute p99 (ms) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['side']} | {r['rate']:g} | {r['achieved']:.1f} | {r['ticks']} | {r['p50']:.3f} | {r['p99']:.3f} | "
+              f"{r['max']:.3f} | {r['misses_per_10k']:.1f} | {r['comp_p50']:.3f} | {r['comp_p99']:.3f} |")
+    print()
+
+
+BARE = """
+import os, sys, time
+from services.loop import LoopTimer, MonotonicClock
+if sys.argv[2] == "fifo":
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+timer = LoopTimer(MonotonicClock(), 1.0 / float(sys.argv[1]))
+late = []
+for _ in range(int(sys.argv[3])):
+    late.append(timer.wait() - timer.deadline)
+    x = sum(range(300))  # ~10 us of work
+    timer.done()
+print(timer.stats.misses, " ".join(f"{v:.7f}" for v in late))
+"""
+
+
+def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]:
+    """The floor: two bare Python loops (same timer, no Zenoh, no control law) side by side."""
+    import subprocess
+
+    procs = [subprocess.Popen([sys.executable, "-c", BARE, str(rate_hz), sched, str(ticks)], stdout=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    rows = []
+    for i, p in enumerate(procs):
+        out, _ = p.communicate(timeout=ticks / rate_hz + 60)
+        misses, *vals = out.split()
+        late = np.array([float(v) for v in vals]) * 1e3
+        rows.append({"side": f"bare loop {i + 1}", "rate": rate_hz, "ticks": len(late),
+                     "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                     "max": float(late.max()), "misses_per_10k": int(misses) / len(late) * 1e4,
+                     "comp_p50": float("nan"), "comp_p99": float("nan"), "achieved": rate_hz})
+    return rows
+
+
+def main(quick: bool = False) -> int:
+    print("# teleop bench loop: master and slave together on this machine\n")
+    for title, extra in (("normal scheduling", ()), ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50"))):
+        rows = []
+        for rate, secs in ((200.0, 10.0 if quick else 50.0), (1000.0, 4.0 if quick else 10.0)):
+            print(f"measuring {rate:g} Hz for {secs:g} s, {title} ...", file=sys.stderr, flush=True)
+            rows += measure(rate, secs, extra)
+            rows += bare_loops(rate, int(rate * secs), "fifo" if extra else "normal")
+        print_table(rows, title)
+    print("(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
+          "machine's scheduler allows)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main("--quick" in sys.argv))

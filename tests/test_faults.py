@@ -1,0 +1,89 @@
+"""Faults with real processes: a station killed and restarted, and the demo's start and stop.
+
+Kept apart from test_network.py so no other station pair runs while these measure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from bench.harness import ROOT, TelemetryLog, running_rig, teleop, wait_until
+from services.client import ask
+
+RAD2DEG = 180.0 / math.pi
+
+
+def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() -> None:
+    with running_rig() as (r, s):
+        log = TelemetryLog(s, r.name)
+        try:
+            for side in ("master", "slave"):
+                assert ask(s, r.name, side, "scenario.start", {"name": "manual"}).ok
+            assert ask(s, r.name, "master", "hand", {"angle_deg": 8.0}).ok  # the operator holds the stick at 8 deg
+            time.sleep(2.5)
+            t_kill = time.monotonic()
+            os.kill(r.procs["slave"].pid, signal.SIGKILL)
+            r.procs.pop("slave").wait()
+            st = wait_until(lambda: (d := ask(s, r.name, "master", "status").data).get("link") == "lost" and d,
+                            5.0, 0.02, "master watchdog")
+            assert st["link_trips"] == 1
+            time.sleep(0.5)
+            t_restart = time.monotonic()
+            r.start("slave")
+            wait_until(lambda: ask(s, r.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "restarted slave")
+            wait_until(lambda: ask(s, r.name, "master", "status").data.get("link") == "ok", 5.0, 0.05, "master link")
+            time.sleep(2.5)
+            m, sl = log.series("master"), log.series("slave")
+        finally:
+            log.close()
+    # the watchdog tripped within the link timeout (100 ms beyond the 0 ms delay), allowing
+    # 30 ms for the last sample in flight and two ticks of scheduling
+    after = m["mono"] > t_kill
+    t_trip = m["mono"][after & (m["link_ok"] == 0)][0]
+    assert t_trip - t_kill <= 0.100 + 0.030, t_trip - t_kill
+    assert m["link_ok"][-1] == 1.0 and np.isfinite(m["rtt_s"][-10:]).all()  # picked up again, RTT measured
+    # No jump in commanded pressure. The master's delta P chatters by up to ~0.2 bar per tick in
+    # steady state (the eps sign(s) term on quantised velocity). In the second after the kill and
+    # in the 2 s after the new slave comes up, its steps stay within the envelope of the 2.4 s
+    # before the kill + 0.05 bar. The new slave glides onto the master's angle (20 deg/s): its
+    # steps stay below 0.5 bar, where jumping onto the master's 4 deg would take more than 1 bar.
+    t = m["mono"][1:]
+    steps = np.abs(np.diff(m["delta_p_bar"]))
+    envelope = steps[(t > t_kill - 2.4) & (t < t_kill)].max()
+    after_kill = steps[(t > t_kill) & (t < t_kill + 1.0)].max()
+    after_restart = steps[(t > t_restart) & (t < t_restart + 2.0)].max()
+    assert after_kill <= envelope + 0.05 and after_restart <= envelope + 0.05, (envelope, after_kill, after_restart)
+    new = sl["mono"][1:] > t_kill
+    assert np.abs(np.diff(sl["delta_p_bar"]))[new].max() < 0.5
+    # and ends up tracking the master again (within 0.5 deg)
+    assert abs(sl["theta_rad"][-1] - m["theta_rad"][-1]) * RAD2DEG < 0.5
+    assert abs(m["theta_rad"][-1]) * RAD2DEG > 2.0  # the master really was away from home
+
+
+def test_demo_starts_and_stops_cleanly() -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", "demo-test"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()  # type: ignore[union-attr]
+        assert "master (pid" in line and "slave (pid" in line
+        pids = [int(x.split(")")[0]) for x in line.split("pid ")[1:]]
+        time.sleep(4.0)
+        st = json.loads(teleop("status", "--json", "--rig", "demo-test").stdout)
+        assert st["master"]["online"] and st["slave"]["online"]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    for pid in pids:  # nothing left behind
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
