@@ -139,10 +139,10 @@ def running_rig(*extra: str) -> Iterator[tuple[Rig, Any]]:
     rig.start("slave", *extra)
     session = rig.session()
     try:
-        from services.client import online
+        from protocol.client import online
 
         wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
-        from services.client import ask
+        from protocol.client import ask
 
         wait_until(lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
                    15.0, 0.1, "both links ok")

@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from bench.harness import TelemetryLog, running_rig
-from services.client import ask
+from protocol.client import ask
 
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:

@@ -4,6 +4,7 @@
     teleop master      the master station (operator side), real time over Zenoh
     teleop slave       the slave station (environment side)
     teleop router      a Zenoh router for setups that need one
+    teleop dashboard   the live web dashboard
     teleop delay       show or set the emulated network delay, jitter and loss
     teleop gains       show or set controller, observer and impedance gains
     teleop scenario    start or stop a scenario on both stations
@@ -279,7 +280,7 @@ def _fmt_delay(d: dict[str, Any]) -> str:
 
 
 def cmd_delay(args: argparse.Namespace) -> int:
-    from services.client import ask
+    from protocol.client import ask
 
     session = _tool_session(args)
     try:
@@ -300,7 +301,7 @@ def cmd_delay(args: argparse.Namespace) -> int:
 
 def cmd_gains(args: argparse.Namespace) -> int:
     from protocol.gains import FieldSpec, parse_assignments
-    from services.client import ask
+    from protocol.client import ask
 
     session = _tool_session(args)
     try:
@@ -334,7 +335,7 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:
-    from services.client import ask
+    from protocol.client import ask
 
     session = _tool_session(args)
     try:
@@ -353,7 +354,7 @@ STATUS_KEYS = ("online", "rate_hz", "deadline_misses", "rtt_ms", "link", "delay_
 
 def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str, dict[str, Any]]:
     """Both stations' status, ``online`` from liveliness (see README for the fields)."""
-    from services.client import ask, online
+    from protocol.client import ask, online
 
     alive = online(session, rig)
     out: dict[str, dict[str, Any]] = {}
@@ -403,6 +404,28 @@ def cmd_status(args: argparse.Namespace) -> int:
         return 0
     finally:
         session.close()
+
+
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    import signal
+
+    from services.zenoh_setup import make_config, open_session
+    from web_ui.dashboard import Dashboard
+
+    session = open_session(make_config(args, "tool"))
+    try:
+        dash = Dashboard(session, args.rig, host=args.host, port=args.port)
+        signal.signal(signal.SIGTERM, lambda *_: dash.stop_event.set())
+        signal.signal(signal.SIGINT, lambda *_: dash.stop_event.set())
+        shown = "127.0.0.1" if args.host in ("127.0.0.1", "localhost") else args.host
+        print(f"teleop dashboard: http://{shown}:{args.port} (rig {args.rig!r})", flush=True)
+        if args.host not in ("127.0.0.1", "localhost", "::1"):
+            print("teleop dashboard: warning: bound beyond loopback and the page has no authentication; "
+                  "anyone who can reach it can steer the robot", file=sys.stderr, flush=True)
+        dash.run()
+    finally:
+        session.close()
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -490,6 +513,12 @@ def build_parser() -> argparse.ArgumentParser:
     stt.add_argument("--watch", action="store_true", help="repeat every second")
     add_zenoh_arguments(stt)
     stt.set_defaults(func=cmd_status)
+
+    db = sub.add_parser("dashboard", help="the live web dashboard (Viser)")
+    db.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
+    db.add_argument("--port", type=int, default=8080)
+    add_zenoh_arguments(db)
+    db.set_defaults(func=cmd_dashboard)
 
     dm = sub.add_parser("demo", help="master and slave (and the dashboard) on this machine")
     dm.add_argument("--rate-hz", type=float, default=200.0)

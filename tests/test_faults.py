@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from bench.harness import ROOT, TelemetryLog, running_rig, teleop, wait_until
-from services.client import ask
+from protocol.client import ask
 
 RAD2DEG = 180.0 / math.pi
 

@@ -19,7 +19,7 @@ from bilateral.simulator import simulate
 from bench.harness import TelemetryLog, running_rig, teleop, wait_until
 from protocol import keys
 from protocol.messages import SCHEMA_VERSION, ControlSample, Request
-from services.client import ask
+from protocol.client import ask
 
 RAD2DEG = 180.0 / math.pi
 

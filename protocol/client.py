@@ -1,4 +1,6 @@
-"""What the CLI (and tests) use to talk to running stations: queries, liveliness, telemetry.
+"""Talking to running stations (CLI, dashboard, tests): control queries and liveliness.
+
+Duck-typed on the Zenoh session, so this package needs no Zenoh import of its own.
 
 A station that is not running, or not reachable, shows up as a reply error naming the side and
 "no reply", never as a hang: every query has a timeout.

@@ -1,0 +1,138 @@
+"""The dashboard in a real headless Chromium, against real stations on loopback.
+
+Needs Debian's chromium (``/usr/bin/chromium``, or $CHROMIUM) and the PyPI ``playwright`` package;
+`.ci/run` installs both. Without them the tests skip and say why.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from bench.harness import ROOT, free_port, running_rig, wait_until
+from protocol.client import ask
+
+CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+ARTIFACTS = ROOT / "out"
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync"]
+
+playwright = pytest.importorskip("playwright.sync_api", reason="the PyPI playwright package is not installed")
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
+
+
+def start_dashboard(rig, port: int) -> subprocess.Popen[str]:  # type: ignore[no-untyped-def]
+    return subprocess.Popen([sys.executable, "-m", "services.cli", "dashboard", "--port", str(port), *rig.tool_args()],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def slave_gain(session, rig, name: str) -> float:  # type: ignore[no-untyped-def]
+    return {f["name"]: f["value"] for f in ask(session, rig.name, "slave", "gains.show").data["fields"]}[name]
+
+
+def test_dashboard_shows_data_and_steers_the_stations() -> None:
+    port = free_port()
+    with running_rig() as (rig, s):
+        dash = start_dashboard(rig, port)
+        try:
+            with playwright.sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
+                page = browser.new_page(viewport={"width": 1500, "height": 1000})
+                wait_until(lambda: _reachable(port), 30.0, 0.2, "dashboard HTTP")
+                page.goto(f"http://127.0.0.1:{port}/")
+                page.get_by_text("master online").wait_for(timeout=30_000)
+                page.get_by_text("slave online").wait_for(timeout=30_000)
+                # plot data arrives: the loop line is filled from telemetry, the summary table too
+                page.get_by_text("deadline misses: master").wait_for(timeout=20_000)
+                page.get_by_role("tab", name="Summary").click()
+                page.get_by_text("L2[e] (deg)").wait_for(timeout=20_000)  # the running-metrics table
+
+                page.get_by_role("tab", name="Control").click()
+                # a delay through the page
+                page.get_by_label("m2s delay [ms]").fill("40")
+                page.get_by_role("button", name="Apply delay").click()
+                page.get_by_text("delay applied").first.wait_for(timeout=10_000)
+                assert ask(s, rig.name, "slave", "delay.show").data["m2s"] == 40.0
+                assert ask(s, rig.name, "master", "delay.show").data["m2s"] == 40.0
+
+                # a slave gain through the page
+                page.get_by_text("Slave gains", exact=True).click()
+                page.get_by_text("controller.fntsmc", exact=True).last.click()
+                box = page.get_by_label("lambda [1/s^(1-alpha)]").last
+                box.fill("7")
+                page.get_by_role("button", name="Apply slave gains").click()
+                page.get_by_text("gains lambda=7 applied").wait_for(timeout=10_000)
+                assert slave_gain(s, rig, "lambda") == 7.0
+
+                # out of range: the page shows the rejection, the station keeps its value
+                box.fill("-5")
+                page.get_by_role("button", name="Apply slave gains").click()
+                page.get_by_text("REJECTED").wait_for(timeout=10_000)
+                assert "lambda" in page.inner_text("body").split("REJECTED", 1)[1][:200]
+                assert slave_gain(s, rig, "lambda") == 7.0
+                wait_until(lambda: box.input_value() == "7", 5.0, 0.1, "the input to show the station's value")
+
+                page.get_by_role("tab", name="Plots").click()
+                time.sleep(1.0)
+                ARTIFACTS.mkdir(exist_ok=True)
+                shot = ARTIFACTS / "dashboard.png"
+                page.screenshot(path=str(shot), full_page=True)
+                print(f"screenshot: {shot}")
+                assert shot.stat().st_size > 20_000
+                browser.close()
+        finally:
+            dash.terminate()
+            out, _ = dash.communicate(timeout=15)
+        assert dash.returncode == 0, out
+        assert "Traceback" not in out, out
+
+
+def _reachable(port: int) -> bool:
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1.0) as r:
+            return r.status == 200
+    except OSError:
+        return False
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses with a TCP socket listening on ``port`` (from /proc/net/tcp and tcp6)."""
+    out = set()
+    for table, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, hexport = local.split(":")
+            if state == "0A" and int(hexport, 16) == port:  # 0A = LISTEN
+                if width == 8:
+                    out.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+                else:
+                    out.add("::" if set(addr) == {"0"} else addr)
+    return out
+
+
+def test_dashboard_binds_loopback_only_by_default() -> None:
+    """With no --host the page listens on 127.0.0.1 only (no wildcard, no other address)."""
+    if not Path("/proc/net/tcp").exists():
+        pytest.skip("no /proc/net/tcp to read listening sockets from")
+    port = free_port()
+    with running_rig() as (rig, _):
+        dash = start_dashboard(rig, port)
+        try:
+            wait_until(lambda: _reachable(port), 30.0, 0.2, "dashboard HTTP")
+            assert listening_addresses(port) == {"127.0.0.1"}
+        finally:
+            dash.terminate()
+            dash.communicate(timeout=15)
