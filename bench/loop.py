@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Any
 
 import numpy as np
 
@@ -21,24 +22,32 @@ def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list
     """Per-side timing figures of one run."""
     with running_rig("--rate-hz", str(rate_hz), *extra) as (rig, s):
         time.sleep(1.0)  # let start-up settle
-        before = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
-        log = TelemetryLog(s, rig.name)
+        return timing(rig, s, rate_hz, seconds)
+
+
+def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None) -> list[dict[str, float]]:
+    """Both stations' loop figures over the next ``seconds`` (``during()`` runs meanwhile)."""
+    before = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
+    log = TelemetryLog(s, rig.name)
+    if during is not None:
+        during(seconds)
+    else:
         time.sleep(seconds)
-        log.close()
-        after = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
-        out = []
-        for side in ("master", "slave"):
-            ser = log.series(side)
-            late = ser["late_s"] * 1e3
-            comp = ser["compute_s"] * 1e3
-            ticks = after[side]["ticks"] - before[side]["ticks"]
-            misses = after[side]["deadline_misses"] - before[side]["deadline_misses"]
-            out.append({"side": side, "rate": rate_hz, "ticks": len(late),
-                        "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                        "max": float(late.max()), "misses_per_10k": misses / max(ticks, 1) * 1e4,
-                        "comp_p50": float(np.percentile(comp, 50)), "comp_p99": float(np.percentile(comp, 99)),
-                        "achieved": after[side]["rate_hz"]})
-        return out
+    log.close()
+    after = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
+    out = []
+    for side in ("master", "slave"):
+        ser = log.series(side)
+        late = ser["late_s"] * 1e3
+        comp = ser["compute_s"] * 1e3
+        ticks = after[side]["ticks"] - before[side]["ticks"]
+        misses = after[side]["deadline_misses"] - before[side]["deadline_misses"]
+        out.append({"side": side, "rate": rate_hz, "ticks": len(late),
+                    "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                    "max": float(late.max()), "misses_per_10k": misses / max(ticks, 1) * 1e4,
+                    "comp_p50": float(np.percentile(comp, 50)), "comp_p99": float(np.percentile(comp, 99)),
+                    "achieved": after[side]["rate_hz"]})
+    return out
 
 
 def print_table(rows: list[dict[str, float]], title: str) -> None:

@@ -185,7 +185,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from bench import link
 
         return link.main(quick=args.quick)
-    raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link")
+    if args.which == "dashboard":
+        from bench import dashboard
+
+        return dashboard.main(quick=args.quick)
+    raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link, dashboard")
 
 
 def parse_duration_ms(text: str) -> float:
@@ -530,7 +534,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm.set_defaults(func=cmd_demo)
 
     b = sub.add_parser("bench", help="benchmarks (print figures, assert nothing)")
-    b.add_argument("which", choices=["sim", "loop", "link"])
+    b.add_argument("which", choices=["sim", "loop", "link", "dashboard"])
     b.add_argument("--quick", action="store_true", help="shorter runs")
     b.set_defaults(func=cmd_bench)
     return p

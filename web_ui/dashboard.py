@@ -5,7 +5,7 @@ reloading or overloading it cannot disturb a control loop: the stations never wa
 
 Threads:
 * Zenoh callbacks append telemetry batches to per-side ring buffers (under a lock);
-* the refresh loop (main thread, 15 Hz) decimates the rolling window to at most ~500 points per
+* the refresh loop (main thread, 10 Hz) decimates the rolling window to at most 250 points per
   series, sends float32 arrays to the uPlot charts, moves the 3D arms and updates the summary;
 * GUI callbacks (Viser's threads) never block: they queue a request for the request worker,
   which sends it to the station(s), waits for the reply and shows it in the page.
@@ -37,7 +37,7 @@ RAD2DEG = 180.0 / math.pi
 SIDES = ("master", "slave")
 SCENARIOS = ("free-space", "contact-soft", "contact-stiff", "manual")
 WALLS = ("soft", "stiff", "soft-literal", "stiff-literal")
-MAX_POINTS = 500
+MAX_POINTS = 250  # per series and refresh: enough for a 10-30 s window, ~1/4 of the bandwidth of 1000
 WALL_DEG = 5.0
 
 
@@ -135,7 +135,7 @@ class Dashboard:
     """The dashboard process: Zenoh in, Viser out."""
 
     def __init__(self, session: Any, rig: str, host: str = "127.0.0.1", port: int = 8080,
-                 refresh_hz: float = 15.0) -> None:
+                 refresh_hz: float = 10.0) -> None:
         self.session = session
         self.rig = rig
         self.refresh_hz = refresh_hz
@@ -433,6 +433,13 @@ class Dashboard:
                 # tau_d is the load: the arrow shows the torque acting on the arm, -tau_d
                 pts.append([base, base - tangent * 0.15 * tau])
                 cols.append(c)
+        # Viser re-sends an arrow set as a new node, so redraw only when a torque moved visibly
+        # (10 mN m) and at most 5 times a second.
+        key = tuple(round(v, 2) for v in (th_m, th_s, tau_md_hat, tau_sd_hat, tau_md, tau_sd) if math.isfinite(v))
+        now = time.monotonic()
+        if key == getattr(self, "_arrow_key", None) or now - getattr(self, "_arrow_t", 0.0) < 0.2:
+            return
+        self._arrow_key, self._arrow_t = key, now
         if pts:
             self.arrows_handle = self.server.scene.add_arrows(
                 "/torques", np.array(pts, dtype=np.float32), np.array(cols, dtype=np.uint8),
