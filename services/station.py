@@ -41,6 +41,7 @@ from protocol import keys
 from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
 from protocol.messages import ControlSample, DecodeError, Reply, Request, Telemetry
 from services.loop import LoopTimer, MonotonicClock
+from services.zenoh_setup import open_session
 
 RAD2DEG = 180.0 / math.pi
 TELEMETRY_HZ = 50.0
@@ -458,7 +459,7 @@ class StationRuntime:
     def run(self) -> int:
         """Open the session, run until SIGINT/SIGTERM or :attr:`stop_event`, close everything."""
         sys.setswitchinterval(2e-4)  # keep GIL hand-offs to the network threads short
-        session = zenoh.open(self.zconf)
+        session = open_session(self.zconf)
         try:
             return self._run(session)
         finally:

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
+import socket
+import ssl
 from typing import Any
 
 import zenoh
@@ -52,8 +55,10 @@ def make_config(args: argparse.Namespace, role: str) -> zenoh.Config:
     without either, the loopback defaults apply (unless the file sets its own).
     """
     path = getattr(args, "zenoh_config", None)
-    conf = zenoh.Config.from_file(path) if path else zenoh.Config()
+    conf = load_config_file(path) if path else zenoh.Config()
     listen, connect = default_endpoints(role)
+    if getattr(args, "mode", None) == "client":
+        listen = []  # a client only dials out (to a router)
     if role == "router":
         conf.insert_json5("mode", json.dumps("router"))
     elif args.mode:
@@ -74,8 +79,76 @@ def make_config(args: argparse.Namespace, role: str) -> zenoh.Config:
 
 
 def open_session(conf: zenoh.Config) -> Any:
-    """Open a session; a bad endpoint or config raises :class:`SystemExit` with one readable line."""
+    """Open a session; a refused or unreachable endpoint, a bad certificate or password, or a bad
+    config raises :class:`SystemExit` with one readable line (and exit status 1), never a hang:
+    a client gives up after its connect timeout. Zenoh only says it could not connect, so the
+    line adds what :func:`diagnose` finds out about the first endpoint."""
     try:
         return zenoh.open(conf)
-    except zenoh.ZError as err:
-        raise SystemExit(f"teleop: cannot open the Zenoh session: {err}") from None
+    except Exception as err:  # zenoh.ZError, and config errors surfacing as other types
+        text = re.sub(r" at \S+\.rs:\d+\.?", "", " ".join(str(err).split()))
+        raise SystemExit(f"teleop: cannot open the Zenoh session: {diagnose(conf) or text}") from None
+
+
+def _cfg(conf: zenoh.Config, key: str) -> Any:
+    try:
+        return json.loads(conf.get_json(key))
+    except Exception:
+        return None
+
+
+def diagnose(conf: zenoh.Config, timeout_s: float = 3.0) -> str:
+    """Why a client could not connect: endpoint unreachable, TLS refused, or authentication.
+
+    Returns an empty string when nothing more specific can be said.
+    """
+    endpoints = _cfg(conf, "connect/endpoints") or []
+    if isinstance(endpoints, dict):  # per-mode form
+        endpoints = [e for v in endpoints.values() for e in (v or [])]
+    if not endpoints:
+        return ""
+    ep = str(endpoints[0])
+    m = re.match(r"^(tcp|tls|udp|quic)/\[?([^\]]+?)\]?:(\d+)", ep)
+    if not m:
+        return ""
+    proto, host, port = m.group(1), m.group(2), int(m.group(3))
+    if proto in ("tcp", "tls"):
+        try:
+            sock = socket.create_connection((host, port), timeout=timeout_s)
+        except OSError as err:
+            return f"endpoint {ep} is not reachable ({err.strerror or err})"
+        with sock:
+            if proto == "tls":
+                ca = _cfg(conf, "transport/link/tls/root_ca_certificate")
+                cert = _cfg(conf, "transport/link/tls/connect_certificate")
+                key = _cfg(conf, "transport/link/tls/connect_private_key")
+                try:
+                    ctx = ssl.create_default_context(cafile=ca) if ca else ssl.create_default_context()
+                    ctx.check_hostname = bool(_cfg(conf, "transport/link/tls/verify_name_on_connect"))
+                    if cert and key:
+                        ctx.load_cert_chain(cert, key)
+                    with ctx.wrap_socket(sock, server_hostname=host) as tls:
+                        tls.settimeout(timeout_s)
+                        tls.recv(1)  # a refused client certificate shows up as an alert here
+                except ssl.SSLError as err:
+                    reason = getattr(err, "reason", None) or str(err)
+                    who = "this process's certificate" if "ALERT" in str(reason).upper() else "the server's certificate"
+                    return f"TLS with {ep} failed: {who} was refused ({str(reason).lower().replace('_', ' ')})"
+                except (OSError, ValueError) as err:
+                    if isinstance(err, socket.timeout):
+                        pass  # handshake done, nothing to read: TLS is fine
+                    else:
+                        return f"TLS setup for {ep} failed: {err}"
+        user = _cfg(conf, "transport/auth/usrpwd/user")
+        if user:
+            return f"{ep} accepted the link but refused the session: check the user/password ({user!r})"
+        return f"{ep} is reachable but refused the Zenoh session (mode, protocol or access rules)"
+    return ""
+
+
+def load_config_file(path: str) -> zenoh.Config:
+    """A Zenoh config file, or one readable line naming the file and the problem."""
+    try:
+        return zenoh.Config.from_file(path)
+    except Exception as err:
+        raise SystemExit(f"teleop: cannot read Zenoh config {path}: {' '.join(str(err).split())}") from None

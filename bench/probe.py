@@ -1,0 +1,73 @@
+"""Run a scenario on running stations and report what a user would check (``python -m bench.probe``).
+
+Opens a tool session with the usual Zenoh options, starts ``free-space`` on both stations,
+collects both sides' telemetry for ``--seconds``, and prints one JSON object: L2 of theta_m - theta_s
+and theta_d - theta_s over the window, the master's median RTT, one-way sample age at the slave,
+and both stations' status. Used by the multi-host tests and benchmark, run inside a network
+namespace. Assumes master and slave share a monotonic clock (one machine), as namespaces do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from protocol.client import ask, online
+from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
+
+RAD2DEG = 180.0 / math.pi
+
+
+def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space") -> dict[str, Any]:
+    from bench.harness import TelemetryLog, wait_until
+
+    wait_until(lambda: online(session, rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
+    wait_until(lambda: all(ask(session, rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
+               20.0, 0.1, "both links ok")
+    log = TelemetryLog(session, rig)
+    try:
+        for side in ("slave", "master"):
+            r = ask(session, rig, side, "scenario.start", {"name": scenario})
+            if not r.ok:
+                raise SystemExit(f"probe: {side} refused the scenario: {r.error}")
+        time.sleep(seconds)
+        m, s = log.series("master"), log.series("slave")
+    finally:
+        log.close()
+    status = {side: ask(session, rig, side, "status").data for side in ("master", "slave")}
+    for side in ("master", "slave"):
+        ask(session, rig, side, "scenario.stop")
+    sel = m["mono"] > m["mono"][-1] - seconds + 0.5
+    th_s = np.interp(m["mono"][sel], s["mono"], s["theta_rad"])
+    rtt = m["rtt_s"][sel]
+    return {
+        "l2_ms_deg": float(np.sqrt(np.mean((m["theta_rad"][sel] - th_s) ** 2)) * RAD2DEG),
+        "l2_ds_deg": float(np.sqrt(np.mean((m["theta_d_rad"][sel] - th_s) ** 2)) * RAD2DEG),
+        "rtt_ms_p50": float(np.nanmedian(rtt) * 1e3),
+        "rtt_ms_p99": float(np.nanpercentile(rtt, 99) * 1e3),
+        "rows": int(sel.sum()),
+        "status": status,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench.probe")
+    p.add_argument("--seconds", type=float, default=6.0)
+    add_zenoh_arguments(p)
+    args = p.parse_args(argv)
+    session = open_session(make_config(args, "tool"))
+    try:
+        print(json.dumps(collect(session, args.rig, args.seconds)))
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""Two hosts on one machine: master and slave (and a router) in their own network namespaces.
+
+Skips, printing why, where namespaces cannot be made (not root, no iproute2).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bench.netns import Hosts, why_not
+
+REASON = why_not()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")
+
+
+def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]
+    r = h.run(host, ["-m", "bench.probe", "--seconds", str(seconds), *zenoh_args])
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    print(f"{host}: L2 θm−θs {out['l2_ms_deg']:.3f} deg, θd−θs {out['l2_ds_deg']:.3f} deg, "
+          f"RTT p50 {out['rtt_ms_p50']:.2f} ms, p99 {out['rtt_ms_p99']:.2f} ms")
+    return out
+
+
+def check(out: dict) -> None:  # type: ignore[type-arg]
+    for side in ("master", "slave"):
+        st = out["status"][side]
+        assert st["link"] == "ok" and st["link_trips"] == 0, (side, st)
+        assert sum(st["sample_drops"].values()) == 0
+    # the same free-space chirp as on loopback: its L2 errors are ~1.14 / 1.18 deg over the first
+    # seconds of the chirp; across the veth they must be the same within 15 %
+    assert 0.8 < out["l2_ms_deg"] < 1.6 and 0.8 < out["l2_ds_deg"] < 1.6
+    assert 0.0 < out["rtt_ms_p50"] < 20.0  # measured, and sane for a local link
+
+
+def test_peer_to_peer_across_two_namespaces() -> None:
+    with Hosts("a", "b") as h:
+        h.link("a", "10.231.0.1", "b", "10.231.0.2")
+        h.spawn("a", ["master", "--rig", "mh", "--listen", "tcp/10.231.0.1:7447", "--connect", "tcp/10.231.0.2:7448"])
+        h.spawn("b", ["slave", "--rig", "mh", "--listen", "tcp/10.231.0.2:7448", "--connect", "tcp/10.231.0.1:7447"])
+        out = probe(h, "a", "--rig", "mh", "--connect", "tcp/10.231.0.1:7447", "--connect", "tcp/10.231.0.2:7448")
+        check(out)
+
+
+def test_through_a_router_in_a_third_namespace() -> None:
+    with Hosts("a", "b", "r") as h:
+        h.link("r", "10.232.1.1", "a", "10.232.1.2")
+        h.link("r", "10.232.2.1", "b", "10.232.2.2")
+        router = ["router", "--listen", "tcp/10.232.1.1:7446", "--listen", "tcp/10.232.2.1:7446"]
+        h.spawn("r", router)
+        h.wait_listening("r", 7446)  # clients give up at once if their router is not there yet
+        h.spawn("a", ["master", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.1.1:7446"])
+        h.spawn("b", ["slave", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.2.1:7446"])
+        out = probe(h, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.1.1:7446")
+        check(out)

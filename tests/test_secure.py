@@ -1,0 +1,174 @@
+"""The secure setup of deploy/secure/: TLS on every link, passwords, and access control.
+
+Real router and stations on loopback, with certificates made by deploy/make-certs.sh (needs openssl;
+skips saying so without it).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from bench.harness import ROOT, TelemetryLog, free_port, wait_until
+from protocol import keys
+from protocol.client import ask, online
+
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates")
+RIG = "secure"
+
+
+def make_certs(dest: Path) -> None:
+    subprocess.run(["bash", str(ROOT / "deploy" / "make-certs.sh"), str(dest)], check=True, capture_output=True)
+
+
+def setup_dir(tmp: Path) -> Path:
+    """The deploy/secure files in ``tmp`` with absolute certificate paths, certs and credentials."""
+    make_certs(tmp / "certs")
+    for f in (ROOT / "deploy" / "secure").glob("*.json5"):
+        (tmp / f.name).write_text(f.read_text().replace('"certs/', f'"{tmp}/certs/'))
+    shutil.copy(ROOT / "deploy" / "secure" / "credentials.txt.example", tmp / "credentials.txt")
+    return tmp
+
+
+def session(tmp: Path, who: str, port: int) -> zenoh.Session:
+    conf = zenoh.Config.from_file(str(tmp / f"{who}.json5"))
+    conf.insert_json5("connect/endpoints", f'["tls/localhost:{port}"]')
+    return zenoh.open(conf)
+
+
+class Secure:
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = setup_dir(tmp)
+        self.port = free_port()
+        self.procs: list[subprocess.Popen[str]] = []
+
+    def start(self, *args: str) -> subprocess.Popen[str]:
+        p = subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=self.tmp, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+        self.procs.append(p)
+        return p
+
+    def station(self, side: str) -> subprocess.Popen[str]:
+        return self.start(side, "--rig", RIG, "--zenoh-config", str(self.tmp / f"{side}.json5"),
+                          "--connect", f"tls/localhost:{self.port}")
+
+    def teleop(self, who: str, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "services.cli", *args, "--rig", RIG, "--zenoh-config",
+                               str(self.tmp / f"{who}.json5"), "--connect", f"tls/localhost:{self.port}"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+@pytest.fixture(scope="module")
+def secure(tmp_path_factory):  # type: ignore[no-untyped-def]
+    s = Secure(tmp_path_factory.mktemp("secure"))
+    try:
+        s.start("router", "--zenoh-config", str(s.tmp / "router.json5"), "--listen", f"tls/localhost:{s.port}")
+        time.sleep(1.0)
+        s.station("master")
+        s.station("slave")
+        cli = session(s.tmp, "cli", s.port)
+        try:
+            wait_until(lambda: online(cli, RIG) == {"master", "slave"}, 40.0, 0.3, "both stations online over TLS")
+            wait_until(lambda: all(ask(cli, RIG, x, "status").data.get("link") == "ok" for x in ("master", "slave")),
+                       20.0, 0.2, "both links ok over TLS")
+            yield s, cli
+        finally:
+            cli.close()
+    finally:
+        s.close()
+
+
+def test_stations_run_over_tls_with_passwords(secure) -> None:  # type: ignore[no-untyped-def]
+    s, cli = secure
+    proc = s.teleop("cli", "status", "--json")
+    assert proc.returncode == 0, proc.stderr
+    assert '"link": "ok"' in proc.stdout
+    assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 11.0}}).ok  # an operator may steer
+    assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.0}}).ok
+    st = ask(cli, RIG, "master", "status").data
+    assert st["rtt_ms"] is not None and st["rtt_ms"] > 0
+
+
+def test_observer_reads_telemetry_but_cannot_steer(secure) -> None:  # type: ignore[no-untyped-def]
+    s, cli = secure
+    before = {x: ask(cli, RIG, x, "status").data for x in ("master", "slave")}
+    gains = ask(cli, RIG, "slave", "gains.show").data
+    obs = session(s.tmp, "observer", s.port)
+    try:
+        log = TelemetryLog(obs, RIG)
+        time.sleep(1.5)
+        log.close()
+        assert log.batches["master"] and log.batches["slave"]  # telemetry is readable
+        assert online(obs, RIG) == {"master", "slave"}
+        r = ask(obs, RIG, "slave", "gains.set", {"values": {"lambda": 3.0}}, timeout_s=1.5)
+        assert not r.ok and "no reply" in r.error
+        r = ask(obs, RIG, "master", "delay.set", {"m2s_ms": 500.0}, timeout_s=1.5)
+        assert not r.ok
+        pub = obs.declare_publisher(keys.samples(RIG, "m2s"))
+        for _ in range(200):
+            pub.put(b"\x93garbage")
+        pub.undeclare()
+        time.sleep(1.0)
+    finally:
+        obs.close()
+    after = {x: ask(cli, RIG, x, "status").data for x in ("master", "slave")}
+    assert ask(cli, RIG, "slave", "gains.show").data == gains
+    assert after["master"]["delay_ms"] == before["master"]["delay_ms"]
+    assert after["slave"]["sample_drops"] == before["slave"]["sample_drops"]  # the puts never arrived
+    assert after["slave"]["link"] == "ok"
+
+
+def _refused(proc: subprocess.CompletedProcess[str]) -> str:
+    assert proc.returncode != 0
+    lines = [x for x in proc.stderr.strip().splitlines() if x.strip()]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def test_wrong_password_is_refused_with_one_line(secure) -> None:  # type: ignore[no-untyped-def]
+    s, _ = secure
+    bad = s.tmp / "cli-badpw.json5"
+    bad.write_text((s.tmp / "cli.json5").read_text().replace("change-me-cli", "wrong-password"))
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
+                           "--connect", f"tls/localhost:{s.port}"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    line = _refused(proc)
+    assert "cannot open the Zenoh session" in line and "user/password" in line and "'cli'" in line
+    assert time.monotonic() - t0 < 30.0  # it gives up; it does not hang
+
+
+def test_certificate_from_another_ca_is_refused(secure, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    s, _ = secure
+    make_certs(tmp_path / "other")
+    bad = s.tmp / "cli-otherca.json5"
+    text = (s.tmp / "cli.json5").read_text()
+    text = text.replace(f"{s.tmp}/certs/cli.pem", f"{tmp_path}/other/cli.pem")
+    text = text.replace(f"{s.tmp}/certs/cli.key", f"{tmp_path}/other/cli.key")
+    bad.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
+                           "--connect", f"tls/localhost:{s.port}"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    line = _refused(proc)
+    assert "TLS" in line and "this process's certificate was refused" in line
+
+
+def test_unreachable_endpoint_fails_fast(tmp_path: Path) -> None:
+    s = Secure(tmp_path)
+    proc = s.teleop("cli", "status")  # nothing listens on that port
+    line = _refused(proc)
+    assert "cannot open the Zenoh session" in line and "not reachable" in line
