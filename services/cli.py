@@ -189,7 +189,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from bench import dashboard
 
         return dashboard.main(quick=args.quick)
-    raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link, dashboard")
+    if args.which == "multihost":
+        from bench import multihost
+
+        return multihost.main(quick=args.quick)
+    raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link, dashboard, multihost")
 
 
 def parse_duration_ms(text: str) -> float:
@@ -534,7 +538,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm.set_defaults(func=cmd_demo)
 
     b = sub.add_parser("bench", help="benchmarks (print figures, assert nothing)")
-    b.add_argument("which", choices=["sim", "loop", "link", "dashboard"])
+    b.add_argument("which", choices=["sim", "loop", "link", "dashboard", "multihost"])
     b.add_argument("--quick", action="store_true", help="shorter runs")
     b.set_defaults(func=cmd_bench)
     return p

@@ -55,3 +55,28 @@ def test_through_a_router_in_a_third_namespace() -> None:
         h.spawn("b", ["slave", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.2.1:7446"])
         out = probe(h, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.1.1:7446")
         check(out)
+
+
+CONNECT = ("import socket, sys\n"
+           "s = socket.socket(); s.settimeout(2.0)\n"
+           "print(s.connect_ex((sys.argv[1], int(sys.argv[2]))))\n")
+
+
+def can_connect(h: Hosts, host: str, addr: str, port: int) -> bool:
+    r = h.run(host, ["-c", CONNECT, addr, str(port)])
+    return r.stdout.strip() == "0"
+
+
+def test_dashboard_default_bind_is_loopback_only() -> None:
+    """From another host the dashboard's port is closed unless --host opens it."""
+    with Hosts("a", "b") as h:
+        h.link("a", "10.237.0.1", "b", "10.237.0.2")
+        h.spawn("a", ["dashboard", "--port", "8080", "--connect", "tcp/127.0.0.1:9"])
+        h.wait_listening("a", 8080)
+        assert can_connect(h, "a", "127.0.0.1", 8080)  # served on loopback
+        assert not can_connect(h, "a", "10.237.0.1", 8080)  # not on the host's other address
+        assert not can_connect(h, "b", "10.237.0.1", 8080)  # and not from the other host
+        # the control: told to, it is reachable from the other host, so the checks above can fail
+        h.spawn("a", ["dashboard", "--host", "0.0.0.0", "--port", "8081", "--connect", "tcp/127.0.0.1:9"])
+        h.wait_listening("a", 8081)
+        assert can_connect(h, "b", "10.237.0.1", 8081)

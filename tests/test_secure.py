@@ -16,24 +16,12 @@ import pytest
 import zenoh
 
 from bench.harness import ROOT, TelemetryLog, free_port, wait_until
+from bench.secure import make_certs, setup_dir
 from protocol import keys
 from protocol.client import ask, online
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates")
 RIG = "secure"
-
-
-def make_certs(dest: Path) -> None:
-    subprocess.run(["bash", str(ROOT / "deploy" / "make-certs.sh"), str(dest)], check=True, capture_output=True)
-
-
-def setup_dir(tmp: Path) -> Path:
-    """The deploy/secure files in ``tmp`` with absolute certificate paths, certs and credentials."""
-    make_certs(tmp / "certs")
-    for f in (ROOT / "deploy" / "secure").glob("*.json5"):
-        (tmp / f.name).write_text(f.read_text().replace('"certs/', f'"{tmp}/certs/'))
-    shutil.copy(ROOT / "deploy" / "secure" / "credentials.txt.example", tmp / "credentials.txt")
-    return tmp
 
 
 def session(tmp: Path, who: str, port: int) -> zenoh.Session:
