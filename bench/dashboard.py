@@ -15,23 +15,13 @@ import sys
 import time
 from typing import Any
 
-from bench.harness import ROOT, free_port, running_rig, wait_until
+from bench.harness import ROOT, free_port, http_ok, running_rig, wait_until
 from bench.loop import print_table, timing
 from protocol.client import ask
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
          "--disable-component-update", "--disable-sync"]
-
-
-def _reachable(port: int) -> bool:
-    import urllib.request
-
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1.0) as r:
-            return r.status == 200
-    except OSError:
-        return False
 
 
 class Pages:
@@ -71,7 +61,8 @@ def main(quick: bool = False) -> int:
 
     print("# teleop bench dashboard: stations' loops with and without the dashboard\n")
     bandwidth = []
-    runs = ((200.0, 6.0 if quick else 20.0, ()), (1000.0, 4.0 if quick else 10.0, ()),
+    normal = ("--rt-priority", "0")
+    runs = ((200.0, 6.0 if quick else 20.0, normal), (1000.0, 4.0 if quick else 10.0, normal),
             (1000.0, 4.0 if quick else 10.0, ("--rt-priority", "50")))
     for rate, secs, extra in runs:
         rows: list[dict[str, Any]] = []
@@ -91,7 +82,7 @@ def main(quick: bool = False) -> int:
             dash = subprocess.Popen([sys.executable, "-m", "services.cli", "dashboard", "--port", str(port),
                                      *rig.tool_args()], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             try:
-                wait_until(lambda: _reachable(port), 30.0, 0.2, "dashboard")
+                wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard")
                 for n, reload_every, what in ((1, 0.0, "1 browser"), (3, 0.0, "3 browsers"),
                                               (1, 2.0, "1 browser reloading every 2 s")):
                     print(f"{rate:g} Hz: {what} ...", file=sys.stderr, flush=True)
@@ -99,7 +90,7 @@ def main(quick: bool = False) -> int:
                     pages.pump(3.0)  # connected and streaming
                     b0 = pages.bytes
                     rows += label(timing(rig, s, rate, secs, lambda t: pages.pump(t, reload_every)), what)
-                    if not extra:
+                    if extra == normal:
                         bandwidth.append((rate, what, (pages.bytes - b0) / 1e3 / secs / n))
                     pages.close()
                 print(f"{rate:g} Hz: dashboard SIGKILLed mid-window ...", file=sys.stderr, flush=True)
@@ -116,7 +107,7 @@ def main(quick: bool = False) -> int:
                 if dash.poll() is None:
                     dash.kill()
                 dash.wait()
-        print_table(rows, f"{rate:g} Hz" + (", loop under SCHED_FIFO 50" if extra else ", normal scheduling"))
+        print_table(rows, f"{rate:g} Hz" + (", normal scheduling" if extra == normal else ", loop under SCHED_FIFO 50"))
     print("| rate | page | WebSocket to the browser (kB/s per page) |")
     print("|---|---|---:|")
     for rate, what, kbs in bandwidth:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -25,6 +26,10 @@ from protocol import keys
 from protocol.messages import Telemetry
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Stations started here run their loop under SCHED_FIFO when we may (root): the tests check
+#: behaviour, and on a shared 2-core machine a normal-priority loop is at the mercy of whatever else
+#: runs. TELEOP_TEST_NORMAL_PRIORITY=1 turns it off; `teleop bench loop` measures both.
+REALTIME = os.geteuid() == 0 and not os.environ.get("TELEOP_TEST_NORMAL_PRIORITY")
 
 
 def free_port() -> int:
@@ -52,6 +57,8 @@ class Rig:
         return ["--rig", self.name, "--connect", self.endpoint("master"), "--connect", self.endpoint("slave")]
 
     def start(self, side: str, *extra: str) -> subprocess.Popen[str]:
+        if REALTIME and "--rt-priority" not in extra:
+            extra = (*extra, "--rt-priority", "50")
         p = subprocess.Popen([sys.executable, "-m", "services.cli", *self.station_args(side), *extra],
                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.procs[side] = p
@@ -80,6 +87,30 @@ class Rig:
         c.insert_json5("connect/endpoints", json.dumps([self.endpoint("master"), self.endpoint("slave")]))
         c.insert_json5("scouting/multicast/enabled", "false")
         return zenoh.open(c)
+
+
+def stop_processes(procs: list[subprocess.Popen[str]], timeout: float = 10.0) -> None:
+    """SIGTERM every process still running, wait, SIGKILL what is left."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def http_ok(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether ``http://host:port/`` answers 200."""
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(f"http://{host}:{port}/", timeout=1.0) as r:
+            return r.status == 200
+    except OSError:
+        return False
 
 
 def teleop(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:

@@ -20,7 +20,7 @@ from protocol.client import ask
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:
     """Per-side timing figures of one run."""
-    with running_rig("--rate-hz", str(rate_hz), *extra) as (rig, s):
+    with running_rig("--rate-hz", str(rate_hz), *(extra or ("--rt-priority", "0"))) as (rig, s):
         time.sleep(1.0)  # let start-up settle
         return timing(rig, s, rate_hz, seconds)
 

@@ -110,15 +110,9 @@ class Hosts:
                               timeout=timeout)
 
     def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        from bench.harness import stop_processes
+
+        stop_processes(self.procs)
         self.procs.clear()
         for ns in self.ns.values():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)

@@ -37,8 +37,8 @@ class JointSample:
 class Observer(Protocol):
     """An external-torque observer."""
 
-    def reset(self) -> None:
-        """Return to the initial state."""
+    def reset(self, tau0_nm: float = 0.0) -> None:
+        """Return to the initial state, the estimate starting at ``tau0_nm``."""
         ...
 
     def step(self, sample: JointSample, dt: float) -> float:
@@ -69,14 +69,15 @@ class Afob:
         self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, tau0_nm: float = 0.0) -> None:
+        """Back to the initial state, the estimate starting at ``tau0_nm``."""
         self.sig_f = 0.0  # sigma*
         self.lam_f = 0.0  # Lambda*
         self.x2_f = 0.0  # x2*
         self.ups1 = 0.0
         self.ups2 = 0.0
         self.kinv = 1.0 / self.p.kappa0
-        self.tau_hat = 0.0
+        self.tau_hat = tau0_nm
 
     def step(self, sample: JointSample, dt: float) -> float:
         p = self.p
@@ -117,15 +118,16 @@ class Ndo:
         self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, tau0_nm: float = 0.0) -> None:
+        """Back to the initial state, the estimate starting at ``tau0_nm``."""
         self.z: float | None = None
-        self.tau_hat = 0.0
+        self.tau_hat = self._tau0 = tau0_nm
 
     def step(self, sample: JointSample, dt: float) -> float:
         gain = self.p.gain
         om = sample.omega_rad_s
         if self.z is None:
-            self.z = gain * self.mbar * om  # start from tau_hat = 0
+            self.z = self._tau0 + gain * self.mbar * om  # start from tau_hat = tau0
         self.tau_hat = self.z - gain * self.mbar * om
         self.z += dt * gain * (sample.tau_nm - self.cbar * om - self.kbar * sample.theta_rad - self.tau_hat)
         return self.tau_hat
@@ -158,10 +160,11 @@ class Rtob:
         self._alpha = 0.0
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, tau0_nm: float = 0.0) -> None:
+        """Back to the initial state, the estimate starting at ``tau0_nm``."""
         self.kf.reset()
         self.lp: float | None = None
-        self.tau_hat = 0.0
+        self.tau_hat = self._tau0 = tau0_nm
 
     def step(self, sample: JointSample, dt: float) -> float:
         g = self.p.cutoff_rad_s
@@ -172,7 +175,7 @@ class Rtob:
         gm = g * self.mbar * w
         u = sample.tau_nm - self.cbar * w - self.kbar * sample.theta_rad + gm
         if self.lp is None:
-            self.lp = gm  # start from tau_hat = 0
+            self.lp = self._tau0 + gm  # start from tau_hat = tau0
         self.lp += self._alpha * (u - self.lp)
         self.tau_hat = self.lp - gm
         return self.tau_hat
@@ -199,12 +202,13 @@ class ObserverBank:
         self.rtob = Rtob(params.rtob, nominal, encoder_quantum_rad)
         self.estimates = {"afob": 0.0, "ndo": 0.0, "rtob": 0.0}
 
-    def reset(self) -> None:
-        """Reset every observer."""
-        self.afob.reset()
-        self.ndo.reset()
-        self.rtob.reset()
-        self.estimates = {"afob": 0.0, "ndo": 0.0, "rtob": 0.0}
+    def reset(self, start: dict[str, float] | None = None) -> None:
+        """Reset every observer, each estimate starting at ``start[name]`` (default 0)."""
+        start = start or {}
+        self.afob.reset(start.get("afob", 0.0))
+        self.ndo.reset(start.get("ndo", 0.0))
+        self.rtob.reset(start.get("rtob", 0.0))
+        self.estimates = {n: start.get(n, 0.0) for n in OBSERVERS}
 
     def step(self, sample: JointSample, dt: float) -> dict[str, float]:
         """Step every observer; returns name -> tau_hat [N m] (the same dict, updated)."""

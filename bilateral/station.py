@@ -131,6 +131,7 @@ class Glide:
         s, ds = min_jerk((now_s - self.t0) / self.dur)
         return self.offset * (1.0 - s), -self.offset * ds / self.dur
 _RING = 4096  # sent-time ring for RTT: covers 4 s of delay at 1 kHz
+HANDOVER_S = 0.5  # bumpless transfer when laws or gains change at run time
 
 
 class Station:
@@ -153,6 +154,7 @@ class Station:
         self.theta_rad = self.omega_rad_s = self.tau_meas_nm = self.tau_hat_nm = 0.0
         self.tau_cmd_nm = self.delta_p_bar = 0.0
         self.ref = (0.0, 0.0, 0.0)
+        self._handover: tuple[float | None, float] | None = None
 
     def reset_link(self) -> None:
         """Forget the peer (sequence numbers, RTT, link state)."""
@@ -170,15 +172,20 @@ class Station:
                 f.prepare(dt)
 
     def apply_side(self, side: SideParams) -> None:
-        """Swap controller/observer choice and gains at a tick boundary.
+        """Swap controller/observer choice and gains at a tick boundary, without a bump.
 
-        A changed controller starts from reset; changed observer gains rebuild the observers
-        (their estimates restart from zero), unchanged ones keep running.
+        Changed observer gains rebuild the observers with each estimate starting where it was; a
+        changed law, gains or selected observer hand over bumplessly: the difference between the
+        last torque and the new law's first output fades out over ``HANDOVER_S`` (minimum jerk).
         """
         if side.observers != self.side.observers:
+            start = dict(self.bank.estimates)
             self.bank = ObserverBank(side.observers, self.nominal, self._quantum)
+            self.bank.reset(start)
         if side.controller != self.side.controller or side.gains != self.side.gains:
             self.controller = make_controller(side.controller, side.gains, self.nominal)
+        if side != self.side:
+            self._handover = (None, 0.0)  # offset taken at the next tick
         self.side = side
 
     def _sense(self, theta_rad: float, p1_bar: float, p2_bar: float, dt: float) -> None:
@@ -218,6 +225,13 @@ class Station:
         if tau != tau:  # a law must never hand NaN to the valves
             tau = 0.0
             self.controller.reset()
+        if self._handover is not None:
+            offset, elapsed = self._handover
+            if offset is None:
+                offset = self.tau_cmd_nm - tau
+            w = 1.0 - min_jerk(elapsed / HANDOVER_S)[0]
+            tau += offset * w
+            self._handover = (offset, elapsed + dt) if w > 0.0 else None
         self.tau_cmd_nm = tau
         self.delta_p_bar = self.nominal.delta_p_for(tau)
         return self.delta_p_bar

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.harness import ROOT, free_port, running_rig, wait_until
+from bench.harness import ROOT, free_port, http_ok, running_rig, wait_until
 from protocol.client import ask
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -45,7 +45,7 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
             with playwright.sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
                 page = browser.new_page(viewport={"width": 1500, "height": 1000})
-                wait_until(lambda: _reachable(port), 30.0, 0.2, "dashboard HTTP")
+                wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard HTTP")
                 page.goto(f"http://127.0.0.1:{port}/")
                 page.get_by_text("master online").wait_for(timeout=30_000)
                 page.get_by_text("slave online").wait_for(timeout=30_000)
@@ -94,16 +94,6 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         assert "Traceback" not in out, out
 
 
-def _reachable(port: int) -> bool:
-    import urllib.request
-
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=1.0) as r:
-            return r.status == 200
-    except OSError:
-        return False
-
-
 def listening_addresses(port: int) -> set[str]:
     """Local addresses with a TCP socket listening on ``port`` (from /proc/net/tcp and tcp6)."""
     out = set()
@@ -131,7 +121,7 @@ def test_dashboard_binds_loopback_only_by_default() -> None:
     with running_rig() as (rig, _):
         dash = start_dashboard(rig, port)
         try:
-            wait_until(lambda: _reachable(port), 30.0, 0.2, "dashboard HTTP")
+            wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard HTTP")
             assert listening_addresses(port) == {"127.0.0.1"}
         finally:
             dash.terminate()

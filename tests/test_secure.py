@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from bench.harness import ROOT, TelemetryLog, free_port, wait_until
+from bench.harness import ROOT, TelemetryLog, free_port, stop_processes, wait_until
 from bench.secure import make_certs, setup_dir
 from protocol import keys
 from protocol.client import ask, online
@@ -52,14 +52,7 @@ class Secure:
                               cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
     def close(self) -> None:
-        for p in self.procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes(self.procs)
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ import pytest
 
 from bilateral.config import SimConfig
 from bilateral.link import DelayLine, SimClock
+from bilateral.params import with_values
 from bilateral.simulator import simulate
 from conftest import run
 
@@ -116,3 +117,35 @@ def test_watchdog_holds_slave_and_fades_master_when_link_dies() -> None:
     # the slave's reference moves smoothly throughout: no step bigger than 0.05 deg per tick
     assert np.max(np.abs(np.diff(refs[t > 13.5]))) < math.radians(0.05)
     assert np.max(np.abs(np.diff(dps[t > 13.5]))) < 0.5
+
+
+@pytest.mark.parametrize("change", [
+    {"controller": "pid"}, {"controller": "tsmc"}, {"observer": "ndo"},
+    {"observers": {"afob": {"delta": 20.0}}}, {"gains": {"fntsmc": {"lambda_": 6.0}}},
+])
+def test_switching_laws_mid_contact_does_not_bump_the_valves(change: dict) -> None:  # type: ignore[type-arg]
+    """At 14 s (master pushing the soft wall) both sides switch; delta P must not jump."""
+    from bilateral.simulator import build
+
+    cfg = SimConfig(scenario="contact-soft")
+    scn, clock, master, slave, mp, sp, m2s, s2m, _ = build(cfg)
+    dt = cfg.dt_s
+    mm, ms = mp.read(), sp.read()
+    dpm_log = []
+    for k in range(int(15.0 / dt)):
+        t = k * dt
+        clock.t_s = t
+        if k == int(14.0 / dt):
+            for st in (master, slave):
+                st.apply_side(with_values(st.side, change))
+        dpm, out_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, s2m.latest(), t, dt)
+        dps, out_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, m2s.latest(), t, dt)
+        m2s.send(out_m, t + 1e-4)
+        s2m.send(out_s, t + 1e-4)
+        dpm_log.append(dpm)
+        mm, ms = mp.step(dpm, 0.0, dt), sp.step(dps, 0.0, dt)
+    steps = np.abs(np.diff(np.array(dpm_log)))
+    before = steps[int(13.0 / dt):int(14.0 / dt) - 1].max()
+    at = steps[int(14.0 / dt) - 1:int(14.0 / dt) + 5].max()
+    # the master holds ~0.35 bar against the operator; a bump would be a step of that order
+    assert at <= before + 0.05, (change, before, at)
