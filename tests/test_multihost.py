@@ -80,3 +80,19 @@ def test_dashboard_default_bind_is_loopback_only() -> None:
         h.spawn("a", ["dashboard", "--host", "0.0.0.0", "--port", "8081", "--connect", "tcp/127.0.0.1:9"])
         h.wait_listening("a", 8081)
         assert can_connect(h, "b", "10.237.0.1", 8081)
+
+
+def test_two_sites_router_to_router() -> None:
+    """Site A: master + router A; site B: slave + router B, which dials router A across the 'WAN'."""
+    with Hosts("a", "b", "ra", "rb") as h:
+        h.link("ra", "10.238.1.1", "a", "10.238.1.2")  # site A LAN
+        h.link("rb", "10.238.2.1", "b", "10.238.2.2")  # site B LAN
+        h.link("ra", "10.238.9.1", "rb", "10.238.9.2")  # the WAN between the two routers
+        h.spawn("ra", ["router", "--listen", "tcp/10.238.1.1:7446", "--listen", "tcp/10.238.9.1:7446"])
+        h.wait_listening("ra", 7446)
+        h.spawn("rb", ["router", "--listen", "tcp/10.238.2.1:7446", "--connect", "tcp/10.238.9.1:7446"])
+        h.wait_listening("rb", 7446)
+        h.spawn("a", ["master", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.1.1:7446"])
+        h.spawn("b", ["slave", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.2.1:7446"])
+        out = probe(h, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.1.1:7446")
+        check(out)

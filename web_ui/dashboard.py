@@ -277,8 +277,10 @@ class Dashboard:
     def _on_hand_drag(self, _: Any) -> None:
         w, x, y, z = self.hand_ctl.wxyz
         angle = math.degrees(2 * math.atan2(z, w))
-        angle = max(-20.0, min(20.0, angle))
-        self.hand.value = round(angle * 2) / 2  # the slider's callback sends it
+        angle = round(max(-20.0, min(20.0, angle)) * 2) / 2
+        if angle != self.hand.value:
+            self.hand.value = angle  # keep the slider in step with the handle
+            self._hand(angle)
 
     def _apply_delay(self) -> None:
         args = {"m2s_ms": float(self.m2s.value), "s2m_ms": float(self.s2m.value),
