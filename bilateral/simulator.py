@@ -91,7 +91,6 @@ def simulate(
     n = int(round(config.run_length_s() / dt))
     rec: dict[str, list[float]] = {c: [] for c in CHANNELS}
     ap = {c: rec[c].append for c in CHANNELS}
-    reference = scn.reference
     transport = config.link.transport_s
     mm, ms = mp.read(), sp.read()
     every = max(1, n // 50)
@@ -105,7 +104,7 @@ def simulate(
         s2m.send(sample_s, t + transport)
         tm, ts = mm.truth, ms.truth
         ap["t"](t)
-        ap["theta_d"](reference(t)[0])
+        ap["theta_d"](master.theta_d)
         ap["theta_mf"](master.ref[0])
         ap["theta_m"](tm.theta_rad)
         ap["theta_s"](ts.theta_rad)

@@ -261,6 +261,7 @@ class MasterStation(Station):
         self.t0_s = 0.0
         self.fade = 0.0
         self.tau_sd_hat_nm = 0.0
+        self.theta_d = 0.0
         self._started = False
 
     def set_task(self, reference: Reference, impedance: bool, now_s: float) -> None:
@@ -309,6 +310,7 @@ class MasterStation(Station):
         self.tau_sd_hat_nm = rx.sample.tau_hat_nm * self.fade if rx is not None else 0.0
         self._started = True
         th, dth, ddth = self.reference(now_s - self.t0_s)
+        self.theta_d = th  # the task's theta_d (before any glide or impedance), for records
         g, dg = self.glide.value(now_s)
         th, dth = th + g, dth + dg
         if self.impedance:

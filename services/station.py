@@ -567,7 +567,7 @@ class StationRuntime:
             r["theta_rad"].append(truth.theta_rad if truth else meas.theta_rad)
             r["theta_enc_rad"].append(meas.theta_rad)
             r["ref_rad"].append(st.ref[0])
-            r["theta_d_rad"].append(st.reference(now - st.t0_s)[0] if isinstance(st, MasterStation) else math.nan)
+            r["theta_d_rad"].append(st.theta_d if isinstance(st, MasterStation) else math.nan)
             r["tau_hat_nm"].append(st.tau_hat_nm)
             r["afob_nm"].append(est["afob"])
             r["ndo_nm"].append(est["ndo"])
