@@ -76,9 +76,19 @@ def _receiver(kind: str, port: int, n: int, ready: Any, out: Any) -> None:
     out.put((np.asarray(arrivals) - np.asarray(sent)).tolist())
 
 
+def paced_samples(n: int, rate_hz: float, send: Any) -> None:
+    """Send ``n`` ControlSamples at ``rate_hz``, each stamped with the monotonic clock as it leaves."""
+    period = 1.0 / rate_hz
+    t = time.monotonic()
+    for i in range(n):
+        t += period
+        while time.monotonic() < t:
+            time.sleep(max(0.0, t - time.monotonic() - 2e-4))
+        send(ControlSample(i, time.monotonic(), 0.1, 0.0, 0.0, i - 1, 0.001).encode())
+
+
 def _sender(kind: str, port: int, n: int, rate_hz: float, ready: Any) -> None:
     ready.wait(30)
-    period = 1.0 / rate_hz
     if kind.startswith("zenoh"):
         import zenoh
 
@@ -87,24 +97,14 @@ def _sender(kind: str, port: int, n: int, rate_hz: float, ready: Any) -> None:
             pub = session.declare_publisher("bench/link", express=True, priority=zenoh.Priority.REAL_TIME,
                                             congestion_control=zenoh.CongestionControl.DROP)
             time.sleep(1.0)  # let the route settle
-            t = time.monotonic()
-            for i in range(n + 50):
-                t += period
-                while time.monotonic() < t:
-                    time.sleep(max(0.0, t - time.monotonic() - 2e-4))
-                pub.put(ControlSample(i, time.monotonic(), 0.1, 0.0, 0.0, i - 1, 0.001).encode())
+            paced_samples(n + 50, rate_hz, pub.put)
             time.sleep(0.5)
             pub.undeclare()
         finally:
             session.close()
     else:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        t = time.monotonic()
-        for i in range(n + 50):
-            t += period
-            while time.monotonic() < t:
-                time.sleep(max(0.0, t - time.monotonic() - 2e-4))
-            sock.sendto(ControlSample(i, time.monotonic(), 0.1, 0.0, 0.0, i - 1, 0.001).encode(), ("127.0.0.1", port))
+        paced_samples(n + 50, rate_hz, lambda b: sock.sendto(b, ("127.0.0.1", port)))
         sock.close()
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import zenoh
 
+from bench.link import paced_samples
 from protocol import keys
 from protocol.messages import ControlSample
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
@@ -53,13 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             pub = session.declare_publisher(key, express=True, priority=zenoh.Priority.REAL_TIME,
                                             congestion_control=zenoh.CongestionControl.DROP)
             time.sleep(1.5)  # routes settle
-            period = 1.0 / args.rate_hz
-            t = time.monotonic()
-            for i in range(args.n + 200):
-                t += period
-                while time.monotonic() < t:
-                    time.sleep(max(0.0, t - time.monotonic() - 2e-4))
-                pub.put(ControlSample(i, time.monotonic(), 0.1, 0.0, 0.0, i - 1, 0.001).encode())
+            paced_samples(args.n + 200, args.rate_hz, pub.put)
             pub.undeclare()
     finally:
         session.close()
