@@ -13,6 +13,7 @@ import time
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 
 from bilateral.config import SimConfig
 from bilateral.simulator import simulate
@@ -147,7 +148,9 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
     r, s = rig
     before = {side: ask(s, r.name, side, "status").data for side in ("master", "slave")}
     gains_before = ask(s, r.name, "slave", "gains.show").data
-    pubs = [s.declare_publisher(keys.samples(r.name, d)) for d in ("m2s", "s2m")]
+    # BLOCK: every hostile message is delivered (not shed by Zenoh), so the counts below are exact
+    pubs = [s.declare_publisher(keys.samples(r.name, d), congestion_control=zenoh.CongestionControl.BLOCK)
+            for d in ("m2s", "s2m")]
     try:
         payloads = hostile_payloads()
         for p in payloads:
