@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -24,6 +23,7 @@ import zenoh
 
 from protocol import keys
 from protocol.messages import Telemetry
+from services.demo import stop_all
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Stations started here run their loop under SCHED_FIFO when we may (root): the tests check
@@ -64,21 +64,9 @@ class Rig:
         self.procs[side] = p
         return p
 
-    def stop(self, side: str, sig: int = signal.SIGTERM, timeout: float = 10.0) -> int:
-        p = self.procs.pop(side)
-        if p.poll() is None:
-            p.send_signal(sig)
-        try:
-            return p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-            raise AssertionError(f"{side} did not stop within {timeout} s after signal {sig}")
-
     def stop_all(self) -> None:
-        for side in list(self.procs):
-            with contextlib.suppress(Exception):
-                self.stop(side)
+        stop_all(list(self.procs.values()))  # type: ignore[arg-type]
+        self.procs.clear()
 
     def session(self) -> Any:
         c = zenoh.Config()
@@ -87,19 +75,6 @@ class Rig:
         c.insert_json5("connect/endpoints", json.dumps([self.endpoint("master"), self.endpoint("slave")]))
         c.insert_json5("scouting/multicast/enabled", "false")
         return zenoh.open(c)
-
-
-def stop_processes(procs: list[subprocess.Popen[str]], timeout: float = 10.0) -> None:
-    """SIGTERM every process still running, wait, SIGKILL what is left."""
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 def http_ok(port: int, host: str = "127.0.0.1") -> bool:

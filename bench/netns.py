@@ -110,9 +110,9 @@ class Hosts:
                               timeout=timeout)
 
     def close(self) -> None:
-        from bench.harness import stop_processes
+        from services.demo import stop_all
 
-        stop_processes(self.procs)
+        stop_all(self.procs)  # type: ignore[arg-type]
         self.procs.clear()
         for ns in self.ns.values():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)

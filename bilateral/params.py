@@ -134,8 +134,6 @@ class Params:
                     raise ConfigError(f.name, f"{value!r} is not one of: {options}")
             elif "lo" in f.metadata:
                 object.__setattr__(self, f.name, check_number(f.name, value, f.metadata))
-            elif isinstance(value, Params):
-                continue
         self.check()
 
     def check(self) -> None:

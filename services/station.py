@@ -204,7 +204,7 @@ class StationRuntime:
         self.scenario_duration = math.inf
         self.wall_name = ""
         self.hand: HeldIntent | None = None
-        self._telemetry_q: queue.SimpleQueue[tuple[dict[str, list[float]], dict[str, Any]] | None] = queue.SimpleQueue()
+        self._telemetry_q: queue.SimpleQueue[dict[str, list[float]] | None] = queue.SimpleQueue()
         self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)  # None stops the control thread
         self._initial_scenario = scenario
         self.timer: LoopTimer | None = None
@@ -402,10 +402,9 @@ class StationRuntime:
         starts: collections.deque[float] = collections.deque(maxlen=window)
         last_summary = 0.0
         while True:
-            item = self._telemetry_q.get()
-            if item is None:
+            rows = self._telemetry_q.get()
+            if rows is None:
                 return
-            rows, _ = item
             late.extend(rows["late_s"])
             comp.extend(rows["compute_s"])
             starts.extend(rows["t_s"])
@@ -589,7 +588,7 @@ class StationRuntime:
             if n % status_every == 0 or not self.status:
                 self.status = self._status(now)
             if n % batch == 0:
-                self._telemetry_q.put((rows, self.status))
+                self._telemetry_q.put(rows)
                 rows = {c: [] for c in CHANNELS}
             timer.done()
 

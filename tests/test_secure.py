@@ -15,10 +15,11 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from bench.harness import ROOT, TelemetryLog, free_port, stop_processes, wait_until
+from bench.harness import ROOT, TelemetryLog, free_port, wait_until
 from bench.secure import make_certs, setup_dir
 from protocol import keys
 from protocol.client import ask, online
+from services.demo import stop_all
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates")
 RIG = "secure"
@@ -52,7 +53,7 @@ class Secure:
                               cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
     def close(self) -> None:
-        stop_processes(self.procs)
+        stop_all(self.procs)  # type: ignore[arg-type]
 
 
 @pytest.fixture(scope="module")

@@ -52,9 +52,8 @@ class SideBuffer:
         self.offsets: collections.deque[float] = collections.deque(maxlen=100)
         self.status: dict[str, Any] = {}
         self.last_arrival = 0.0
-        self.bytes_in = 0
 
-    def add(self, tm: Telemetry, arrival: float, nbytes: int) -> None:
+    def add(self, tm: Telemetry, arrival: float) -> None:
         t_s = tm.channels["t_s"].astype(np.float64)
         if t_s.size == 0:
             return
@@ -71,7 +70,6 @@ class SideBuffer:
         self.n += k
         self.status = tm.status
         self.last_arrival = arrival
-        self.bytes_in += nbytes
 
     def window(self, t0: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Rows newer than ``t0``, oldest first."""
@@ -148,8 +146,8 @@ class Dashboard:
         self.metrics = RunningMetrics()
         self.requests: queue.Queue[Callable[[], None] | None] = queue.Queue(maxsize=32)
         self.stop_event = threading.Event()
-        self.sent_bytes = 0
         self.alive: set[str] = set()
+        self._hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=1200)  # loop rates
         self._build()
 
     # ----- inputs -----
@@ -162,7 +160,7 @@ class Dashboard:
             self.bad_telemetry += 1
             return
         with self._lock:
-            self.buffers[tm.side].add(tm, arrival, len(payload))
+            self.buffers[tm.side].add(tm, arrival)
 
     # ----- the page -----
     def _build(self) -> None:
@@ -241,7 +239,6 @@ class Dashboard:
         self.wall = sc.add_box("/slave/wall", color=(120, 120, 120), dimensions=(0.12, 0.005, 0.06),
                                position=(0.35 + 0.2 * math.cos(w) - 0.0, 0.2 * math.sin(w) + 0.01, 0.0),
                                wxyz=rot_z(w + math.pi / 2))
-        self.arrows = {}
         self.hand_ctl = sc.add_transform_controls("/master/hand", scale=0.15, active_axes=(False, False, True),
                                                   disable_sliders=True, disable_axes=True,
                                                   position=(-0.35, 0.0, 0.0))
@@ -365,7 +362,6 @@ class Dashboard:
             up = side in self.alive and fresh[side]
             lines.append(f"{side} **{'online' if up else 'OFFLINE'}**")
         self.online_md.content = "**stations:** " + " · ".join(lines)
-        sent = 0
         x_m = (tm - now).astype(np.float32)
         if tm.size >= 2:
             k = decimate(tm.size)
@@ -373,29 +369,26 @@ class Dashboard:
             tau_sd_on_m = np.interp(tm, ts, s["tau_hat_nm"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             tau_sd_true = np.interp(tm, ts, s["tau_ext_nm"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             th_d, th_m = m["theta_d_rad"], m["theta_rad"]
-            sent += self._set("angles", x_m[::k], th_d[::k] * RAD2DEG, th_m[::k] * RAD2DEG, th_s_on_m[::k] * RAD2DEG)
-            sent += self._set("errors", x_m[::k], (th_m - th_s_on_m)[::k] * RAD2DEG, (th_d - th_s_on_m)[::k] * RAD2DEG)
-            sent += self._set("torques", x_m[::k], m["tau_hat_nm"][::k], -tau_sd_on_m[::k], m["tau_ext_nm"][::k],
+            self._set("angles", x_m[::k], th_d[::k] * RAD2DEG, th_m[::k] * RAD2DEG, th_s_on_m[::k] * RAD2DEG)
+            self._set("errors", x_m[::k], (th_m - th_s_on_m)[::k] * RAD2DEG, (th_d - th_s_on_m)[::k] * RAD2DEG)
+            self._set("torques", x_m[::k], m["tau_hat_nm"][::k], -tau_sd_on_m[::k], m["tau_ext_nm"][::k],
                               -tau_sd_true[::k])
             p1s = np.interp(tm, ts, s["p1_bar"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             p2s = np.interp(tm, ts, s["p2_bar"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             dps = np.interp(tm, ts, s["delta_p_bar"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
-            sent += self._set("pressures", x_m[::k], m["delta_p_bar"][::k], dps[::k], m["p1_bar"][::k],
+            self._set("pressures", x_m[::k], m["delta_p_bar"][::k], dps[::k], m["p1_bar"][::k],
                               m["p2_bar"][::k], p1s[::k], p2s[::k])
             cfg = st_m.get("delay_ms", {})
             conf = np.full(x_m[::k].shape, cfg.get("m2s", np.nan) + cfg.get("s2m", np.nan), dtype=np.float32)
-            sent += self._set("rtt", x_m[::k], m["rtt_s"][::k] * 1e3, conf)
+            self._set("rtt", x_m[::k], m["rtt_s"][::k] * 1e3, conf)
             self.metrics_update(st_m, tm, th_d, th_m, th_s_on_m)
             self._move_arms(float(th_m[-1]), float(s["theta_rad"][-1]) if ts.size else 0.0,
                             float(m["tau_hat_nm"][-1]), float(s["tau_hat_nm"][-1]) if ts.size else 0.0,
                             float(m["tau_ext_nm"][-1]), float(s["tau_ext_nm"][-1]) if ts.size else 0.0)
         self._loop_history(now, st_m, st_s)
-        self.sent_bytes += sent
 
-    def _set(self, name: str, x: np.ndarray, *ys: np.ndarray) -> int:
-        arrays = (np.asarray(x, dtype=np.float32), *[np.asarray(y, dtype=np.float32) for y in ys])
-        self.plots[name].data = arrays
-        return sum(a.nbytes for a in arrays)
+    def _set(self, name: str, x: np.ndarray, *ys: np.ndarray) -> None:
+        self.plots[name].data = (np.asarray(x, dtype=np.float32), *[np.asarray(y, dtype=np.float32) for y in ys])
 
     def metrics_update(self, st: dict[str, Any], t: np.ndarray, th_d: np.ndarray, th_m: np.ndarray,
                        th_s: np.ndarray) -> None:
@@ -408,16 +401,15 @@ class Dashboard:
                                    f"{st.get('controller', '?')}+{st.get('observer', '?')})\n\n" + self.metrics.table())
 
     def _loop_history(self, now: float, st_m: dict[str, Any], st_s: dict[str, Any]) -> None:
-        if not hasattr(self, "_hist"):
-            self._hist: collections.deque[tuple[float, float, float]] = collections.deque(maxlen=1200)
         self._hist.append((now, float(st_m.get("rate_hz", np.nan) or np.nan), float(st_s.get("rate_hz", np.nan) or np.nan)))
         h = np.array([r for r in self._hist if r[0] >= now - self.window_s], dtype=np.float64)
         if h.shape[0] >= 2:
-            self.sent_bytes += self._set("loop", (h[:, 0] - now), h[:, 1], h[:, 2])
+            self._set("loop", (h[:, 0] - now), h[:, 1], h[:, 2])
         self.loop_md.content = (
             f"deadline misses: master {st_m.get('deadline_misses', '–')}, slave {st_s.get('deadline_misses', '–')} · "
             f"RTT {st_m.get('rtt_ms') or float('nan'):.1f} ms · sample drops: master "
-            f"{sum((st_m.get('sample_drops') or {}).values())}, slave {sum((st_s.get('sample_drops') or {}).values())}")
+            f"{sum((st_m.get('sample_drops') or {}).values())}, slave {sum((st_s.get('sample_drops') or {}).values())}"
+            + (f" · undecodable telemetry: {self.bad_telemetry}" if self.bad_telemetry else ""))
 
     def _move_arms(self, th_m: float, th_s: float, tau_md_hat: float, tau_sd_hat: float,
                    tau_md: float, tau_sd: float) -> None:
@@ -465,8 +457,6 @@ class Dashboard:
                     for side in SIDES:
                         if not loaded[side] and side in self.alive:
                             loaded[side] = self._load_gains(side)
-                        if side not in self.alive:
-                            loaded[side] = False if not self.side_gui[side]["fields"] else loaded[side]
                 try:
                     self._refresh()
                 except Exception as err:  # a refresh glitch must not end the dashboard
@@ -480,7 +470,3 @@ class Dashboard:
             except queue.Full:
                 pass
             self.server.stop()
-
-    def bandwidth_kb_s(self, seconds: float) -> float:
-        """Average plot data sent per second (float32 payloads, before framing) over ``seconds``."""
-        return self.sent_bytes / 1e3 / seconds if seconds > 0 else 0.0
