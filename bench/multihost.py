@@ -62,8 +62,9 @@ def _run(name: str, s: dict[str, list[str]], rate: float, n: int, secs: float) -
             h.wait_listening("r", 7446)
         else:
             h.link("a", "10.236.0.1", "b", "10.236.0.2")
-        h.spawn("a", ["master", "--rig", "mh", "--rate-hz", str(rate), *s["master"]])
-        h.spawn("b", ["slave", "--rig", "mh", "--rate-hz", str(rate), *s["slave"]])
+        normal = ["--rt-priority", "0"]  # the stations' default scheduling
+        h.spawn("a", ["master", "--rig", "mh", "--rate-hz", str(rate), *normal, *s["master"]])
+        h.spawn("b", ["slave", "--rig", "mh", "--rate-hz", str(rate), *normal, *s["slave"]])
         r = h.run("a", ["-m", "bench.probe", "--rig", "mh", "--seconds", str(secs), *s["tool"]])
         if r.returncode != 0:
             raise SystemExit(f"{name}: probe failed: {r.stderr.strip()}")

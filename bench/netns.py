@@ -86,7 +86,11 @@ class Hosts:
         return ["ip", "netns", "exec", self.ns[host], *argv]
 
     def spawn(self, host: str, teleop_args: list[str], cwd: Path = ROOT) -> subprocess.Popen[str]:
-        """Start ``teleop <args>`` inside ``host``."""
+        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in bench.harness)."""
+        from bench.harness import REALTIME
+
+        if REALTIME and teleop_args[:1] in (["master"], ["slave"]) and "--rt-priority" not in teleop_args:
+            teleop_args = [*teleop_args, "--rt-priority", "50"]
         p = subprocess.Popen(self.command(host, [sys.executable, "-m", "services.cli", *teleop_args]),
                              cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.procs.append(p)

@@ -30,6 +30,7 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
     wait_until(lambda: online(session, rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
     wait_until(lambda: all(ask(session, rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
                20.0, 0.1, "both links ok")
+    trips0 = {side: ask(session, rig, side, "status").data.get("link_trips", 0) for side in ("master", "slave")}
     log = TelemetryLog(session, rig)
     try:
         for side in ("slave", "master"):
@@ -52,6 +53,8 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
         "rtt_ms_p50": float(np.nanmedian(rtt) * 1e3),
         "rtt_ms_p99": float(np.nanpercentile(rtt, 99) * 1e3),
         "rows": int(sel.sum()),
+        # link losses during the measured scenario (not while routes were still forming at start-up)
+        "link_trips": {side: status[side].get("link_trips", 0) - trips0[side] for side in status},
         "status": status,
     }
 

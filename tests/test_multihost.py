@@ -27,7 +27,7 @@ def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict: 
 def check(out: dict) -> None:  # type: ignore[type-arg]
     for side in ("master", "slave"):
         st = out["status"][side]
-        assert st["link"] == "ok" and st["link_trips"] == 0, (side, st)
+        assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
         assert sum(st["sample_drops"].values()) == 0
     # the same free-space chirp as on loopback: its L2 errors are ~1.14 / 1.18 deg over the first
     # seconds of the chirp; across the veth they must be the same within 15 %
