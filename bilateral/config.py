@@ -36,7 +36,7 @@ class LinkParams(Params):
     s2m_delay_s: float = param(0.0, 0, 10, unit="s", doc="slave -> master one-way delay")
     jitter_s: float = param(0.0, 0, 10, unit="s", doc="uniform +- jitter on each delay")
     loss: float = param(0.0, 0, 1, unit="", doc="probability that a sample is dropped")
-    transport_s: float = param(1e-4, 0, 1, unit="s", doc="wire latency before the emulated delay (loopback-like), so a sample arrives after the tick that sent it")
+    transport_s: float = param(0.0, 0, 1, unit="s", doc="wire latency added before the emulated delay; 0 = the ideal rig, where the delay set is the delay the samples see")
 
 
 @dataclasses.dataclass(frozen=True)

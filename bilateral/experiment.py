@@ -51,6 +51,8 @@ class PaperRuns:
 
     free: dict[str, SimResult]
     contact: dict[str, SimResult]
+    #: The free-space runs again with the slave's theta'_sd from the received omega_m.
+    free_received: dict[str, SimResult] = dataclasses.field(default_factory=dict)
 
 
 def paper_configs(base: SimConfig = SimConfig()) -> dict[str, SimConfig]:
@@ -59,6 +61,10 @@ def paper_configs(base: SimConfig = SimConfig()) -> dict[str, SimConfig]:
     for ctl in ("pid", "tsmc", "fntsmc"):
         side = {"controller": ctl, "observer": "afob"}
         out[f"free-space/{ctl}"] = base.replace(scenario="free-space", master=side, slave=side)
+    for ctl in ("pid", "tsmc", "fntsmc"):
+        side = {"controller": ctl, "observer": "afob"}
+        out[f"free-space-received/{ctl}"] = base.replace(
+            scenario="free-space", master=side, slave=side, reference_filter={"velocity": "received"})
     side = {"controller": "fntsmc", "observer": "afob"}
     for scn in ("contact-soft", "contact-stiff"):
         out[scn] = base.replace(scenario=scn, master=side, slave=side)
@@ -74,8 +80,9 @@ def run_paper(base: SimConfig = SimConfig(),
         cb = (lambda f, label=label, i=i: progress(label, i, len(configs), f)) if progress else None
         results[label] = simulate(cfg, progress=cb)
     free = {k.split("/")[1]: v for k, v in results.items() if k.startswith("free-space/")}
+    received = {k.split("/")[1]: v for k, v in results.items() if k.startswith("free-space-received/")}
     contact = {k: v for k, v in results.items() if k.startswith("contact-")}
-    return PaperRuns(free, contact)
+    return PaperRuns(free, contact, received)
 
 
 def _hold_window(result: SimResult) -> np.ndarray:
@@ -149,6 +156,16 @@ def render_markdown(runs: PaperRuns) -> str:
             paper = PAPER_TABLE3[c].get(idx)
             cells += [_cell(runs.free[c].metrics[idx]), _cell(paper) if paper is not None else "–"]
         lines.append(f"| {INDEX_LABEL[idx]} | " + " | ".join(cells) + " |")
+    if runs.free_received:
+        lines += ["", "## Free space with the slave's θ'sd from the received ω_m (option), beside the default "
+                  "(θ'sd from the reference filter), degrees", ""]
+        lines += ["| index | " + " | ".join(f"{CONTROLLER_LABEL[c]} received | filter" for c in ("pid", "tsmc", "fntsmc"))
+                  + " |", "|---|" + "---:|---:|" * 3]
+        for idx in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg"):
+            cells = []
+            for c in ("pid", "tsmc", "fntsmc"):
+                cells += [_cell(runs.free_received[c].metrics[idx]), _cell(runs.free[c].metrics[idx])]
+            lines.append(f"| {INDEX_LABEL[idx]} | " + " | ".join(cells) + " |")
     lines += ["", "## Force estimation: RMSE against the true external torque (N m), FNTSMC+AFOB loop", ""]
     lines += ["| observer | soft slave | soft master | stiff slave | stiff master | paper (Fig. 4b) |",
               "|---|---:|---:|---:|---:|---:|"]
@@ -172,8 +189,8 @@ def render_markdown(runs: PaperRuns) -> str:
         mark = "reproduced" if c.reproduced else "**NOT reproduced**"
         lines.append(f"- {c.text}: {mark} ({c.evidence})")
     lines += ["", "Notes: the paper's RMSE figures carry no unit or condition detail; ours are N m on the "
-              "slave (wall) and master (operator) sides over the whole run. θm−θs includes the "
-              "slave reference filter's lag (critically damped, 40 rad/s: about 50 ms)."]
+              "slave (wall) and master (operator) sides over the whole run. The slave tracks the received "
+              "θm itself; zero delay is the ideal rig (the slave uses the master's sample of the same tick)."]
     return "\n".join(lines) + "\n"
 
 
@@ -181,6 +198,8 @@ def as_json(runs: PaperRuns) -> dict[str, object]:
     """Machine-readable form of the experiment."""
     return {
         "table3": {c: {"simulated": {k: runs.free[c].metrics[k] for k in INDEX_LABEL},
+                       "simulated_received_velocity": {k: runs.free_received[c].metrics[k] for k in INDEX_LABEL}
+                       if c in runs.free_received else None,
                        "paper": PAPER_TABLE3[c]} for c in ("pid", "tsmc", "fntsmc")},
         "force_estimation": {scn: {"simulated": r.metrics["observers"], "paper": PAPER_RMSE}
                              for scn, r in runs.contact.items()},

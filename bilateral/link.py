@@ -15,6 +15,10 @@ from typing import Generic, Protocol, TypeVar
 
 T = TypeVar("T")
 
+#: A sample due at t is released by a clock reading of t minus this: release times are sums of
+#: send times and delays, and ``k Ts + D`` may round one ulp above the tick it is due at.
+RELEASE_TOLERANCE_S = 1e-9
+
 
 class Clock(Protocol):
     """Monotonic time in seconds."""
@@ -123,10 +127,10 @@ class DelayLine(Generic[T]):
         self._queue.append((release, now, sample))
 
     def latest(self) -> Received[T] | None:
-        now = self.clock.now()
+        due = self.clock.now() + RELEASE_TOLERANCE_S
         q = self._queue
         newest = None
-        while q and q[0][0] <= now:
+        while q and q[0][0] <= due:
             newest = q.popleft()
         if newest is not None:
             self._newest = Received(newest[2], newest[1], newest[0], self.delay_s + self.jitter_s)

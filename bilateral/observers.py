@@ -100,6 +100,44 @@ class Afob:
         return self.tau_hat
 
 
+class InverseModelLowPass:
+    """The discretisation NDO and RTOB share: a first-order low-pass of the inverse model.
+
+    ``tau_hat_k = a tau_hat_{k-1} + (1 - a)(tau_k - C w_k - K theta_k - M (w_k - w_{k-1}) / Ts)``
+    with ``a = exp(-g Ts)``: the low-pass g/(s + g) of tau_d = tau - C w - K theta - M w'. The
+    pole is exact at any g Ts; the acceleration is the backward difference of the velocity. (An
+    exact zero-order hold of the combined input ``tau - C w - K theta + g M w``, the textbook RTOB
+    realisation, scales the inertial term by g Ts a / (1 - a): 0.37 at g Ts = 1.75, which is why it
+    is not used.) The first step has no previous velocity and takes the acceleration as zero.
+    """
+
+    __slots__ = ("g", "mbar", "cbar", "kbar", "tau_hat", "_w_prev", "_dt", "_a")
+
+    def __init__(self, gain_rad_s: float, nominal: NominalParams) -> None:
+        self.g = gain_rad_s
+        self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
+        self._dt = -1.0
+        self._a = 0.0
+        self.reset()
+
+    def reset(self, tau0_nm: float = 0.0) -> None:
+        """Back to the initial state, the estimate starting at ``tau0_nm``."""
+        self.tau_hat = tau0_nm
+        self._w_prev: float | None = None
+
+    def step(self, tau_nm: float, theta_rad: float, omega_rad_s: float, dt: float) -> float:
+        """Advance one period with this tick's torque, angle and velocity; returns tau_hat [N m]."""
+        if dt != self._dt:
+            self._a = math.exp(-self.g * dt)
+            self._dt = dt
+        w_prev = omega_rad_s if self._w_prev is None else self._w_prev
+        self._w_prev = omega_rad_s
+        u = tau_nm - self.cbar * omega_rad_s - self.kbar * theta_rad - self.mbar * (omega_rad_s - w_prev) / dt
+        a = self._a
+        self.tau_hat = a * self.tau_hat + (1.0 - a) * u
+        return self.tau_hat
+
+
 @dataclasses.dataclass(frozen=True)
 class NdoParams(Params):
     """Nonlinear disturbance observer (Chen), paper ref. [33]."""
@@ -108,29 +146,25 @@ class NdoParams(Params):
 
 
 class Ndo:
-    """Chen-style NDO: tau_hat' = L (tau_d - tau_hat), realised without acceleration.
+    """Chen-style NDO, tau_hat' = L (tau_d - tau_hat), on the encoder's filtered velocity.
 
-    tau_hat = z - L M theta',  z' = L (tau - C theta' - K theta - tau_hat); forward Euler.
+    Discretised as :class:`InverseModelLowPass` with g = L.
     """
 
     def __init__(self, params: NdoParams = NdoParams(), nominal: NominalParams = NominalParams()) -> None:
         self.p = params
-        self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
-        self.reset()
+        self.core = InverseModelLowPass(params.gain, nominal)
+
+    @property
+    def tau_hat(self) -> float:
+        return self.core.tau_hat
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
-        self.z: float | None = None
-        self.tau_hat = self._tau0 = tau0_nm
+        self.core.reset(tau0_nm)
 
     def step(self, sample: JointSample, dt: float) -> float:
-        gain = self.p.gain
-        om = sample.omega_rad_s
-        if self.z is None:
-            self.z = self._tau0 + gain * self.mbar * om  # start from tau_hat = tau0
-        self.tau_hat = self.z - gain * self.mbar * om
-        self.z += dt * gain * (sample.tau_nm - self.cbar * om - self.kbar * sample.theta_rad - self.tau_hat)
-        return self.tau_hat
+        return self.core.step(sample.tau_nm, sample.theta_rad, sample.omega_rad_s, dt)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,9 +176,11 @@ class RtobParams(Params):
 
 
 class Rtob:
-    """RTOB: tau_hat = LPF(tau - C w - K theta + g M w) - g M w, w from a Kalman filter.
+    """RTOB: the low-pass g/(s + g) of tau - C w - K theta - M w', w from a Kalman filter.
 
-    The low-pass g/(s+g) is discretised exactly, since g dt = 1.75 at the paper's rates.
+    Discretised as :class:`InverseModelLowPass` with g = the cut-off. At 350 rad/s and these
+    plants it is an estimator to compare: driving a controller with it is unstable in the loop
+    (see :func:`observer_warning`).
     """
 
     def __init__(
@@ -154,31 +190,34 @@ class Rtob:
         encoder_quantum_rad: float = 2 * math.pi / 4096,
     ) -> None:
         self.p = params
-        self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
         self.kf = KalmanVelocity(params.sigma_a_rad_s2, encoder_quantum_rad)
-        self._dt = -1.0
-        self._alpha = 0.0
-        self.reset()
+        self.core = InverseModelLowPass(params.cutoff_rad_s, nominal)
+
+    @property
+    def tau_hat(self) -> float:
+        return self.core.tau_hat
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
         self.kf.reset()
-        self.lp: float | None = None
-        self.tau_hat = self._tau0 = tau0_nm
+        self.core.reset(tau0_nm)
 
     def step(self, sample: JointSample, dt: float) -> float:
-        g = self.p.cutoff_rad_s
-        if dt != self._dt:
-            self._alpha = 1.0 - math.exp(-g * dt)
-            self._dt = dt
         w = self.kf.step(sample.theta_rad, dt)
-        gm = g * self.mbar * w
-        u = sample.tau_nm - self.cbar * w - self.kbar * sample.theta_rad + gm
-        if self.lp is None:
-            self.lp = self._tau0 + gm  # start from tau_hat = tau0
-        self.lp += self._alpha * (u - self.lp)
-        self.tau_hat = self.lp - gm
-        return self.tau_hat
+        return self.core.step(sample.tau_nm, sample.theta_rad, w, dt)
+
+
+def observer_warning(controller: str, observer: str) -> str | None:
+    """One line warning when a known-unstable observer is chosen to drive a control law, else None.
+
+    The RTOB at its 350 rad/s cut-off, compensated by FNTSMC (the only law here that feeds the
+    estimate back), makes the loop unstable with these plants: in the simulated contact runs the
+    slave bounces off the wall about a hundred times. It stays selectable, as a comparison.
+    """
+    if observer == "rtob" and controller == "fntsmc":
+        return ("warning: the RTOB (350 rad/s) driving FNTSMC is unstable in the loop with these plants "
+                "(expect oscillation and repeated wall contacts); it is meant as an estimator to compare")
+    return None
 
 
 OBSERVERS = ("afob", "ndo", "rtob")

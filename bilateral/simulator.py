@@ -1,9 +1,12 @@
 """Lock-step simulation: both stations and both rigs stepped in one process on simulated time.
 
 The stations are the same objects the networked processes run; only the clock (``SimClock``)
-and the link (``DelayLine``) differ. Each tick both stations read the newest sample their link
-has released, compute, and send; a sample sent at tick k is visible from tick k+1 at zero delay,
-as it would be over a real network. Same configuration and seed give identical results.
+and the link (``DelayLine``) differ. Each tick the master reads the newest sample released to it,
+computes and sends; then the slave does the same. A one-way delay D is the delay the samples see:
+a sample sent at tick k is first used at the first tick at or after k Ts + D, so at D = 0 the
+slave uses the master's sample of the same tick and the master the slave's previous one (the
+ideal rig). ``link.transport_s`` adds a wire latency on top (default 0). Same configuration and
+seed give identical results.
 """
 
 from __future__ import annotations
@@ -71,6 +74,77 @@ def build(config: SimConfig, plant_factory: PlantFactory | None = None):  # type
     return scn, clock, master, slave, master_plant, slave_plant, m2s, s2m, wall
 
 
+class Simulation:
+    """One run, stepped a tick at a time (tests reach into the stations and links between ticks).
+
+    Attributes:
+        master, slave: The stations.
+        master_plant, slave_plant: The simulated rigs.
+        m2s, s2m: The two delay lines (``configure`` them to change the network mid-run).
+        clock: The simulated clock.
+        k: Ticks done so far; ``n`` the run's length in ticks.
+    """
+
+    def __init__(self, config: SimConfig, plant_factory: PlantFactory | None = None) -> None:
+        (self.scenario, self.clock, self.master, self.slave, self.master_plant, self.slave_plant,
+         self.m2s, self.s2m, self.wall) = build(config, plant_factory)
+        self.config = config
+        self.dt = config.dt_s
+        self.n = int(round(config.run_length_s() / self.dt))
+        self.k = 0
+        self._rec: dict[str, list[float]] = {c: [] for c in CHANNELS}
+        self._mm, self._ms = self.master_plant.read(), self.slave_plant.read()
+
+    def step(self) -> None:
+        """One control tick of both stations and both rigs, recorded."""
+        dt, t = self.dt, self.k * self.dt
+        master, slave, transport = self.master, self.slave, self.config.link.transport_s
+        mm, ms = self._mm, self._ms
+        self.clock.t_s = t
+        dpm, sample_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, self.s2m.latest(), t, dt)
+        self.m2s.send(sample_m, t + transport)
+        dps, sample_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, self.m2s.latest(), t, dt)
+        self.s2m.send(sample_s, t + transport)
+        tm, ts = mm.truth, ms.truth
+        row = self._rec
+        for name, value in (
+            ("t", t), ("theta_d", master.theta_d), ("theta_mf", master.ref[0]),
+            ("theta_m", tm.theta_rad), ("theta_s", ts.theta_rad),
+            ("theta_m_enc", mm.theta_rad), ("theta_s_enc", ms.theta_rad),
+            ("omega_m", tm.omega_rad_s), ("omega_s", ts.omega_rad_s), ("theta_sd", slave.ref[0]),
+            ("tau_md", tm.tau_ext_nm), ("tau_sd", ts.tau_ext_nm),
+            ("tau_hat_md", master.tau_hat_nm), ("tau_hat_sd", slave.tau_hat_nm),
+            ("tau_sd_reflected", master.tau_sd_hat_nm), ("tau_m_cmd", master.tau_cmd_nm),
+            ("tau_s_cmd", slave.tau_cmd_nm), ("dp_m", dpm), ("dp_s", dps),
+            ("p1_m", tm.p1_bar), ("p2_m", tm.p2_bar), ("p1_s", ts.p1_bar), ("p2_s", ts.p2_bar),
+            ("fade", master.fade), ("rtt_m", master.rtt_s), ("rtt_s", slave.rtt_s),
+        ):
+            row[name].append(value)
+        m_est, s_est = master.bank.estimates, slave.bank.estimates
+        for name in OBSERVERS:
+            row["est_m_" + name].append(m_est[name])
+            row["est_s_" + name].append(s_est[name])
+        self._mm = self.master_plant.step(dpm, 0.0, dt)
+        self._ms = self.slave_plant.step(dps, 0.0, dt)
+        self.k += 1
+
+    def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
+        """Step to the end; ``progress`` is called now and then with the fraction done."""
+        every = max(1, self.n // 50)
+        while self.k < self.n:
+            if progress is not None and self.k % every == 0:
+                progress(self.k / self.n)
+            self.step()
+        if progress is not None:
+            progress(1.0)
+        return self.result()
+
+    def result(self) -> SimResult:
+        """What has been recorded so far, with its metrics."""
+        series = {c: np.asarray(v, dtype=float) for c, v in self._rec.items()}
+        return SimResult(self.config, series, self.wall.theta_w if self.wall is not None else None)
+
+
 def simulate(
     config: SimConfig,
     progress: Callable[[float], None] | None = None,
@@ -86,60 +160,7 @@ def simulate(
     Returns:
         The recorded run with its metrics.
     """
-    scn, clock, master, slave, mp, sp, m2s, s2m, wall = build(config, plant_factory)
-    dt = config.dt_s
-    n = int(round(config.run_length_s() / dt))
-    rec: dict[str, list[float]] = {c: [] for c in CHANNELS}
-    ap = {c: rec[c].append for c in CHANNELS}
-    transport = config.link.transport_s
-    mm, ms = mp.read(), sp.read()
-    every = max(1, n // 50)
-    m_est, s_est = master.bank.estimates, slave.bank.estimates
-    for k in range(n):
-        t = k * dt
-        clock.t_s = t
-        dpm, sample_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, s2m.latest(), t, dt)
-        dps, sample_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, m2s.latest(), t, dt)
-        m2s.send(sample_m, t + transport)
-        s2m.send(sample_s, t + transport)
-        tm, ts = mm.truth, ms.truth
-        ap["t"](t)
-        ap["theta_d"](master.theta_d)
-        ap["theta_mf"](master.ref[0])
-        ap["theta_m"](tm.theta_rad)
-        ap["theta_s"](ts.theta_rad)
-        ap["theta_m_enc"](mm.theta_rad)
-        ap["theta_s_enc"](ms.theta_rad)
-        ap["omega_m"](tm.omega_rad_s)
-        ap["omega_s"](ts.omega_rad_s)
-        ap["theta_sd"](slave.ref[0])
-        ap["tau_md"](tm.tau_ext_nm)
-        ap["tau_sd"](ts.tau_ext_nm)
-        ap["tau_hat_md"](master.tau_hat_nm)
-        ap["tau_hat_sd"](slave.tau_hat_nm)
-        ap["tau_sd_reflected"](master.tau_sd_hat_nm)
-        ap["tau_m_cmd"](master.tau_cmd_nm)
-        ap["tau_s_cmd"](slave.tau_cmd_nm)
-        ap["dp_m"](dpm)
-        ap["dp_s"](dps)
-        ap["p1_m"](tm.p1_bar)
-        ap["p2_m"](tm.p2_bar)
-        ap["p1_s"](ts.p1_bar)
-        ap["p2_s"](ts.p2_bar)
-        ap["fade"](master.fade)
-        ap["rtt_m"](master.rtt_s)
-        ap["rtt_s"](slave.rtt_s)
-        for name in OBSERVERS:
-            ap["est_m_" + name](m_est[name])
-            ap["est_s_" + name](s_est[name])
-        mm = mp.step(dpm, 0.0, dt)
-        ms = sp.step(dps, 0.0, dt)
-        if progress is not None and k % every == 0:
-            progress(k / n)
-    if progress is not None:
-        progress(1.0)
-    series = {c: np.asarray(v, dtype=float) for c, v in rec.items()}
-    return SimResult(config, series, wall.theta_w if wall is not None else None)
+    return Simulation(config, plant_factory).run(progress)
 
 
 def summary(result: SimResult, wall_s: float) -> dict[str, object]:

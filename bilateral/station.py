@@ -8,7 +8,8 @@ peer sample (or None), and returns the pressure difference and the sample to sen
 Each tick:
     encoder -> filtered velocity; measured pressures -> torque; all three observers step;
     reference (master: theta_d or the impedance filter's theta_mf; slave: the received theta_m
-    through the state-variable filter) -> selected controller -> torque -> clamped delta P.
+    itself, with its rate and acceleration from a state-variable filter) -> selected controller
+    -> torque -> clamped delta P.
 
 Watchdog (design sec. 6): when the newest peer sample is older than its configured delay plus a
 margin, the slave holds its last reference and the master fades the reflected torque to zero; when
@@ -85,9 +86,15 @@ class ImpedanceParams(Params):
 
 @dataclasses.dataclass(frozen=True)
 class ReferenceFilterParams(Params):
-    """The slave's critically damped state-variable filter on the received theta_m."""
+    """The slave's reference: the received theta_m, its derivatives from a state-variable filter.
 
-    omega_rad_s: float = param(40.0, 0, 1e4, lo_open=True, unit="rad/s", doc="bandwidth, design sec. 5")
+    The position reference is never filtered (a critically damped filter at 40 rad/s lags it by
+    2/40 s = 50 ms, which triples the tracking error); only theta'_sd and theta''_sd come from it.
+    """
+
+    omega_rad_s: float = param(40.0, 0, 1e4, lo_open=True, unit="rad/s", doc="bandwidth of the filter giving theta'_sd, theta''_sd")
+    velocity: str = choice("filter", ("filter", "received"),
+                           doc="theta'_sd from the filter, or the master's sent omega_m (an option to compare)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -322,7 +329,7 @@ class MasterStation(Station):
 
 
 class SlaveStation(Station):
-    """The remote side: tracks the received theta_m through a state-variable filter."""
+    """The remote side: tracks the received theta_m; rate and acceleration from a filter on it."""
 
     def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
                  reference_filter: ReferenceFilterParams = ReferenceFilterParams(),
@@ -331,6 +338,7 @@ class SlaveStation(Station):
         super().__init__(side, nominal, watchdog, encoder_quantum_rad)
         w = reference_filter.omega_rad_s
         self.svf = SecondOrderZOH(1.0, 2.0 * w, w * w, w * w)
+        self._received_velocity = reference_filter.velocity == "received"
         self.held_rad: float | None = None
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self._was_fresh = False
@@ -343,13 +351,16 @@ class SlaveStation(Station):
             self.held_rad = theta_rad
             self.svf.reset(theta_rad)
         fresh = self._link(rx, now_s)
+        rate = 0.0
         if fresh:
-            theta_m = rx.sample.theta_rad  # type: ignore[union-attr]
+            sample = rx.sample  # type: ignore[union-attr]
             if not self._was_fresh:
-                self.glide.start(self.held_rad - theta_m, now_s)
-            self.held_rad = theta_m + self.glide.value(now_s)[0]
+                self.glide.start(self.held_rad - sample.theta_rad, now_s)
+            g, dg = self.glide.value(now_s)
+            self.held_rad = sample.theta_rad + g
+            rate = sample.omega_rad_s + dg
         self._was_fresh = fresh
         f = self.svf
         f.step(self.held_rad, dt)
-        return self._actuate((f.y, f.v, f.acc), dt), self._sample(now_s)
-
+        ref = (self.held_rad, rate if self._received_velocity else f.v, f.acc)
+        return self._actuate(ref, dt), self._sample(now_s)

@@ -87,6 +87,7 @@ def _base_config(args: argparse.Namespace) -> SimConfig:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from bilateral.observers import observer_warning
     from bilateral.simulator import simulate, summary
 
     cfg = _base_config(args)
@@ -111,6 +112,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
         over["wall"] = args.wall
     cfg = apply(cfg, over)
     cfg.run_length_s()  # fail early on an endless scenario without --duration
+    for name, chosen in (("master", cfg.master), ("slave", cfg.slave)):
+        warning = observer_warning(chosen.controller, chosen.observer)
+        if warning:
+            print(f"teleop sim: {name}: {warning}", file=sys.stderr)
     prog = Progress(not args.quiet)
     t0 = time.perf_counter()
     result = simulate(cfg, progress=lambda f: prog(cfg.scenario, 0, 1, f))
@@ -159,7 +164,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.out:
         from services.report import write_runs
 
-        files = write_runs({**{f"free-space_{k}": v for k, v in runs.free.items()}, **runs.contact}, Path(args.out))
+        files = write_runs({**{f"free-space_{k}": v for k, v in runs.free.items()},
+                            **{f"free-space-received-velocity_{k}": v for k, v in runs.free_received.items()},
+                            **runs.contact}, Path(args.out))
         print(f"wrote {len(files)} files to {args.out}", file=sys.stderr)
     if args.json:
         out = experiment.as_json(runs)
@@ -168,7 +175,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     else:
         print("# Paper experiment (simulated rig, reference configuration)\n")
         print(experiment.render_markdown(runs))
-        print(f"({len(runs.free) + len(runs.contact)} runs in {wall_s:.1f} s)")
+        print(f"({len(runs.free) + len(runs.free_received) + len(runs.contact)} runs in {wall_s:.1f} s)")
     return 0
 
 
@@ -278,6 +285,8 @@ def _report(replies: dict[str, Any], as_json: bool, show: Any) -> int:
         for side, r in replies.items():
             if r.ok:
                 print(f"{side}: {show(r.data)}")
+                if r.data.get("warning"):
+                    print(f"{side}: {r.data['warning']}", file=sys.stderr)
             else:
                 print(f"{side}: error: {r.error}", file=sys.stderr)
     return 0 if ok else 1

@@ -33,6 +33,7 @@ import zenoh
 from bilateral.config import LinkParams, SimConfig
 from bilateral.environment import WALL_PRESETS, HeldIntent, NoLoad, Operator, Wall, wall_preset
 from bilateral.link import DelayLine, Received
+from bilateral.observers import observer_warning
 from bilateral.params import ConfigError, Params, with_values
 from bilateral.plant import SimulatedAPAM
 from bilateral.scenarios import SCENARIOS, make_scenario
@@ -307,7 +308,11 @@ class StationRuntime:
 
             def apply() -> dict[str, Any]:
                 st.apply_side(new_side)
-                return {"controller": new_side.controller, "observer": new_side.observer}
+                out = {"controller": new_side.controller, "observer": new_side.observer}
+                warning = observer_warning(new_side.controller, new_side.observer)
+                if warning:
+                    out["warning"] = warning
+                return out
             return self._post(apply)
         if req.op == "delay.show":
             return Reply(True, data=delay_dict(self.link_params))
@@ -610,4 +615,8 @@ def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: z
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     print(f"teleop {side}: rig {rig!r}, {rate_hz:g} Hz, scenario {scenario}", file=sys.stderr, flush=True)
+    chosen = config.master if side == "master" else config.slave
+    warning = observer_warning(chosen.controller, chosen.observer)
+    if warning:
+        print(f"teleop {side}: {warning}", file=sys.stderr, flush=True)
     return rt.run()

@@ -60,9 +60,31 @@ def test_experiment_paper_json_and_tables(tmp_path: Path) -> None:
     out = json.loads(proc.stdout)
     assert set(out["table3"]) == {"pid", "tsmc", "fntsmc"}
     assert out["table3"]["pid"]["paper"]["l2_ms_deg"] == 0.6496
-    assert {c["reproduced"] for c in out["claims"]} <= {True, False} and len(out["claims"]) >= 8
+    verdicts = {c["text"]: c["reproduced"] for c in out["claims"]}
+    assert len(verdicts) >= 8
+    # what this simulation shows (reference configuration): the ordering of Table 3 and one
+    # contact episode hold; the absolute free-space figures do not come within a factor 2
+    assert verdicts["Table 3 ordering PID > TSMC > FNTSMC+AFOB for θm−θs  L2[e]"] is True
+    assert verdicts["contact-stiff: one contact from about 13 s to 19 s"] is True
+    assert verdicts["FNTSMC+AFOB free-space errors within a factor 2 of Table 3"] is False
+    fnt = out["table3"]["fntsmc"]
+    assert fnt["simulated"]["l2_ms_deg"] < 0.4  # the slave tracks theta_m itself (0.29 deg measured)
+    assert set(fnt["simulated_received_velocity"]) == set(fnt["simulated"])
     assert "done" in proc.stderr  # progress went to stderr
-    assert len(list(tmp_path.glob("*.csv"))) == 5
+    assert len(list(tmp_path.glob("*.csv"))) == 8
     md = teleop("experiment", "paper", "--quiet").stdout
     assert "## Table 3" in md and "| PID sim | paper |" in md.replace("  ", " ")
-    assert "NOT reproduced" in md or "reproduced" in md
+    assert "- Table 3 ordering PID > TSMC > FNTSMC+AFOB for θm−θs  L2[e]: reproduced (" in md
+    assert "- FNTSMC+AFOB free-space errors within a factor 2 of Table 3: **NOT reproduced** (" in md
+    assert "from the received ω_m" in md
+
+
+def test_rtob_driving_a_controller_warns_in_one_line_and_runs() -> None:
+    proc = teleop("sim", "--scenario", "contact-stiff", "--observer", "rtob", "--json", "--quiet")
+    lines = [ln for ln in proc.stderr.splitlines() if "warning" in ln]
+    assert len(lines) == 2 and all("RTOB" in ln and "unstable" in ln for ln in lines)  # master, slave
+    assert lines[0].startswith("teleop sim: master: warning:")
+    # it runs (not refused), and the warning is earned: the slave bounces off the wall
+    assert json.loads(proc.stdout)["metrics"]["contact_episodes"] > 10
+    quiet = teleop("sim", "--scenario", "free-space", "--duration", "1", "--observer", "ndo", "--quiet")
+    assert "warning" not in quiet.stderr

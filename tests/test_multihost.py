@@ -29,9 +29,11 @@ def check(out: dict) -> None:  # type: ignore[type-arg]
         st = out["status"][side]
         assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
         assert sum(st["sample_drops"].values()) == 0
-    # the same free-space chirp as on loopback: its L2 errors are ~1.14 / 1.18 deg over the first
-    # seconds of the chirp; across the veth they must be the same within 15 %
-    assert 0.8 < out["l2_ms_deg"] < 1.6 and 0.8 < out["l2_ds_deg"] < 1.6
+    # the same free-space chirp as on loopback: the simulator puts its L2 errors over the first
+    # 10 s at 0.32-0.37 deg (theta_m - theta_s) and 0.37-0.42 deg (theta_d - theta_s), between the
+    # ideal rig and one tick of latency; measured across the veth 0.31 / 0.35 deg. Allowed: that
+    # band widened by 0.1 deg below and 0.15 above for the probe's window and scheduling noise
+    assert 0.22 < out["l2_ms_deg"] < 0.52 and 0.27 < out["l2_ds_deg"] < 0.57
     assert 0.0 < out["rtt_ms_p50"] < 20.0  # measured, and sane for a local link
 
 

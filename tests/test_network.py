@@ -55,14 +55,24 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
     tm, th_m, th_d = m["mono"][sel], m["theta_rad"][sel], m["theta_d_rad"][sel]
     th_s = np.interp(tm, sl["mono"], sl["theta_rad"])  # same host: one monotonic clock
     net = {"ms": l2(th_m - th_s), "ds": l2(th_d - th_s), "dm": l2(th_d - th_m)}
-    sim = simulate(SimConfig(scenario="free-space", duration_s=10.0)).metrics
-    # Measured on the development machine: ms 1.139 vs 1.144 deg, ds 1.172 vs 1.177, dm 0.090 vs
-    # 0.085; on a busier run dm reached 0.132. Allowed: 10 % or 0.02 deg for the pair errors, for
-    # scheduling jitter and the slave's sampling offset; the master's own error dm does not involve
-    # the network at all, only its loop's timing, and gets 0.06 deg of scheduling noise.
-    for k, floor in (("ms", 0.02), ("ds", 0.02), ("dm", 0.06)):
-        ref = sim[f"l2_{k}_deg"]
-        assert abs(net[k] - ref) <= max(0.10 * ref, floor), (k, net, sim)
+    # The stations' real latency is the Zenoh transport (~0.2 ms here) plus the phase between the
+    # two loops (0 to one period, set by when each started): the slave acts on the master's angle
+    # somewhere between the same tick and one tick later. So the networked errors lie between the
+    # simulator's ideal rig (transport 0) and the simulator with one tick of transport.
+    cfg = SimConfig(scenario="free-space", duration_s=10.0)
+    ideal = simulate(cfg).metrics
+    one_tick = simulate(cfg.replace(link={"transport_s": cfg.dt_s})).metrics
+    # Measured on the development machine: ms 0.315 (band 0.316-0.371), ds 0.369 (0.367-0.421),
+    # dm 0.090 (0.086). Allowed: the band widened by 10 % or 0.02 deg for scheduling jitter; the
+    # master's own error dm does not involve the network at all, only its loop's timing, and gets
+    # 0.06 deg of scheduling noise around the simulator's.
+    print(f"network L2 ms {net['ms']:.3f} ds {net['ds']:.3f} dm {net['dm']:.3f} deg; simulator ideal "
+          f"{ideal['l2_ms_deg']:.3f}/{ideal['l2_ds_deg']:.3f}, one tick {one_tick['l2_ms_deg']:.3f}/"
+          f"{one_tick['l2_ds_deg']:.3f}")
+    for k, floor in (("ms", 0.02), ("ds", 0.02)):
+        lo, hi = ideal[f"l2_{k}_deg"], one_tick[f"l2_{k}_deg"]
+        assert lo - max(0.1 * lo, floor) <= net[k] <= hi + max(0.1 * hi, floor), (k, net, ideal, one_tick)
+    assert abs(net["dm"] - ideal["l2_dm_deg"]) <= 0.06, (net, ideal)
     assert np.isfinite(m["peer_theta_rad"][sel]).all() and np.isfinite(sl["peer_theta_rad"]).any()  # both ways
 
 

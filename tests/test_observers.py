@@ -77,12 +77,76 @@ def test_afob_step_by_step_by_hand() -> None:
     assert obs.step(s, DT) == pytest.approx(-0.005 * 10 / 9.03720703125 * 0.0098052612305, rel=1e-10)
 
 
-def test_afob_eta_weights_gamma2() -> None:
-    """With eta > 0 eq. 22 adds eta * Gamma2 = eta (sigma*^2 tau_hat - sigma* q)."""
-    a0, a1 = Afob(AfobParams(eta=0.0)), Afob(AfobParams(eta=1.0))
+def test_afob_eta_weights_gamma2_by_hand() -> None:
+    """With eta = 1 eq. 22 adds eta * Gamma2 = eta (sigma*^2 tau_hat - sigma* q)."""
+    obs = Afob(AfobParams(eta=1.0))
     s = JointSample(0.01, 0.2, 0.5)
-    for _ in range(3):
-        a0.step(s, DT)
-        a1.step(s, DT)
-    # after 2 steps sigma* = -1.5625 - ... differs from zero, so Gamma2 != 0 and the runs part
-    assert a0.tau_hat != a1.tau_hat
+    # Step 1: sigma* = 0 -> Gamma2 = 0 and tau_hat stays 0 (filter states as in the test above).
+    assert obs.step(s, DT) == 0.0
+    # Step 2: sigma* = -1.5625, q = 1.2550734375 (as above), tau_hat = 0, kappa^-1 = 9.5:
+    #   Gamma2 = 0 - (-1.5625)(1.2550734375) = 1.96105224609375; Gamma1 = 0
+    #   tau_hat = 0 + 0.005 (-10 / 9.5 * 1 * 1.96105224609375) = -0.010321327611...
+    assert obs.step(s, DT) == pytest.approx(-0.005 * 10 / 9.5 * 1.96105224609375, rel=1e-12)
+    assert obs.tau_hat == pytest.approx(-0.0103213276110197, rel=1e-12)
+    # with eta = 0 the same two steps leave tau_hat at 0 (Gamma1 is still 0 at step 2)
+    plain = Afob(AfobParams(eta=0.0))
+    plain.step(s, DT)
+    assert plain.step(s, DT) == 0.0
+
+
+def _inverse_model_by_hand(g: float, tau: float, thetas: list[float], omegas: list[float]) -> list[float]:
+    """The design's formula written out: tau_hat_k = a tau_hat_{k-1} + (1-a)(tau - C w - K theta - M dw/Ts)."""
+    n = NominalParams()
+    a = math.exp(-g * DT)
+    out, est, w_prev = [], 0.0, omegas[0]
+    for th, w in zip(thetas, omegas):
+        est = a * est + (1 - a) * (tau - n.c_nms * w - n.k_nm * th - n.j_kgm2 * (w - w_prev) / DT)
+        w_prev = w
+        out.append(est)
+    return out
+
+
+def test_ndo_against_the_formula_under_constant_acceleration() -> None:
+    """tau = 1 N m applied, the joint accelerating at 2 rad/s^2 (velocity given exactly)."""
+    acc, tau = 2.0, 1.0
+    thetas = [0.5 * acc * (k * DT) ** 2 for k in range(1, 11)]
+    omegas = [acc * k * DT for k in range(1, 11)]
+    obs = Ndo()
+    got = [obs.step(JointSample(th, w, tau), DT) for th, w in zip(thetas, omegas)]
+    n = NominalParams()
+    a = math.exp(-10 * DT)  # L = 10 1/s
+    # step 1: no previous velocity, acceleration taken as 0: (1-a)(1 - C 0.01 - K 2.5e-5)
+    step1 = (1 - a) * (tau - n.c_nms * 0.01 - n.k_nm * 2.5e-5)
+    assert got[0] == pytest.approx(step1, rel=1e-12)
+    # step 2: the inertial term enters whole: M dw/Ts = 0.032 * 2 = 0.064 N m
+    step2 = a * step1 + (1 - a) * (tau - n.c_nms * 0.02 - n.k_nm * 1e-4 - 0.064)
+    assert got[1] == pytest.approx(step2, rel=1e-12)
+    assert got == pytest.approx(_inverse_model_by_hand(10.0, tau, thetas, omegas), rel=1e-12)
+    assert got[9] == pytest.approx(0.36046, abs=1e-5)  # the recursion carried to step 10 by hand
+
+
+def test_rtob_keeps_the_whole_inertial_term() -> None:
+    """At g Ts = 1.75 the RTOB's estimate under constant acceleration carries M theta'' in full.
+
+    The RTOB's velocity comes from its Kalman filter; the same filter run on the same angles gives
+    the velocities the formula is worked with. The old zero-order hold of the combined input kept
+    only 0.37 of M theta'' (0.024 of 0.064 N m here); the design's form keeps all of it.
+    """
+    from bilateral.filters import KalmanVelocity
+
+    acc, tau = 2.0, 1.0
+    thetas = [0.5 * acc * (k * DT) ** 2 for k in range(1, 201)]
+    obs = Rtob()
+    got = [obs.step(JointSample(th, 0.0, tau), DT) for th in thetas]
+    kf = KalmanVelocity(1.0, 2 * math.pi / 4096)
+    omegas = [kf.step(th, DT) for th in thetas]
+    want = _inverse_model_by_hand(350.0, tau, thetas, omegas)
+    for k in (0, 1, 9):  # steps 1, 2 and 10
+        assert got[k] == pytest.approx(want[k], rel=1e-12), k
+    # after 1 s the Kalman velocity rises by exactly acc Ts per step (it lags the true ramp by a
+    # constant 0.055 rad/s), and the estimate is tau - C w - K theta - M acc with the whole
+    # M acc = 0.064 N m, to 2 mN m (the 350 rad/s low-pass lags the ramp of C w + K theta by 0.9 mN m;
+    # the old form would be 0.040 N m off)
+    n = NominalParams()
+    assert omegas[-1] - omegas[-2] == pytest.approx(acc * DT, rel=1e-9)
+    assert got[-1] == pytest.approx(tau - n.c_nms * omegas[-1] - n.k_nm * thetas[-1] - n.j_kgm2 * acc, abs=2e-3)

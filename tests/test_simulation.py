@@ -10,7 +10,7 @@ import pytest
 from bilateral.config import SimConfig
 from bilateral.link import DelayLine, SimClock
 from bilateral.params import with_values
-from bilateral.simulator import simulate
+from bilateral.simulator import Simulation, simulate
 from conftest import run
 
 
@@ -65,9 +65,34 @@ def test_delay_raises_measured_rtt() -> None:
     cfg = SimConfig(scenario="free-space", duration_s=3.0)
     base = simulate(cfg).series["rtt_m"]
     slow = simulate(cfg.replace(link={"m2s_delay_s": 0.1, "s2m_delay_s": 0.1})).series["rtt_m"]
-    # RTT at zero delay: 2 x 0.1 ms transport + the master's wait for its next tick
-    assert np.nanmedian(base) == pytest.approx(0.0051, abs=1e-9)
-    assert np.nanmedian(slow) - np.nanmedian(base) == pytest.approx(0.2, abs=1e-9)
+    # RTT at zero delay on the ideal rig: the slave answers in the tick the master sent (hold 0),
+    # and the master, which steps first, reads that answer one tick later: one period (5 ms).
+    # At 100 ms each way the answer is due exactly 40 ticks after the send: RTT = 2 D, no extra tick
+    assert np.nanmedian(base) == pytest.approx(0.005, abs=1e-9)
+    assert np.nanmedian(slow) == pytest.approx(0.2, abs=1e-9)
+
+
+@pytest.mark.parametrize("delay_ms", [0, 5, 100, 250])
+def test_slave_reference_is_the_received_master_angle_delayed_by_exactly_d(delay_ms: int) -> None:
+    """The slave's position reference equals the master's encoder angle D/Ts ticks earlier, to the bit."""
+    cfg = SimConfig(scenario="free-space", duration_s=4.0).replace(
+        link={"m2s_delay_s": delay_ms / 1e3, "s2m_delay_s": delay_ms / 1e3})
+    s = simulate(cfg).series
+    lag = round(delay_ms / 1e3 / cfg.dt_s)
+    enc, ref = s["theta_m_enc"], s["theta_sd"]
+    # before the first sample arrives the slave holds where it is (home, 0); afterwards the
+    # reference is the master's sent angle itself, not a filtered copy (bit-for-bit equality)
+    np.testing.assert_array_equal(ref[lag:], enc[:len(enc) - lag])
+    assert np.all(ref[:lag] == 0.0)
+    # and the reference moves (the chirp), so equality is not trivially of zeros
+    assert np.ptp(ref) > math.radians(20)
+
+
+def test_transport_latency_is_its_own_parameter() -> None:
+    """``link.transport_s`` adds to the delay the user sets: 5 ms of wire latency = one tick more."""
+    cfg = SimConfig(scenario="free-space", duration_s=2.0).replace(link={"transport_s": 0.005})
+    s = simulate(cfg).series
+    np.testing.assert_array_equal(s["theta_sd"][1:], s["theta_m_enc"][:-1])
 
 
 def test_delay_line_preserves_order_and_drops_requested_fraction() -> None:
@@ -87,25 +112,19 @@ def test_delay_line_preserves_order_and_drops_requested_fraction() -> None:
 
 def test_watchdog_holds_slave_and_fades_master_when_link_dies() -> None:
     """Cut master->slave for 0.5 s mid-contact: the slave holds, the master fades, both recover."""
-    from bilateral.simulator import build
-
-    cfg = SimConfig(scenario="contact-soft")
-    scn, clock, master, slave, mp, sp, m2s, s2m, _ = build(cfg)
-    dt = cfg.dt_s
-    mm, ms = mp.read(), sp.read()
+    sim = Simulation(SimConfig(scenario="contact-soft", duration_s=16.0))
+    dt = sim.dt
     refs, fades, dps = [], [], []
-    for k in range(int(16.0 / dt)):
-        t = k * dt
-        clock.t_s = t
-        dpm, out_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, s2m.latest(), t, dt)
-        dps_, out_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, m2s.latest(), t, dt)
-        if not 14.0 <= t < 14.5:  # both directions cut for half a second
-            m2s.send(out_m, t + 1e-4)
-            s2m.send(out_s, t + 1e-4)
-        refs.append(slave.ref[0])
-        fades.append(master.fade)
-        dps.append(dps_)
-        mm, ms = mp.step(dpm, 0.0, dt), sp.step(dps_, 0.0, dt)
+    while sim.k < sim.n:
+        t = sim.k * dt
+        cut = 14.0 <= t < 14.5  # both directions cut for half a second
+        for line in (sim.m2s, sim.s2m):
+            line.configure(0.0, 0.0, 1.0 if cut else 0.0)
+        sim.step()
+        refs.append(sim.slave.ref[0])
+        fades.append(sim.master.fade)
+        dps.append(sim.slave.delta_p_bar)
+    master, slave = sim.master, sim.slave
     t = np.arange(len(refs)) * dt
     refs, fades, dps = np.array(refs), np.array(fades), np.array(dps)
     assert master.link_trips == 1 and slave.link_trips == 1
@@ -114,8 +133,10 @@ def test_watchdog_holds_slave_and_fades_master_when_link_dies() -> None:
     assert tripped <= 14.0 + 0.1 + 2 * dt
     assert fades[(t > 14.35) & (t < 14.5)].max() == 0.0  # force fully faded out
     assert fades[-1] == 1.0 and master.link == "ok" and slave.link == "ok"
-    # the slave's reference moves smoothly throughout: no step bigger than 0.05 deg per tick
-    assert np.max(np.abs(np.diff(refs[t > 13.5]))) < math.radians(0.05)
+    # the slave's reference (the received encoder angle itself) never jumps: no step bigger than
+    # one encoder count (0.088 deg) plus the resume glide's 20 deg/s over a tick (0.1 deg)
+    count = 2 * math.pi / 4096
+    assert np.max(np.abs(np.diff(refs[t > 13.5]))) <= count + math.radians(20.0) * dt + 1e-12
     assert np.max(np.abs(np.diff(dps[t > 13.5]))) < 0.5
 
 
@@ -125,27 +146,36 @@ def test_watchdog_holds_slave_and_fades_master_when_link_dies() -> None:
 ])
 def test_switching_laws_mid_contact_does_not_bump_the_valves(change: dict) -> None:  # type: ignore[type-arg]
     """At 14 s (master pushing the soft wall) both sides switch; delta P must not jump."""
-    from bilateral.simulator import build
-
-    cfg = SimConfig(scenario="contact-soft")
-    scn, clock, master, slave, mp, sp, m2s, s2m, _ = build(cfg)
-    dt = cfg.dt_s
-    mm, ms = mp.read(), sp.read()
+    sim = Simulation(SimConfig(scenario="contact-soft", duration_s=15.0))
+    dt = sim.dt
     dpm_log = []
-    for k in range(int(15.0 / dt)):
-        t = k * dt
-        clock.t_s = t
-        if k == int(14.0 / dt):
-            for st in (master, slave):
+    while sim.k < sim.n:
+        if sim.k == int(14.0 / dt):
+            for st in (sim.master, sim.slave):
                 st.apply_side(with_values(st.side, change))
-        dpm, out_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, s2m.latest(), t, dt)
-        dps, out_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, m2s.latest(), t, dt)
-        m2s.send(out_m, t + 1e-4)
-        s2m.send(out_s, t + 1e-4)
-        dpm_log.append(dpm)
-        mm, ms = mp.step(dpm, 0.0, dt), sp.step(dps, 0.0, dt)
+        sim.step()
+        dpm_log.append(sim.master.delta_p_bar)
     steps = np.abs(np.diff(np.array(dpm_log)))
     before = steps[int(13.0 / dt):int(14.0 / dt) - 1].max()
     at = steps[int(14.0 / dt) - 1:int(14.0 / dt) + 5].max()
     # the master holds ~0.35 bar against the operator; a bump would be a step of that order
     assert at <= before + 0.05, (change, before, at)
+
+
+@pytest.mark.parametrize("velocity", ["filter", "received"])
+def test_slave_reference_rate_from_filter_or_received_omega(velocity: str) -> None:
+    """Position reference: the received theta_m itself; rate: the filter's, or the sent omega_m."""
+    from bilateral.link import Received
+    from bilateral.station import ReferenceFilterParams, Sample, SlaveStation
+
+    slave = SlaveStation(reference_filter=ReferenceFilterParams(velocity=velocity), encoder_quantum_rad=0.0)
+    dt = 0.005
+    for k in range(3):
+        theta_m = 0.1 + 0.3 * k * dt  # the master moving at 0.3 rad/s
+        sample = Sample(k, k * dt, theta_m, 0.3, 0.0, -1, 0.0)
+        slave.step(0.1, 3.0, 3.0, Received(sample, k * dt, k * dt, 0.0), k * dt, dt)
+        assert slave.ref[0] == theta_m  # to the bit: no filter, no glide (the arm starts there)
+    if velocity == "received":
+        assert slave.ref[1] == 0.3
+    else:  # the 40 rad/s filter is still catching up with the ramp after 3 ticks
+        assert 0.0 < slave.ref[1] < 0.3 * 0.8

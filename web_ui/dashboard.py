@@ -255,6 +255,8 @@ class Dashboard:
         parts = []
         for side, r in replies.items():
             parts.append(f"**{side}**: {what} applied" if r.ok else f"**{side}**: REJECTED: {r.error}")
+            if r.ok and isinstance(r.data, dict) and r.data.get("warning"):
+                parts.append(f"**{side}**: {r.data['warning']}")
         self.reply_md.content = " · ".join(parts)
 
     def _both(self, op: str, args: dict[str, Any]) -> None:
