@@ -190,15 +190,17 @@ class HeldIntent:
 class Operator:
     """The hand as a :class:`Load` on the master: tau_md = -(K_h (th_i - th) + B_h (th_i' - th'))."""
 
-    __slots__ = ("k_h", "b_h", "intent")
+    __slots__ = ("k_h", "b_h", "intent", "intent_rad")
 
     def __init__(self, params: OperatorParams, intent: Intent) -> None:
         self.k_h = params.k_h_nm_rad
         self.b_h = params.b_h_nms_rad
         self.intent = intent
+        self.intent_rad = 0.0  # the angle the hand wanted at the last evaluation (for records)
 
     def torque(self, t_s: float, theta_rad: float, omega_rad_s: float) -> float:
         th_i, om_i = self.intent(t_s)
+        self.intent_rad = th_i
         return -(self.k_h * (th_i - theta_rad) + self.b_h * (om_i - omega_rad_s))
 
     def stiffness(self) -> float:

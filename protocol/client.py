@@ -8,6 +8,7 @@ A station that is not running, or not reachable, shows up as a reply error namin
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from protocol import keys
@@ -22,6 +23,7 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
         The station's reply, or a not-ok reply saying why none came back.
     """
     payload = Request(op, args or {}).encode()
+    t0 = time.monotonic()
     try:
         replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s)
         for r in replies:
@@ -32,6 +34,10 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
                 return Reply(False, error=f"{side}: unreadable reply ({err})")
     except Exception as err:
         return Reply(False, error=f"{side}: query failed: {err}")
+    waited = time.monotonic() - t0
+    if waited < 0.9 * timeout_s:  # Zenoh knew at once that nothing serves the key
+        return Reply(False, error=f"{side}: no station answers on {keys.control(rig, side)} (is `teleop {side}` "
+                                  f"running with --rig {rig}, reachable, and may this identity query it?)")
     return Reply(False, error=f"{side}: no reply within {timeout_s:g} s (is `teleop {side}` running and reachable?)")
 
 

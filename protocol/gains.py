@@ -98,7 +98,8 @@ def parse_assignments(items: list[str]) -> dict[str, float]:
         name, sep, value = item.partition("=")
         name = name.strip()
         if not sep:
-            raise ValueError(f"{item!r} is not name=value")
+            hint = f", like {name}=8" if name in GAINS else ""
+            raise ValueError(f"{item!r} needs a value: name=value{hint}")
         if name not in GAINS:
             raise ValueError(f"{name!r} is not a run-time gain (known: {', '.join(GAINS)})")
         try:

@@ -203,28 +203,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link, dashboard, multihost")
 
 
-def parse_duration_ms(text: str) -> float:
-    """``80ms``, ``0.08s``, ``80`` (ms) -> milliseconds."""
-    t = text.strip().lower()
-    try:
-        if t.endswith("ms"):
-            return float(t[:-2])
-        if t.endswith("s"):
-            return float(t[:-1]) * 1e3
-        return float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a duration like 80ms or 0.08s") from None
-
-
-def parse_fraction(text: str) -> float:
-    """``1%`` or ``0.01`` -> 0.01."""
-    t = text.strip()
-    try:
-        return float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a fraction like 1% or 0.01") from None
-
-
 def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
     cfg = _base_config(args)
     over: dict[str, Any] = {}
@@ -296,20 +274,31 @@ def _fmt_delay(d: dict[str, Any]) -> str:
     return (f"m2s {d['m2s']:g} ms, s2m {d['s2m']:g} ms, jitter {d['jitter']:g} ms, loss {d['loss'] * 100:g} %")
 
 
+def _delay_request(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``delay.set`` arguments from ``--m2s 80ms --loss 1%``, checked here in the user's units."""
+    from services.units import delay_warnings, parse_duration_ms, parse_percent
+
+    m2s = parse_duration_ms("m2s", args.m2s) if args.m2s is not None else None
+    s2m = parse_duration_ms("s2m", args.s2m) if args.s2m is not None else None
+    jitter = parse_duration_ms("jitter", args.jitter) if args.jitter is not None else None
+    loss = parse_percent("loss", args.loss) if args.loss is not None else None
+    req = {k: v for k, v in (("m2s_ms", m2s), ("s2m_ms", s2m), ("jitter_ms", jitter), ("loss", loss)) if v is not None}
+    if not req:
+        raise ConfigError("delay", "give at least one of --m2s, --s2m, --jitter, --loss")
+    for line in delay_warnings(m2s, s2m, jitter, loss):
+        print(line, file=sys.stderr)
+    return req
+
+
 def cmd_delay(args: argparse.Namespace) -> int:
     from protocol.client import ask
 
+    req = _delay_request(args) if args.action == "set" else None  # mistakes show before connecting
     session = _tool_session(args)
     try:
-        if args.action == "show":
+        if req is None:
             replies = {s: ask(session, args.rig, s, "delay.show") for s in _sides(args.side)}
         else:
-            req: dict[str, Any] = {}
-            for key, val in (("m2s_ms", args.m2s), ("s2m_ms", args.s2m), ("jitter_ms", args.jitter), ("loss", args.loss)):
-                if val is not None:
-                    req[key] = val
-            if not req:
-                raise ConfigError("delay", "give at least one of --m2s, --s2m, --jitter, --loss")
             replies = {s: ask(session, args.rig, s, "delay.set", req) for s in _sides(args.side)}
         return _report(replies, args.json, _fmt_delay)
     finally:
@@ -354,6 +343,10 @@ def cmd_gains(args: argparse.Namespace) -> int:
 def cmd_scenario(args: argparse.Namespace) -> int:
     from protocol.client import ask
 
+    if args.action == "start" and args.name is None:
+        raise ConfigError("scenario", f"start needs a name: one of {', '.join(SCENARIOS)}")
+    if args.action == "stop" and args.name is not None:
+        raise ConfigError("scenario", f"stop takes no name (got {args.name!r}); it returns both stations to manual")
     session = _tool_session(args)
     try:
         if args.action == "start":
@@ -366,7 +359,14 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         session.close()
 
 
-STATUS_KEYS = ("online", "rate_hz", "deadline_misses", "rtt_ms", "link", "delay_ms", "tracking_error_deg")
+#: Every key ``teleop status --json`` promises per station (README); an offline one has them as null.
+STATUS_KEYS = (
+    "online", "rate_hz", "rate_target_hz", "deadline_misses", "ticks", "period_error_p50_ms",
+    "period_error_p99_ms", "period_error_max_ms", "compute_p50_ms", "compute_max_ms", "rtt_ms", "link",
+    "link_state", "link_trips", "delay_ms", "tracking_error_deg", "pair_error_deg", "theta_deg", "tau_hat_nm",
+    "estimates_nm", "scenario", "scenario_time_s", "scenario_remaining_s", "wall", "controller", "observer",
+    "samples_received", "sample_drops", "samples_lost_emulated", "requests_ok", "request_drops",
+)
 
 
 def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str, dict[str, Any]]:
@@ -409,7 +409,10 @@ def cmd_status(args: argparse.Namespace) -> int:
                     print(f"{side:<6}  online  {st['rate_hz']:7.1f} Hz  misses {st['deadline_misses']:<5} "
                           f"rtt {'-' if rtt is None else f'{rtt:.1f} ms':<9} link {st['link']:<5} "
                           f"delay {_fmt_delay(st['delay_ms'])}")
-                    print(f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s), {st['controller']}+"
+                    left = st.get("scenario_remaining_s")
+                    print(f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s"
+                          + (f", {max(left, 0.0):.1f} s left" if left is not None else "")
+                          + f"), link trips {st.get('link_trips', 0)}, {st['controller']}+"
                           f"{st['observer']}, θ {st['theta_deg']:+.2f} deg, tracking error "
                           f"{st['tracking_error_deg']:+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
                           f"drops {sum(st['sample_drops'].values())}")
@@ -498,10 +501,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("delay", help="show or set the emulated network delay")
     d.add_argument("action", choices=["show", "set"])
-    d.add_argument("--m2s", type=parse_duration_ms, metavar="80ms", help="master -> slave one-way delay")
-    d.add_argument("--s2m", type=parse_duration_ms, metavar="80ms", help="slave -> master one-way delay")
-    d.add_argument("--jitter", type=parse_duration_ms, metavar="5ms", help="uniform +- jitter, both directions")
-    d.add_argument("--loss", type=parse_fraction, metavar="1%%", help="sample loss, both directions")
+    d.add_argument("--m2s", metavar="DURATION", help="master -> slave one-way delay, with its unit: 80ms or 0.08s")
+    d.add_argument("--s2m", metavar="DURATION", help="slave -> master one-way delay, with its unit: 80ms or 0.08s")
+    d.add_argument("--jitter", metavar="DURATION", help="uniform +- jitter, both directions: 5ms")
+    d.add_argument("--loss", metavar="PERCENT", help="sample loss, both directions, as a percentage: 1%%")
     d.add_argument("--side", choices=["master", "slave", "both"], default="both")
     d.add_argument("--json", action="store_true")
     add_zenoh_arguments(d)
@@ -519,7 +522,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sc = sub.add_parser("scenario", help="start or stop a scenario on both stations")
     sc.add_argument("action", choices=["start", "stop"])
-    sc.add_argument("name", nargs="?", choices=[x for x in SCENARIOS], default="manual")
+    sc.add_argument("name", nargs="?", choices=list(SCENARIOS), help="start: which scenario (required)")
     sc.add_argument("--wall", choices=["soft", "stiff", "soft-literal", "stiff-literal"])
     sc.add_argument("--json", action="store_true")
     add_zenoh_arguments(sc)
@@ -539,9 +542,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     dm = sub.add_parser("demo", help="master and slave (and the dashboard) on this machine")
     dm.add_argument("--rate-hz", type=float, default=200.0)
-    dm.add_argument("--scenario", default="manual", choices=SCENARIOS)
+    dm.add_argument("--scenario", default="tour", choices=["tour", *SCENARIOS],
+                    help="what to show (default tour: free space, soft wall, stiff wall, looping)")
     dm.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
-    dm.add_argument("--port", type=int, default=8080, help="dashboard port")
+    dm.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080)")
+    dm.add_argument("--master-port", type=int, default=7447, help="the master station's Zenoh port (default 7447)")
+    dm.add_argument("--slave-port", type=int, default=7448, help="the slave station's Zenoh port (default 7448)")
     dm.add_argument("--duration", type=float, help="stop by itself after this many seconds")
     dm.add_argument("--rig", default="default")
     dm.set_defaults(func=cmd_demo)
@@ -553,12 +559,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Options whose value may start with "-" (a negative number with a unit, reported as negative).
+VALUE_OPTIONS = ("--m2s", "--s2m", "--jitter", "--loss")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from services.units import fix_negative_values
+
     parser = build_parser()
+    argv = fix_negative_values(list(sys.argv[1:] if argv is None else argv), VALUE_OPTIONS)
     args, extra = parser.parse_known_args(argv)
     if extra:
         # `gains set --side slave lambda=8 rho1=10`: the name=value pairs may follow options
-        if getattr(args, "command", None) == "gains" and all("=" in x and not x.startswith("-") for x in extra):
+        if getattr(args, "command", None) == "gains" and not any(x.startswith("-") for x in extra):
             args.values = [*args.values, *extra]
         else:
             parser.error(f"unrecognized arguments: {' '.join(extra)}")

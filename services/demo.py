@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import ctypes
 import importlib.util
+import json
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -47,27 +49,128 @@ def stop_all(children: list[subprocess.Popen[bytes]], timeout_s: float = 5.0) ->
             p.wait()
 
 
+#: The demo's default: free space, then the soft wall, then the stiff wall, round and round.
+TOUR = ("free-space", "contact-soft", "contact-stiff")
+
+
+def port_in_use(port: int, host: str = "127.0.0.1") -> bool:
+    """True when something already listens on ``host:port`` (a bind there fails)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return True
+    return False
+
+
+def busy_port_message(args: argparse.Namespace) -> str | None:
+    """One line naming the demo's first busy port and what to do, or None when all are free."""
+    wanted = [("master station", args.master_port), ("slave station", args.slave_port)]
+    if not args.no_dashboard:
+        wanted.append(("dashboard", args.port))
+    for what, port in wanted:
+        if port_in_use(port):
+            taken = {p for _, p in wanted}
+            free = [p for p in range(port + 10, port + 200) if p not in taken and not port_in_use(p)][:3]
+            hint = (f"teleop demo --master-port {free[0]} --slave-port {free[1]} --port {free[2]}"
+                    if len(free) == 3 else "choose other ports with --master-port, --slave-port and --port")
+            return (f"teleop demo: port {port} ({what}) is already in use on 127.0.0.1 — is another demo or "
+                    f"station running? Stop it, or pick free ports: {hint}")
+    return None
+
+
+def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -> None:
+    """Start the tour's scenarios one after another on both stations, until the user takes over.
+
+    A scenario that ends by itself (the stations go back to ``manual`` at its end) moves the tour
+    on; one the user starts or stops from the CLI or the dashboard ends the tour, which says so.
+    """
+    import zenoh
+
+    from protocol.client import ask
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("connect/endpoints", json.dumps(connect))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    try:
+        deadline = time.monotonic() + 15.0
+        while not stop.is_set() and not all(ask(session, args.rig, s, "status", timeout_s=0.5).ok
+                                            for s in ("master", "slave")):
+            if time.monotonic() > deadline:
+                print("teleop demo: the stations did not answer within 15 s; no tour", file=sys.stderr, flush=True)
+                return
+            stop.wait(0.2)
+        step = 0
+        while not stop.is_set():
+            name = TOUR[step % len(TOUR)]
+            replies = [ask(session, args.rig, s, "scenario.start", {"name": name}) for s in ("master", "slave")]
+            if not all(r.ok for r in replies):
+                print(f"teleop demo: tour could not start {name}: {replies}", file=sys.stderr, flush=True)
+                return
+            print(f"teleop demo: tour: {name} ({replies[0].data.get('duration_s', 0):g} s)", flush=True)
+            left = float("inf")
+            while not stop.wait(0.25):
+                st = ask(session, args.rig, "master", "status", timeout_s=1.0)
+                if not st.ok:
+                    continue
+                now_name, remaining = st.data.get("scenario"), st.data.get("scenario_remaining_s")
+                if now_name == name:
+                    left = remaining if remaining is not None else left
+                    continue
+                if now_name == "manual" and left <= 1.0:
+                    break  # ended by itself: next stop of the tour
+                print(f"teleop demo: tour stopped: {now_name} was started by hand (restart the tour with "
+                      "`teleop demo`, or start any scenario with `teleop scenario start NAME`)", flush=True)
+                return
+            step += 1
+    finally:
+        session.close()
+
+
 def run_demo(args: argparse.Namespace) -> int:
     """Start, report where to look, wait for a stop, stop everything."""
+    busy = busy_port_message(args)
+    if busy:
+        print(busy, file=sys.stderr, flush=True)
+        return 2
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    mp, sp = f"tcp/127.0.0.1:{args.master_port}", f"tcp/127.0.0.1:{args.slave_port}"
+    connect = ["--connect", mp, "--connect", sp]
     common = ["--rig", args.rig]
+    start_in = "manual" if args.scenario == "tour" else args.scenario
     children = [
-        spawn(["master", "--rate-hz", str(args.rate_hz), "--scenario", args.scenario, *common]),
-        spawn(["slave", "--rate-hz", str(args.rate_hz), "--scenario", args.scenario, *common]),
+        spawn(["master", "--rate-hz", str(args.rate_hz), "--scenario", start_in, *common,
+               "--listen", mp, "--connect", sp]),
+        spawn(["slave", "--rate-hz", str(args.rate_hz), "--scenario", start_in, *common,
+               "--listen", sp, "--connect", mp]),
     ]
     dashboard = not args.no_dashboard and importlib.util.find_spec("web_ui.dashboard") is not None
     if dashboard:
-        children.append(spawn(["dashboard", "--port", str(args.port), *common]))
+        children.append(spawn(["dashboard", "--port", str(args.port), *common, *connect]))
+    default_net = (args.master_port, args.slave_port, args.rig) == (7447, 7448, "default")
+    tools = "" if default_net else " " + " ".join([*common, *connect])
+    tour: threading.Thread | None = None
     try:
         print(f"teleop demo: master (pid {children[0].pid}) and slave (pid {children[1].pid}) running at "
-              f"{args.rate_hz:g} Hz on loopback, rig {args.rig!r}", flush=True)
+              f"{args.rate_hz:g} Hz on loopback ({mp}, {sp}), rig {args.rig!r}", flush=True)
         if dashboard:
             print(f"  dashboard: http://127.0.0.1:{args.port}", flush=True)
-        print("  watch:     teleop status --watch\n"
-              "  steer:     teleop scenario start contact-soft | teleop delay set --m2s 80ms --s2m 80ms\n"
+        if args.scenario == "tour":
+            print("  showing:   a tour — free space, the soft wall, the stiff wall, looping; starting any "
+                  "scenario yourself ends it", flush=True)
+        else:
+            print(f"  showing:   {args.scenario}", flush=True)
+        print(f"  watch:     teleop status --watch{tools}\n"
+              f"  change:    teleop scenario start contact-stiff{tools} | teleop delay set --m2s 80ms --s2m 80ms{tools}\n"
               "  stop:      Ctrl-C", flush=True)
+        if args.scenario == "tour":
+            tour = threading.Thread(target=_tour, args=(args, [mp, sp], stop), daemon=True)
+            tour.start()
         end = time.monotonic() + args.duration if args.duration else None
         while not stop.is_set():
             if any(p.poll() is not None for p in children):
@@ -79,5 +182,8 @@ def run_demo(args: argparse.Namespace) -> int:
             stop.wait(0.2)
         return 0
     finally:
+        stop.set()
+        if tour is not None:
+            tour.join(timeout=3.0)
         stop_all(children)
         print("teleop demo: stopped", flush=True)

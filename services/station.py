@@ -48,7 +48,7 @@ RAD2DEG = 180.0 / math.pi
 TELEMETRY_HZ = 50.0
 
 #: Per-tick telemetry channels (SI units, named with them).
-CHANNELS = ("t_s", "theta_rad", "theta_enc_rad", "ref_rad", "theta_d_rad", "tau_hat_nm", "afob_nm", "ndo_nm",
+CHANNELS = ("t_s", "theta_rad", "theta_enc_rad", "ref_rad", "theta_d_rad", "intent_rad", "tau_hat_nm", "afob_nm", "ndo_nm",
             "rtob_nm", "tau_ext_nm", "delta_p_bar", "p1_bar", "p2_bar", "peer_theta_rad", "peer_tau_nm",
             "rtt_s", "late_s", "compute_s", "link_ok")
 
@@ -330,9 +330,14 @@ class StationRuntime:
                     changes[field] = v * scale
             try:
                 new_link = self.link_params.replace(**changes)
-            except ConfigError as err:
-                label = {"m2s_delay_s": "m2s", "s2m_delay_s": "s2m", "jitter_s": "jitter", "loss": "loss"}[err.key]
-                return Reply(False, error=f"{label}: {err.reason} (in seconds/fraction); nothing changed")
+            except ConfigError as err:  # said back in the units the request used: ms, and % for loss
+                key = {"m2s_delay_s": "m2s_ms", "s2m_delay_s": "s2m_ms", "jitter_s": "jitter_ms", "loss": "loss"}[err.key]
+                meta = LinkParams.schema()[err.key]
+                if key == "loss":
+                    text = f"{a[key] * 100:g}% is out of range (allowed 0% to 100%)"
+                else:
+                    text = f"{a[key]:g} ms is out of range (allowed {meta['lo'] * 1e3:g} to {meta['hi'] * 1e3:g} ms)"
+                return Reply(False, error=f"{key.removesuffix('_ms')}: {text}; nothing changed")
 
             def apply() -> dict[str, Any]:
                 self.link_params = new_link
@@ -454,6 +459,8 @@ class StationRuntime:
             "controller": st.side.controller, "observer": st.side.observer,
             "scenario": self.scenario_name, "wall": self.wall_name,
             "scenario_time_s": now - self.scenario_t0,
+            "scenario_remaining_s": (self.scenario_duration - (now - self.scenario_t0))
+            if math.isfinite(self.scenario_duration) else None,
             "samples_received": self.link.received, "sample_drops": dict(self.link.drops),
             "samples_lost_emulated": self.link.line.lost,
             "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
@@ -572,6 +579,8 @@ class StationRuntime:
             r["theta_enc_rad"].append(meas.theta_rad)
             r["ref_rad"].append(st.ref[0])
             r["theta_d_rad"].append(st.theta_d if isinstance(st, MasterStation) else math.nan)
+            load = plant.load
+            r["intent_rad"].append(load.intent_rad if isinstance(load, Operator) else math.nan)
             r["tau_hat_nm"].append(st.tau_hat_nm)
             r["afob_nm"].append(est["afob"])
             r["ndo_nm"].append(est["ndo"])

@@ -10,6 +10,7 @@ discovery on.
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import re
 import socket
@@ -97,11 +98,34 @@ def _cfg(conf: zenoh.Config, key: str) -> Any:
         return None
 
 
+def _busy_listen_endpoint(conf: zenoh.Config) -> str:
+    """The first TCP/TLS listen endpoint whose port something else already holds, or ''."""
+    endpoints = _cfg(conf, "listen/endpoints") or []
+    if isinstance(endpoints, dict):
+        endpoints = [e for v in endpoints.values() for e in (v or [])]
+    for ep in map(str, endpoints):
+        m = re.match(r"^(tcp|tls)/\[?([^\]]+?)\]?:(\d+)", ep)
+        if not m or int(m.group(3)) == 0:
+            continue
+        family = socket.AF_INET6 if ":" in m.group(2) else socket.AF_INET
+        with socket.socket(family, socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((m.group(2), int(m.group(3))))
+            except OSError as err:
+                if err.errno == errno.EADDRINUSE:
+                    return ep
+    return ""
+
+
 def diagnose(conf: zenoh.Config, timeout_s: float = 3.0) -> str:
     """Why a client could not connect: endpoint unreachable, TLS refused, or authentication.
 
     Returns an empty string when nothing more specific can be said.
     """
+    busy = _busy_listen_endpoint(conf)
+    if busy:
+        return (f"cannot listen on {busy}: the port is already in use (another station, or `teleop demo`, "
+                "running?); stop it, or give this process another --listen endpoint")
     endpoints = _cfg(conf, "connect/endpoints") or []
     if isinstance(endpoints, dict):  # per-mode form
         endpoints = [e for v in endpoints.values() for e in (v or [])]

@@ -9,14 +9,16 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
+import uuid
 
 import numpy as np
 import pytest
 
-from bench.harness import ROOT, TelemetryLog, running_rig, teleop, wait_until
+from bench.harness import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
 from protocol.client import ask
 
 RAD2DEG = 180.0 / math.pi
@@ -69,16 +71,23 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
     assert abs(m["theta_rad"][-1]) * RAD2DEG > 2.0  # the master really was away from home
 
 
-def test_demo_starts_and_stops_cleanly() -> None:
-    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", "demo-test"],
+def test_demo_tours_on_its_own_ports_and_stops_cleanly() -> None:
+    """The demo opens on something alive (the tour's free space), on ports it is given."""
+    mp, sp, rig = free_port(), free_port(), "demo-" + uuid.uuid4().hex[:6]
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", rig,
+                             "--master-port", str(mp), "--slave-port", str(sp)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    tools = ["--rig", rig, "--connect", f"tcp/127.0.0.1:{mp}", "--connect", f"tcp/127.0.0.1:{sp}"]
     try:
         line = proc.stdout.readline()  # type: ignore[union-attr]
-        assert "master (pid" in line and "slave (pid" in line
+        assert "master (pid" in line and "slave (pid" in line and f"127.0.0.1:{mp}" in line
         pids = [int(x.split(")")[0]) for x in line.split("pid ")[1:]]
-        time.sleep(4.0)
-        st = json.loads(teleop("status", "--json", "--rig", "demo-test").stdout)
-        assert st["master"]["online"] and st["slave"]["online"]
+        printed = "".join(proc.stdout.readline() for _ in range(4))  # type: ignore[union-attr]
+        assert "tour" in printed and f"teleop scenario start contact-stiff --rig {rig}" in printed
+        st = wait_until(lambda: (d := json.loads(teleop("status", "--json", *tools).stdout))
+                        and d["master"]["scenario"] == "free-space" and d, 15.0, 0.5, "the tour's free space")
+        assert st["master"]["online"] and st["slave"]["online"] and st["slave"]["scenario"] == "free-space"
+        assert st["master"]["scenario_remaining_s"] > 20.0  # 30 s scenario, just started
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=15) == 0
     finally:
@@ -87,3 +96,17 @@ def test_demo_starts_and_stops_cleanly() -> None:
     for pid in pids:  # nothing left behind
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_demo_names_the_busy_port_and_what_to_do() -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        proc = subprocess.run([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", "busy-test",
+                               "--master-port", str(port), "--slave-port", str(free_port())],
+                              cwd=ROOT, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert f"port {port} (master station) is already in use" in line
+    assert "teleop demo --master-port" in line  # what to do, with free ports filled in

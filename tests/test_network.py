@@ -120,10 +120,15 @@ def test_invalid_gain_and_delay_requests_are_rejected_naming_the_field(rig) -> N
     assert proc.returncode == 1 and "alpha" in proc.stderr and "(0.5, 1)" in proc.stderr and "nothing changed" in proc.stderr
     proc = teleop("gains", "set", "--side", "slave", "lambda=-2", "rho1=12", *r.tool_args())
     assert proc.returncode == 1 and "lambda" in proc.stderr
-    proc = teleop("delay", "set", "--m2s=-5ms", *r.tool_args())
-    assert proc.returncode == 1 and "m2s" in proc.stderr
+    proc = teleop("delay", "set", "--m2s", "-5ms", *r.tool_args())  # the CLI's own check, in ms
+    assert proc.returncode == 2 and "m2s: -5ms is negative" in proc.stderr
     proc = teleop("delay", "set", "--loss", "150%", *r.tool_args())
-    assert proc.returncode == 1 and "loss" in proc.stderr
+    assert proc.returncode == 2 and "loss: 150% is more than 100%" in proc.stderr
+    # the station checks again, and answers in the units of the request (ms, and % for loss)
+    rep = ask(s, r.name, "master", "delay.set", {"m2s_ms": 20000})
+    assert not rep.ok and rep.error == "m2s: 20000 ms is out of range (allowed 0 to 10000 ms); nothing changed"
+    rep = ask(s, r.name, "slave", "delay.set", {"loss": 1.5})
+    assert not rep.ok and rep.error == "loss: 150% is out of range (allowed 0% to 100%); nothing changed"
     rep = ask(s, r.name, "slave", "gains.set", {"values": {"j_d": 0.02}})
     assert not rep.ok and "j_d" in rep.error and "master" in rep.error
     # nothing changed: the half-valid request above (lambda bad, rho1 good) left rho1 alone
@@ -136,6 +141,27 @@ def test_invalid_gain_and_delay_requests_are_rejected_naming_the_field(rig) -> N
     fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
     assert fields["lambda"] == 7.5 and fields["rho1"] == 11.0
     assert teleop("gains", "set", "--side", "slave", "lambda=8", "rho1=10", *r.tool_args()).returncode == 0
+
+
+def test_selecting_the_rtob_to_drive_fntsmc_warns_in_the_reply(rig) -> None:  # type: ignore[no-untyped-def]
+    r, s = rig
+    proc = teleop("gains", "set", "--side", "slave", "--observer", "rtob", *r.tool_args())
+    try:
+        assert proc.returncode == 0, proc.stderr
+        warn = [ln for ln in proc.stderr.splitlines() if "warning" in ln]
+        assert len(warn) == 1 and warn[0].startswith("slave: warning: the RTOB") and "unstable" in warn[0]
+        # warned, not refused (the status snapshot refreshes at 10 Hz)
+        wait_until(lambda: ask(s, r.name, "slave", "status").data["observer"] == "rtob", 2.0, 0.1, "rtob selected")
+    finally:
+        assert teleop("gains", "set", "--side", "slave", "--observer", "afob", *r.tool_args()).returncode == 0
+    wait_until(lambda: ask(s, r.name, "slave", "status").data["observer"] == "afob", 2.0, 0.1, "afob back")
+
+
+def test_a_rig_with_no_station_says_so_at_once(rig) -> None:  # type: ignore[no-untyped-def]
+    _, s = rig
+    rep = ask(s, "nobody-here", "master", "status", timeout_s=2.0)
+    assert not rep.ok and "no station answers on teleop/nobody-here/ctl/master" in rep.error
+    assert "--rig nobody-here" in rep.error
 
 
 def hostile_payloads() -> list[bytes]:

@@ -99,7 +99,8 @@ def test_observer_reads_telemetry_but_cannot_steer(secure) -> None:  # type: ign
         assert log.batches["master"] and log.batches["slave"]  # telemetry is readable
         assert online(obs, RIG) == {"master", "slave"}
         r = ask(obs, RIG, "slave", "gains.set", {"values": {"lambda": 3.0}}, timeout_s=1.5)
-        assert not r.ok and "no reply" in r.error
+        # the router denies the query, so Zenoh answers at once that nothing serves the key
+        assert not r.ok and ("no station answers" in r.error or "no reply" in r.error), r.error
         r = ask(obs, RIG, "master", "delay.set", {"m2s_ms": 500.0}, timeout_s=1.5)
         assert not r.ok
         pub = obs.declare_publisher(keys.samples(RIG, "m2s"))

@@ -165,22 +165,33 @@ class Dashboard:
     # ----- the page -----
     def _build(self) -> None:
         gui = self.server.gui
+        # The plots are what a user watches: a wide panel fixed beside the 3D view (not floating
+        # over it), the three of motion and force on the first tab so they fit one screen.
+        gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False)
         self.online_md = gui.add_markdown("**stations:** waiting for telemetry…")
+        self.scenario_md = gui.add_markdown("**scenario:** –")
         self.reply_md = gui.add_markdown("")
+        self.window_dd = gui.add_dropdown("window [s]", ("5", "10", "30", "60", "120"), initial_value="10")
+        self.window_dd.on_update(lambda _: setattr(self, "window_s", float(self.window_dd.value)))
         tabs = gui.add_tab_group()
-        with tabs.add_tab("Plots"):
-            self.window_dd = gui.add_dropdown("window [s]", ("5", "10", "30", "60", "120"), initial_value="10")
-            self.window_dd.on_update(lambda _: setattr(self, "window_s", float(self.window_dd.value)))
+        with tabs.add_tab("Motion"):
             self.plots = {
-                "angles": self._plot("angles [deg]", ("θd", "θm", "θs"), ("#888888", "#1f77b4", "#d62728")),
+                "angles": self._plot("angles [deg]", ("θd task", "hand intent", "θm", "θs"),
+                                     ("#888888", "#2ca02c", "#1f77b4", "#d62728")),
                 "errors": self._plot("tracking errors [deg]", ("θm − θs", "θd − θs"), ("#9467bd", "#ff7f0e")),
                 "torques": self._plot("torques [N m]", ("τ̂md", "−τ̂sd", "τmd (true)", "−τsd (true)"),
                                       ("#1f77b4", "#d62728", "#aec7e8", "#ff9896")),
+            }
+            gui.add_markdown("θd is the master's task reference (the chirp in free space). In the contact "
+                             "scenarios and in manual the operator's hand drives the master and θd stays 0: "
+                             "watch *hand intent*, the angle the hand wants.")
+        with tabs.add_tab("Actuation & network"):
+            self.plots.update({
                 "pressures": self._plot("pressures [bar]", ("ΔP master", "ΔP slave", "P1 m", "P2 m", "P1 s", "P2 s"),
                                         ("#1f77b4", "#d62728", "#9ecae1", "#c6dbef", "#fc9272", "#fcbba1")),
                 "rtt": self._plot("round trip [ms]", ("RTT measured", "configured m2s + s2m"), ("#2ca02c", "#888888")),
                 "loop": self._plot("loop", ("master rate [Hz]", "slave rate [Hz]"), ("#1f77b4", "#d62728")),
-            }
+            })
             self.loop_md = gui.add_markdown("")
         with tabs.add_tab("Control"):
             with gui.add_folder("Scenario"):
@@ -218,15 +229,17 @@ class Dashboard:
         series = (uplot.Series(label="t [s]"), *[uplot.Series(label=lab, stroke=c, width=1.5)
                                                  for lab, c in zip(labels, colors)])
         empty = tuple(np.zeros(2, dtype=np.float32) for _ in range(len(labels) + 1))
-        return self.server.gui.add_uplot(data=empty, series=series, title=title, aspect=2.2,
+        # padding: room above the top tick label, which uPlot otherwise clips
+        return self.server.gui.add_uplot(data=empty, series=series, title=title, aspect=2.6, padding=(14, 8, 0, 0),
                                          scales={"x": uplot.Scale(time=False, auto=True)},
                                          legend=uplot.Legend(show=True))
 
     def _build_scene(self) -> None:
         sc = self.server.scene
         sc.set_up_direction("+y")
-        self.server.initial_camera.position = (0.0, 0.05, 1.1)
-        self.server.initial_camera.look_at = (0.0, 0.05, 0.0)
+        # both arms (pulleys at x = -0.35 and +0.35, 0.2 m long) and the wall in frame
+        self.server.initial_camera.position = (0.0, 0.08, 1.45)
+        self.server.initial_camera.look_at = (0.0, 0.08, 0.0)
         self.arms = {}
         for side, x, color in (("master", -0.35, (60, 120, 220)), ("slave", 0.35, (220, 70, 60))):
             sc.add_cylinder(f"/{side}/pulley", radius=0.025 * 2, height=0.02, color=(90, 90, 90),
@@ -364,6 +377,7 @@ class Dashboard:
             up = side in self.alive and fresh[side]
             lines.append(f"{side} **{'online' if up else 'OFFLINE'}**")
         self.online_md.content = "**stations:** " + " · ".join(lines)
+        self._show_scenario(st_m)
         x_m = (tm - now).astype(np.float32)
         if tm.size >= 2:
             k = decimate(tm.size)
@@ -371,7 +385,9 @@ class Dashboard:
             tau_sd_on_m = np.interp(tm, ts, s["tau_hat_nm"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             tau_sd_true = np.interp(tm, ts, s["tau_ext_nm"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             th_d, th_m = m["theta_d_rad"], m["theta_rad"]
-            self._set("angles", x_m[::k], th_d[::k] * RAD2DEG, th_m[::k] * RAD2DEG, th_s_on_m[::k] * RAD2DEG)
+            intent = m["intent_rad"] if "intent_rad" in m else np.full(tm.shape, np.nan)
+            self._set("angles", x_m[::k], th_d[::k] * RAD2DEG, intent[::k] * RAD2DEG, th_m[::k] * RAD2DEG,
+                      th_s_on_m[::k] * RAD2DEG)
             self._set("errors", x_m[::k], (th_m - th_s_on_m)[::k] * RAD2DEG, (th_d - th_s_on_m)[::k] * RAD2DEG)
             self._set("torques", x_m[::k], m["tau_hat_nm"][::k], -tau_sd_on_m[::k], m["tau_ext_nm"][::k],
                               -tau_sd_true[::k])
@@ -388,6 +404,21 @@ class Dashboard:
                             float(m["tau_hat_nm"][-1]), float(s["tau_hat_nm"][-1]) if ts.size else 0.0,
                             float(m["tau_ext_nm"][-1]), float(s["tau_ext_nm"][-1]) if ts.size else 0.0)
         self._loop_history(now, st_m, st_s)
+
+    def _show_scenario(self, st: dict[str, Any]) -> None:
+        """The running scenario (whoever started it) and its remaining time; the selector follows it."""
+        name = st.get("scenario")
+        if not name:
+            return
+        left = st.get("scenario_remaining_s")
+        wall = f", wall {st['wall']}" if st.get("wall") and name != "free-space" else ""
+        when = (f"{max(float(left), 0.0):.0f} s left, then manual (hold home)" if isinstance(left, (int, float))
+                else "runs until stopped")
+        self.scenario_md.content = f"**scenario: {name}**{wall} · {when}"
+        if name != getattr(self, "_shown_scenario", None):
+            self._shown_scenario = name
+            if name in SCENARIOS:
+                self.scn_dd.value = name
 
     def _set(self, name: str, x: np.ndarray, *ys: np.ndarray) -> None:
         self.plots[name].data = (np.asarray(x, dtype=np.float32), *[np.asarray(y, dtype=np.float32) for y in ys])
@@ -411,6 +442,7 @@ class Dashboard:
             f"deadline misses: master {st_m.get('deadline_misses', '–')}, slave {st_s.get('deadline_misses', '–')} · "
             f"RTT {st_m.get('rtt_ms') or float('nan'):.1f} ms · sample drops: master "
             f"{sum((st_m.get('sample_drops') or {}).values())}, slave {sum((st_s.get('sample_drops') or {}).values())}"
+            f" · link trips: master {st_m.get('link_trips', '–')}, slave {st_s.get('link_trips', '–')}"
             + (f" · undecodable telemetry: {self.bad_telemetry}" if self.bad_telemetry else ""))
 
     def _move_arms(self, th_m: float, th_s: float, tau_md_hat: float, tau_sd_hat: float,

@@ -1,0 +1,113 @@
+"""The CLI's one rule for units, as a user meets it: durations need a unit, fractions a %, errors
+speak the units typed, surprising-but-valid values warn. Parsers directly, then the real command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from bench.harness import free_port
+from bilateral.params import ConfigError
+from services.units import delay_warnings, fix_negative_values, parse_duration_ms, parse_percent
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def teleop(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+
+
+@pytest.mark.parametrize("text,ms", [("80ms", 80.0), ("0.08s", 80.0), ("0ms", 0.0), (" 2.5 ms", 2.5), ("1e2ms", 100.0),
+                                     ("0", 0.0)])
+def test_durations_with_units(text: str, ms: float) -> None:
+    assert parse_duration_ms("m2s", text) == pytest.approx(ms, rel=1e-12)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("100", "m2s: '100' needs a unit: 100ms or 100s"),
+    ("-5ms", "m2s: -5ms is negative; a delay is 0 ms or more"),
+    ("fast", "m2s: 'fast' is not a duration like 80ms or 0.08s"),
+    ("20s", "m2s: 20000 ms is out of range (allowed 0 to 10000 ms)"),
+])
+def test_duration_mistakes_are_named_in_milliseconds(text: str, message: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        parse_duration_ms("m2s", text)
+    assert str(err.value) == message
+
+
+def test_fractions_are_percentages() -> None:
+    assert parse_percent("loss", "1%") == pytest.approx(0.01)
+    assert parse_percent("loss", "0.5 %") == pytest.approx(0.005)
+    assert parse_percent("loss", "0") == 0.0  # zero needs no unit
+    for text, message in (("1", "loss: '1' needs a % sign: 1% (a fraction is written as a percentage)"),
+                          ("-3%", "loss: -3% is negative; allowed 0% to 100%"),
+                          ("150%", "loss: 150% is more than 100%")):
+        with pytest.raises(ConfigError) as err:
+            parse_percent("loss", text)
+        assert str(err.value) == message
+
+
+def test_surprising_values_warn() -> None:
+    assert delay_warnings(80.0, 80.0, 5.0, 0.01) == []
+    lines = delay_warnings(10.0, None, 20.0, None)
+    assert len(lines) == 1 and "jitter 20 ms is larger than the m2s delay 10 ms" in lines[0]
+    assert "more than 2 s" in delay_warnings(5000.0, None, None, None)[0]
+    assert "loss 50%" in delay_warnings(None, None, None, 0.5)[0]
+
+
+def test_negative_values_reach_their_parser() -> None:
+    assert fix_negative_values(["delay", "set", "--m2s", "-5ms", "--rig", "x"], ("--m2s",)) == \
+        ["delay", "set", "--m2s=-5ms", "--rig", "x"]
+    assert fix_negative_values(["--m2s", "--s2m", "4ms"], ("--m2s",)) == ["--m2s", "--s2m", "4ms"]
+
+
+@pytest.mark.parametrize("args,line", [
+    (["--m2s", "100"], "teleop: error: m2s: '100' needs a unit: 100ms or 100s"),
+    (["--m2s", "-5ms"], "teleop: error: m2s: -5ms is negative; a delay is 0 ms or more"),
+    (["--loss", "1"], "teleop: error: loss: '1' needs a % sign: 1% (a fraction is written as a percentage)"),
+])
+def test_delay_set_mistakes_give_one_line_before_connecting(args: list[str], line: str) -> None:
+    proc = teleop("delay", "set", *args, "--rig", "units-" + uuid.uuid4().hex[:6],
+                  "--connect", f"tcp/127.0.0.1:{free_port()}")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [line]
+
+
+def test_help_shows_percent_once() -> None:
+    out = teleop("delay", "--help").stdout
+    assert "1%" in out and "1%%" not in out and "80ms" in out
+
+
+def test_gains_set_without_a_value_says_so() -> None:
+    proc = teleop("gains", "set", "--side", "slave", "lambda", "--connect", f"tcp/127.0.0.1:{free_port()}")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == ["teleop: error: gains: 'lambda' needs a value: name=value, like lambda=8"]
+
+
+def test_scenario_start_needs_a_name() -> None:
+    proc = teleop("scenario", "start", "--connect", f"tcp/127.0.0.1:{free_port()}")
+    assert proc.returncode == 2
+    line, = proc.stderr.strip().splitlines()
+    assert line.startswith("teleop: error: scenario: start needs a name: one of free-space, ")
+
+
+def test_status_json_offline_has_every_documented_key() -> None:
+    from services.cli import STATUS_KEYS
+
+    # a tool that listens nowhere and dials a free port: no station is there
+    proc = teleop("status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6], "--connect", f"tcp/127.0.0.1:{free_port()}")
+    if proc.returncode != 0:  # Zenoh refuses to open a peer whose only endpoint is unreachable
+        pytest.skip(f"no session without a peer here: {proc.stderr.strip()}")
+    snap = json.loads(proc.stdout)
+    for side in ("master", "slave"):
+        assert set(STATUS_KEYS) <= set(snap[side]), side
+        assert snap[side]["online"] is False
+        assert all(snap[side][k] is None for k in STATUS_KEYS if k not in ("online", "link"))
+    for key in ("rate_hz", "period_error_p99_ms", "sample_drops", "link_trips", "scenario_remaining_s"):
+        assert key in STATUS_KEYS
