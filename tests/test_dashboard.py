@@ -6,12 +6,14 @@ Needs Debian's chromium (``/usr/bin/chromium``, or $CHROMIUM) and the PyPI ``pla
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any, Iterator
 
 import pytest
 
@@ -37,63 +39,73 @@ def slave_gain(session, rig, name: str) -> float:  # type: ignore[no-untyped-def
     return {f["name"]: f["value"] for f in ask(session, rig.name, "slave", "gains.show").data["fields"]}[name]
 
 
-def test_dashboard_shows_data_and_steers_the_stations() -> None:
+@contextlib.contextmanager
+def dashboard_page(width: int, height: int = 1000) -> Iterator[tuple[Any, Any, Any]]:
+    """A running rig, its dashboard, and a headless Chromium page on it once the master is seen.
+
+    Yields (rig, session, page); afterwards the dashboard must have stopped cleanly.
+    """
     port = free_port()
     with running_rig() as (rig, s):
         dash = start_dashboard(rig, port)
         try:
             with playwright.sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
-                page = browser.new_page(viewport={"width": 1500, "height": 1000})
+                page = browser.new_page(viewport={"width": width, "height": height})
                 wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard HTTP")
                 page.goto(f"http://127.0.0.1:{port}/")
                 page.get_by_text("master online").wait_for(timeout=30_000)
-                page.get_by_text("slave online").wait_for(timeout=30_000)
-                # plot data arrives: the loop line is filled from telemetry, the summary table too
-                page.get_by_role("tab", name="Actuation & network").click()
-                page.get_by_text("deadline misses: master").wait_for(timeout=20_000)
-                assert "link trips: master " in page.inner_text("body")  # counts shown (a loaded CI may trip)
-                page.get_by_role("tab", name="Summary").click()
-                page.get_by_text("L2[e] (deg)").wait_for(timeout=20_000)  # the running-metrics table
-
-                page.get_by_role("tab", name="Control").click()
-                # a delay through the page
-                page.get_by_label("m2s delay [ms]").fill("40")
-                page.get_by_role("button", name="Apply delay").click()
-                page.get_by_text("delay applied").first.wait_for(timeout=10_000)
-                assert ask(s, rig.name, "slave", "delay.show").data["m2s"] == 40.0
-                assert ask(s, rig.name, "master", "delay.show").data["m2s"] == 40.0
-
-                # a slave gain through the page
-                page.get_by_text("Slave gains", exact=True).click()
-                page.get_by_text("controller.fntsmc", exact=True).last.click()
-                box = page.get_by_label("lambda [1/s^(1-alpha)]").last
-                box.fill("7")
-                page.get_by_role("button", name="Apply slave gains").click()
-                page.get_by_text("gains lambda=7 applied").wait_for(timeout=10_000)
-                assert slave_gain(s, rig, "lambda") == 7.0
-
-                # out of range: the page shows the rejection, the station keeps its value
-                box.fill("-5")
-                page.get_by_role("button", name="Apply slave gains").click()
-                page.get_by_text("REJECTED").wait_for(timeout=10_000)
-                assert "lambda" in page.inner_text("body").split("REJECTED", 1)[1][:200]
-                assert slave_gain(s, rig, "lambda") == 7.0
-                wait_until(lambda: box.input_value() == "7", 5.0, 0.1, "the input to show the station's value")
-
-                page.get_by_role("tab", name="Motion").click()
-                time.sleep(1.0)
-                ARTIFACTS.mkdir(exist_ok=True)
-                shot = ARTIFACTS / "dashboard.png"
-                page.screenshot(path=str(shot), full_page=True)
-                print(f"screenshot: {shot}")
-                assert shot.stat().st_size > 20_000
+                yield rig, s, page
                 browser.close()
         finally:
             dash.terminate()
             out, _ = dash.communicate(timeout=15)
         assert dash.returncode == 0, out
         assert "Traceback" not in out, out
+
+
+def test_dashboard_shows_data_and_steers_the_stations() -> None:
+    with dashboard_page(1500) as (rig, s, page):
+        page.get_by_text("slave online").wait_for(timeout=30_000)
+        # plot data arrives: the loop line is filled from telemetry, the summary table too
+        page.get_by_role("tab", name="Actuation & network").click()
+        page.get_by_text("deadline misses: master").wait_for(timeout=20_000)
+        assert "link trips: master " in page.inner_text("body")  # counts shown (a loaded CI may trip)
+        page.get_by_role("tab", name="Summary").click()
+        page.get_by_text("L2[e] (deg)").wait_for(timeout=20_000)  # the running-metrics table
+
+        page.get_by_role("tab", name="Control").click()
+        # a delay through the page
+        page.get_by_label("m2s delay [ms]").fill("40")
+        page.get_by_role("button", name="Apply delay").click()
+        page.get_by_text("delay applied").first.wait_for(timeout=10_000)
+        assert ask(s, rig.name, "slave", "delay.show").data["m2s"] == 40.0
+        assert ask(s, rig.name, "master", "delay.show").data["m2s"] == 40.0
+
+        # a slave gain through the page
+        page.get_by_text("Slave gains", exact=True).click()
+        page.get_by_text("controller.fntsmc", exact=True).last.click()
+        box = page.get_by_label("lambda [1/s^(1-alpha)]").last
+        box.fill("7")
+        page.get_by_role("button", name="Apply slave gains").click()
+        page.get_by_text("gains lambda=7 applied").wait_for(timeout=10_000)
+        assert slave_gain(s, rig, "lambda") == 7.0
+
+        # out of range: the page shows the rejection, the station keeps its value
+        box.fill("-5")
+        page.get_by_role("button", name="Apply slave gains").click()
+        page.get_by_text("REJECTED").wait_for(timeout=10_000)
+        assert "lambda" in page.inner_text("body").split("REJECTED", 1)[1][:200]
+        assert slave_gain(s, rig, "lambda") == 7.0
+        wait_until(lambda: box.input_value() == "7", 5.0, 0.1, "the input to show the station's value")
+
+        page.get_by_role("tab", name="Motion").click()
+        time.sleep(1.0)
+        ARTIFACTS.mkdir(exist_ok=True)
+        shot = ARTIFACTS / "dashboard.png"
+        page.screenshot(path=str(shot), full_page=True)
+        print(f"screenshot: {shot}")
+        assert shot.stat().st_size > 20_000
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -133,40 +145,26 @@ def test_dashboard_binds_loopback_only_by_default() -> None:
 def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> None:
     """At 1600x1000 the angle, error and torque plots are all on the first screen, and a scenario
     started from the CLI shows in the page with its remaining time (and in the selector)."""
-    port = free_port()
-    with running_rig() as (rig, s):
-        dash = start_dashboard(rig, port)
-        try:
-            with playwright.sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
-                page = browser.new_page(viewport={"width": 1600, "height": 1000})
-                wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard HTTP")
-                page.goto(f"http://127.0.0.1:{port}/")
-                page.get_by_text("master online").wait_for(timeout=30_000)
-                for side in ("master", "slave"):  # as `teleop scenario start contact-soft` does
-                    assert ask(s, rig.name, side, "scenario.start", {"name": "contact-soft"}).ok
-                page.get_by_text("scenario: contact-soft").wait_for(timeout=10_000)
-                assert "s left, then manual" in page.inner_text("body")
-                boxes = {}
-                for title in ("angles [deg]", "tracking errors [deg]", "torques [N m]"):
-                    plot = page.locator(".uplot", has=page.get_by_text(title, exact=True)).first
-                    plot.wait_for(timeout=10_000)
-                    boxes[title] = plot.bounding_box()
-                print("plot boxes at 1600x1000:", boxes)
-                for title, b in boxes.items():
-                    # Viser's widest fixed panel ("large") gives the plots about 365 px (measured)
-                    assert b is not None and b["width"] >= 340, (title, b)
-                    assert b["x"] >= 0 and b["x"] + b["width"] <= 1600 and b["y"] >= 0 and b["y"] + b["height"] <= 1000, (title, b)
-                page.get_by_role("tab", name="Control").click()
-                selector = page.get_by_label("scenario", exact=True).first
-                wait_until(lambda: selector.input_value() == "contact-soft", 5.0, 0.2,
-                           "the selector to show the running scenario")
-                ARTIFACTS.mkdir(exist_ok=True)
-                page.get_by_role("tab", name="Motion").click()
-                time.sleep(1.0)
-                page.screenshot(path=str(ARTIFACTS / "dashboard-1600x1000.png"))
-                browser.close()
-        finally:
-            dash.terminate()
-            out, _ = dash.communicate(timeout=15)
-        assert "Traceback" not in out, out
+    with dashboard_page(1600) as (rig, s, page):
+        for side in ("master", "slave"):  # as `teleop scenario start contact-soft` does
+            assert ask(s, rig.name, side, "scenario.start", {"name": "contact-soft"}).ok
+        page.get_by_text("scenario: contact-soft").wait_for(timeout=10_000)
+        assert "s left, then manual" in page.inner_text("body")
+        boxes = {}
+        for title in ("angles [deg]", "tracking errors [deg]", "torques [N m]"):
+            plot = page.locator(".uplot", has=page.get_by_text(title, exact=True)).first
+            plot.wait_for(timeout=10_000)
+            boxes[title] = plot.bounding_box()
+        print("plot boxes at 1600x1000:", boxes)
+        for title, b in boxes.items():
+            # Viser's widest fixed panel ("large") gives the plots about 365 px (measured)
+            assert b is not None and b["width"] >= 340, (title, b)
+            assert b["x"] >= 0 and b["x"] + b["width"] <= 1600 and b["y"] >= 0 and b["y"] + b["height"] <= 1000, (title, b)
+        page.get_by_role("tab", name="Control").click()
+        selector = page.get_by_label("scenario", exact=True).first
+        wait_until(lambda: selector.input_value() == "contact-soft", 5.0, 0.2,
+                   "the selector to show the running scenario")
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.get_by_role("tab", name="Motion").click()
+        time.sleep(1.0)
+        page.screenshot(path=str(ARTIFACTS / "dashboard-1600x1000.png"))
