@@ -15,7 +15,7 @@ import sys
 import time
 from typing import Any
 
-from bench.harness import ROOT, free_port, http_ok, running_rig, wait_until
+from tests.support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 from bench.loop import print_table, timing
 from protocol.client import ask
 

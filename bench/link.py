@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.harness import free_port
+from tests.support.harness import free_port
 from protocol.messages import ControlSample
 
 
@@ -69,7 +69,7 @@ def _receiver(kind: str, port: int, n: int, ready: Any, out: Any) -> None:
                 now = time.monotonic()
                 arrivals.append(now)
                 sent.append(ControlSample.decode(data).t_s)
-        except socket.timeout:
+        except TimeoutError:
             pass
         finally:
             sock.close()

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.harness import TelemetryLog, running_rig
+from tests.support.harness import TelemetryLog, running_rig
 from protocol.client import ask
 
 

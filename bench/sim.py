@@ -15,72 +15,21 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from bilateral.config import SimConfig
 from bilateral.controllers import ControlInput, Fntsmc, Pid
-from bilateral.environment import Load
 from bilateral.filters import SecondOrderZOH
-from bilateral.model import NominalParams
+from bilateral.link import SimClock
 from bilateral.observers import Afob, JointSample, Ndo, Rtob
-from bilateral.plant import Measurement, RigParams, SimulatedAPAM
-from bilateral.simulator import SimResult, simulate
+from bilateral.reference import IvpAPAM
+from bilateral.simulator import SimResult, simulate, simulated_plant
 
 RAD2DEG = 180.0 / math.pi
 
 
-class IvpAPAM(SimulatedAPAM):
-    """The same rig, each control period integrated by ``solve_ivp`` from scratch.
-
-    A unilateral wall is integrated as a hybrid system: its branch (pushing or not) is carried
-    explicitly and switched at located events. Left to the right-hand side, the first stage after
-    a touch sees the old branch and the embedded error estimate does not notice (measured: a
-    1.6e-5 rad/s velocity error per touch at rtol 1e-12).
-    """
-
-    def __init__(self, nominal: NominalParams, rig: RigParams, load: Load | None,
-                 method: str = "LSODA", rtol: float = 1e-6, atol: float = 1e-9) -> None:
-        super().__init__(nominal, rig, None)
-        self.world: Load = load if load is not None else self.load
-        self.method, self.rtol, self.atol = method, rtol, atol
-        self.pushing = False
-
-    def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
-        pc1, pc2 = self.valve_commands(delta_p_bar)
-        world = self.world
-        switch = getattr(world, "switch", None)
-        x = np.array([self.theta, self.omega, self.p1, self.p2])
-        t, t_end = self.t_s, self.t_s + dt_s
-        while t < t_end - 1e-15:
-            pushing = self.pushing
-
-            def rhs(tt: float, xx: np.ndarray) -> list[float]:
-                if switch is None:
-                    tau_w = world.torque(tt, xx[0], xx[1])
-                elif pushing:
-                    tau_w = world.ke * (xx[0] - world.theta_w) + world.be * xx[1]  # type: ignore[attr-defined]
-                else:
-                    tau_w = 0.0
-                return self.rhs(tt, xx, pc1, pc2, tau_external_nm + tau_w)
-
-            events = []
-            if switch is not None:
-                def event(tt: float, xx: np.ndarray) -> float:
-                    return switch(xx[0], xx[1])
-                event.terminal = True  # type: ignore[attr-defined]
-                event.direction = -1.0 if pushing else 1.0  # type: ignore[attr-defined]
-                events = [event]
-            sol = solve_ivp(rhs, (t, t_end), x, method=self.method, events=events, rtol=self.rtol, atol=self.atol)
-            x, t = sol.y[:, -1], float(sol.t[-1])
-            if sol.status == 1:
-                self.pushing = not pushing
-        self.theta, self.omega, self.p1, self.p2 = (float(v) for v in x)
-        self.t_s = t_end
-        self.tau_ext = tau_external_nm + world.torque(t_end, self.theta, self.omega)
-        return self.read()
 
 
 def _timed(fn: Callable[[], SimResult]) -> tuple[SimResult, float]:
@@ -97,7 +46,6 @@ def _max_diff_deg(a: SimResult, b: SimResult) -> float:
 
 def per_step_costs(n: int = 20000) -> list[tuple[str, float]]:
     """Mean cost [us] of one step of each law on a moving synthetic state."""
-    nominal = NominalParams()
     rng = np.random.default_rng(0)
     th = np.cumsum(rng.normal(0, 1e-3, n))
     samples = [JointSample(float(th[i]), float(th[i] * 10), float(th[i] * 3)) for i in range(n)]
@@ -121,8 +69,15 @@ def per_step_costs(n: int = 20000) -> list[tuple[str, float]]:
     cost("PID controller", lambda i: pid.step(inputs[i], dt))
     z = SecondOrderZOH(0.015, 2.5, 10.0)
     cost("impedance filter (ZOH)", lambda i: z.step(float(th[i]), dt))
-    plant = SimulatedAPAM(nominal, RigParams())
-    cost("rig step (RK4, 5 ms)", lambda i: plant.step(0.1 * math.sin(i * 0.01), 0.0, dt))
+    clock = SimClock()
+    plant = simulated_plant("slave", SimConfig(), clock, dt)
+    plant.connect()
+
+    def rig_tick(i: int) -> None:  # what a station does to its plant each tick
+        plant.command(0.1 * math.sin(i * 0.01))
+        clock.t_s += dt
+        plant.read()
+    cost("rig tick (command + read: RK4 over 5 ms)", rig_tick)
     return out
 
 
@@ -133,9 +88,9 @@ def main(quick: bool = False) -> int:
     rows = []
     for scn in ("free-space", "contact-stiff"):
         cfg = SimConfig(scenario=scn, duration_s=duration)
-        rk4, t_rk4 = min((_timed(lambda: simulate(cfg)) for _ in range(3)), key=lambda x: x[1])
-        ivp, t_ivp = _timed(lambda: simulate(cfg, plant_factory=lambda n, r, l: IvpAPAM(n, r, l)))
-        ref, _ = _timed(lambda: simulate(cfg, plant_factory=lambda n, r, l: IvpAPAM(n, r, l, "LSODA", 1e-10, 1e-13)))
+        rk4, t_rk4 = min((_timed(lambda cfg=cfg: simulate(cfg)) for _ in range(3)), key=lambda x: x[1])
+        ivp, t_ivp = _timed(lambda cfg=cfg: simulate(cfg, plant_factory=IvpAPAM.factory()))
+        ref, _ = _timed(lambda cfg=cfg: simulate(cfg, plant_factory=IvpAPAM.factory("LSODA", 1e-10, 1e-13)))
         rows.append((scn, duration / t_rk4, duration / t_ivp, t_ivp / t_rk4,
                      _max_diff_deg(rk4, ivp), _max_diff_deg(rk4, ref), _max_diff_deg(ivp, ref)))
     print("| scenario | RK4 rig (x real time) | solve_ivp LSODA (x real time) | speed-up | "

@@ -18,7 +18,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 from .environment import WALL_PRESETS, OperatorParams, WallParams, wall_preset
 from .model import NominalParams

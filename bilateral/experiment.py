@@ -10,7 +10,7 @@ shows it. Nothing here is tuned toward the published numbers.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

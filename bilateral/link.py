@@ -73,7 +73,7 @@ class Link(Protocol[T]):
         """Hand a sample to the channel (never blocks)."""
         ...
 
-    def latest(self) -> "Received[T] | None":
+    def latest(self) -> Received[T] | None:
         """The newest sample released so far, or None if none yet (never blocks)."""
         ...
 

@@ -8,7 +8,7 @@ external torque on each side; the transparency error tau_hat_md + tau_hat_sd; co
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 

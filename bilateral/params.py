@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping, TypeVar
+from collections.abc import Mapping
+from typing import Any, TypeVar
 
 P = TypeVar("P", bound="Params")
 
@@ -24,7 +25,7 @@ class ConfigError(ValueError):
         self.key = key
         self.reason = message
 
-    def under(self, prefix: str) -> "ConfigError":
+    def under(self, prefix: str) -> ConfigError:
         """The same error with its key prefixed by the enclosing section name."""
         return ConfigError(f"{prefix}.{self.key}" if prefix else self.key, self.reason)
 

@@ -18,9 +18,11 @@ import dataclasses
 import math
 from typing import Protocol
 
-from .environment import Load, NoLoad
+from .environment import HeldIntent, Load, NoLoad, Operator, OperatorParams, Wall
+from .link import Clock
 from .model import NominalParams
 from .params import Params, param
+from .scenarios import Scenario
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,22 +43,22 @@ class RigParams(Params):
 
 
 class Measurement:
-    """What the DAQ reads after a step, plus the truth a simulated rig knows.
+    """What a station may know of its arm at one instant: what the DAQ card reads.
 
     Attributes:
         theta_rad: Encoder angle (quantised).
         p1_bar: Measured pressure of muscle 1 (quantised).
         p2_bar: Measured pressure of muscle 2 (quantised).
-        truth: :class:`Truth` for a simulated rig, ``None`` for a real one.
+        t_s: When it was read, on the clock the plant was given [s].
     """
 
-    __slots__ = ("theta_rad", "p1_bar", "p2_bar", "truth")
+    __slots__ = ("theta_rad", "p1_bar", "p2_bar", "t_s")
 
-    def __init__(self, theta_rad: float, p1_bar: float, p2_bar: float, truth: "Truth | None") -> None:
+    def __init__(self, theta_rad: float, p1_bar: float, p2_bar: float, t_s: float = 0.0) -> None:
         self.theta_rad = theta_rad
         self.p1_bar = p1_bar
         self.p2_bar = p2_bar
-        self.truth = truth
+        self.t_s = t_s
 
 
 class Truth:
@@ -73,26 +75,76 @@ class Truth:
 
 
 class Plant(Protocol):
-    """An APAM joint: a simulated one or a real rig's DAQ driver."""
+    """An APAM joint as a station sees it: a real rig's DAQ driver, or the simulated rig.
 
-    def reset(self) -> Measurement:
-        """Return to the balanced rest state and read it."""
+    A station reads once per tick and commands once per tick; the plant applies the last command
+    until the next (sample and hold). ``world`` is what surrounds a *simulated* arm (wall,
+    operator's hand), None on a real rig, where the world is physical.
+    """
+
+    world: SimWorld | None
+
+    def connect(self) -> None:
+        """Open the device (or reset the simulation) and start holding the balanced command."""
         ...
 
     def read(self) -> Measurement:
-        """Read the sensors now, without advancing."""
+        """Sample the sensors now."""
         ...
 
-    def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
-        """Hold ``delta_p_bar`` for ``dt_s`` and read the sensors at the end.
+    def command(self, delta_p_bar: float) -> float:
+        """Set the antagonistic pressure difference; returns the value actually applied (clamped)."""
+        ...
 
-        Args:
-            delta_p_bar: Antagonistic pressure difference; clamped by the plant.
-            tau_external_nm: Extra external torque held over the step (load convention);
-                a real rig ignores it, the world supplies its own.
-            dt_s: Duration [s].
+    def close(self) -> None:
+        """Leave the valves balanced and release the device."""
+        ...
+
+    def truth(self) -> Truth | None:
+        """The true state, for metrics and tests; None on a real rig."""
+        ...
+
+
+class SimWorld:
+    """What surrounds a simulated arm, set per scenario: the wall on the slave, the operator's
+    hand on the master. A controller never sees it; records read :meth:`intent_rad` from it."""
+
+    def __init__(self, plant: SimulatedAPAM, operator: OperatorParams) -> None:
+        self._plant = plant
+        self._operator = operator
+        self.load: Load = plant.load
+        self.hand: HeldIntent | None = None
+
+    def start(self, scenario: Scenario, side: str) -> None:
+        """Put in place what ``scenario`` has around ``side``'s arm, its time starting now."""
+        p = self._plant
+        self.hand = None
+        if side == "master" and scenario.intent is not None:
+            intent = scenario.intent
+            if isinstance(intent, HeldIntent):  # manual: the hand starts where the arm is, aims home
+                intent = self.hand = HeldIntent(0.0)
+                self.hand.value_rad = p.theta
+            t0 = p.t_s  # the rig's own time base
+            load: Load = Operator(self._operator, lambda t, f=intent, t0=t0: f(t - t0))
+        elif side == "slave" and scenario.wall is not None:
+            load = Wall(scenario.wall)
+        else:
+            load = NoLoad()
+        self.load = p.load = load
+
+    def move_hand(self, angle_rad: float) -> None:
+        """Where the operator's hand should go (manual scenario only).
+
+        Raises:
+            ValueError: No settable hand: not the master, or not the manual scenario.
         """
-        ...
+        if self.hand is None:
+            raise ValueError("the hand can only be moved in the manual scenario")
+        self.hand.target_rad = angle_rad
+
+    def intent_rad(self) -> float:
+        """The angle the operator's hand wants now (NaN where there is no hand)."""
+        return self.load.intent_rad if isinstance(self.load, Operator) else math.nan
 
 
 def quantiser(step: float):  # type: ignore[no-untyped-def]
@@ -104,17 +156,31 @@ def quantiser(step: float):  # type: ignore[no-untyped-def]
 
 
 class SimulatedAPAM:
-    """The simulated rig (see module docstring). Not thread-safe; one owner steps it."""
+    """The simulated rig (see module docstring), a :class:`Plant`. Not thread-safe; one owner.
+
+    Given a clock, :meth:`read` first advances the physics to the clock's time under the held
+    command, at most ``max_advance_s`` at once (after a stall of the process that owns it, the
+    rig resumes instead of integrating the whole gap). :meth:`step` is the integrator itself,
+    for tests and reference integrators that drive it directly.
+    """
 
     def __init__(
         self,
         nominal: NominalParams = NominalParams(),
         rig: RigParams = RigParams(),
         load: Load | None = None,
+        *,
+        clock: Clock | None = None,
+        max_advance_s: float = math.inf,
+        operator: OperatorParams = OperatorParams(),
     ) -> None:
         self.nominal = nominal
         self.rig = rig
         self.load: Load = load if load is not None else NoLoad()
+        self.clock = clock
+        self.max_advance_s = max_advance_s
+        self._dp = 0.0
+        self._last_read_s = 0.0
         m, r = nominal.muscle, nominal.r_m
         self._j = nominal.j_kgm2 * rig.inertia_factor
         self._rf1 = r * m.f1
@@ -128,6 +194,7 @@ class SimulatedAPAM:
         q_p = quantiser(span / levels if levels else 0.0)
         self._q_p = lambda p: q_p(0.0 if p < 0.0 else span if p > span else p)
         self.reset()
+        self.world: SimWorld | None = SimWorld(self, operator)
 
     def reset(self) -> Measurement:
         p0 = self.nominal.p0_bar
@@ -137,11 +204,40 @@ class SimulatedAPAM:
         self.p1 = p0
         self.p2 = p0
         self.tau_ext = self.load.torque(0.0, 0.0, 0.0)
-        return self.read()
+        return self.sample()
+
+    def connect(self) -> None:
+        self.reset()
+        self._dp = 0.0
+        self._last_read_s = self.clock.now() if self.clock is not None else 0.0
 
     def read(self) -> Measurement:
-        truth = Truth(self.theta, self.omega, self.tau_ext, self.p1, self.p2)
-        return Measurement(self._q_theta(self.theta), self._q_p(self.p1), self._q_p(self.p2), truth)
+        if self.clock is None:
+            return self.sample()
+        now = self.clock.now()
+        elapsed = min(now - self._last_read_s, self.max_advance_s)
+        self._last_read_s = now
+        if elapsed > 0.0:
+            self.step(self._dp, 0.0, elapsed)
+        m = self.sample()
+        m.t_s = now
+        return m
+
+    def sample(self) -> Measurement:
+        """The sensors as they are now, without advancing (stamped with the rig's own time)."""
+        return Measurement(self._q_theta(self.theta), self._q_p(self.p1), self._q_p(self.p2), self.t_s)
+
+    def command(self, delta_p_bar: float) -> float:
+        lim = self.nominal.dp_max_bar
+        dp = 0.0 if delta_p_bar != delta_p_bar else min(max(delta_p_bar, -lim), lim)
+        self._dp = dp
+        return dp
+
+    def close(self) -> None:
+        self._dp = 0.0
+
+    def truth(self) -> Truth:
+        return Truth(self.theta, self.omega, self.tau_ext, self.p1, self.p2)
 
     def valve_commands(self, delta_p_bar: float) -> tuple[float, float]:
         """Clamped muscle pressure commands P0 +- dP [bar]."""
@@ -260,9 +356,9 @@ class SimulatedAPAM:
         self.theta, self.omega = th, om
         self.p1, self.p2 = pc1 + d1 * math.exp(-a1 * dt_s), pc2 + d2 * math.exp(-a2 * dt_s)
         self.tau_ext = tau_c + self.load.torque(self.t_s, th, om)
-        return self.read()
+        return self.sample()
 
-    def rhs(self, t_s: float, x: "list[float]", pc1: float, pc2: float, tau_const: float) -> list[float]:
+    def rhs(self, t_s: float, x: list[float], pc1: float, pc2: float, tau_const: float) -> list[float]:
         """Full continuous state derivative [theta, omega, p1, p2] for reference integrators."""
         th, om, p1, p2 = x[0], x[1], x[2], x[3]
         rig = self.rig

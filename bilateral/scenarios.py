@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable
+from collections.abc import Callable
 
 from .environment import DEG, HeldIntent, Intent, PushIntent, WallParams, wall_preset
 from .params import ConfigError, Params, param

@@ -12,21 +12,33 @@ seed give identical results.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from . import metrics
 from .config import SimConfig
-from .environment import Load, Operator, Wall
-from .link import DelayLine, SimClock
-from .model import NominalParams
+from .environment import Wall
+from .link import Clock, DelayLine, SimClock
 from .observers import OBSERVERS
-from .plant import RigParams, SimulatedAPAM
+from .plant import Plant, SimulatedAPAM, Truth
 from .station import MasterStation, SlaveStation
 
-#: Builds a rig: (nominal, rig parameters, load or None) -> plant.
-PlantFactory = Callable[[NominalParams, RigParams, "Load | None"], SimulatedAPAM]
+#: Builds one side's plant: (side, configuration, clock, control period) -> a :class:`Plant`.
+PlantFactory = Callable[[str, SimConfig, Clock, float], Plant]
+
+_NO_TRUTH = Truth(math.nan, math.nan, math.nan, math.nan, math.nan)
+
+
+def simulated_plant(side: str, config: SimConfig, clock: Clock, period_s: float) -> Plant:
+    """The project's simulated APAM rig for ``side``: the default plant factory everywhere.
+
+    The rig advances on ``clock`` when read, at most four control periods at once (so a stalled
+    real-time process resumes its rig instead of integrating the whole gap).
+    """
+    rig = config.master_rig if side == "master" else config.slave_rig
+    return SimulatedAPAM(config.nominal, rig, clock=clock, max_advance_s=4 * period_s, operator=config.operator)
+
 
 CHANNELS = (
     "t", "theta_d", "theta_mf", "theta_m", "theta_s", "theta_m_enc", "theta_s_enc",
@@ -55,22 +67,25 @@ class SimResult:
 
 
 def build(config: SimConfig, plant_factory: PlantFactory | None = None):  # type: ignore[no-untyped-def]
-    """The two stations, two rigs and two delay lines of a run, wired but not started."""
+    """The two stations, two plants and two delay lines of a run, wired and connected."""
     scn = config.resolve_scenario()
-    make = plant_factory or (lambda n, r, l: SimulatedAPAM(n, r, l))
-    op = Operator(config.operator, scn.intent) if scn.intent is not None else None
-    wall = Wall(scn.wall) if scn.wall is not None else None
-    master_plant = make(config.nominal, config.master_rig, op)
-    slave_plant = make(config.nominal, config.slave_rig, wall)
+    make = plant_factory or simulated_plant
+    clock = SimClock()
+    master_plant = make("master", config, clock, config.dt_s)
+    slave_plant = make("slave", config, clock, config.dt_s)
+    for side, plant in (("master", master_plant), ("slave", slave_plant)):
+        plant.connect()
+        if plant.world is not None:
+            plant.world.start(scn, side)
     master = MasterStation(config.master, config.nominal, config.impedance, config.watchdog,
                            config.encoder_quantum("master"))
     master.set_task(scn.reference, scn.impedance, 0.0)
     slave = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog,
                          config.encoder_quantum("slave"))
-    clock = SimClock()
     ln = config.link
     m2s = DelayLine(clock, ln.m2s_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed)
     s2m = DelayLine(clock, ln.s2m_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed + 1)
+    wall = Wall(scn.wall) if scn.wall is not None else None
     return scn, clock, master, slave, master_plant, slave_plant, m2s, s2m, wall
 
 
@@ -93,19 +108,20 @@ class Simulation:
         self.n = int(round(config.run_length_s() / self.dt))
         self.k = 0
         self._rec: dict[str, list[float]] = {c: [] for c in CHANNELS}
-        self._mm, self._ms = self.master_plant.read(), self.slave_plant.read()
 
     def step(self) -> None:
-        """One control tick of both stations and both rigs, recorded."""
+        """One control tick of both stations and both plants, recorded."""
         dt, t = self.dt, self.k * self.dt
         master, slave, transport = self.master, self.slave, self.config.link.transport_s
-        mm, ms = self._mm, self._ms
         self.clock.t_s = t
+        mm, ms = self.master_plant.read(), self.slave_plant.read()
+        tm, ts = self.master_plant.truth() or _NO_TRUTH, self.slave_plant.truth() or _NO_TRUTH
         dpm, sample_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, self.s2m.latest(), t, dt)
         self.m2s.send(sample_m, t + transport)
         dps, sample_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, self.m2s.latest(), t, dt)
         self.s2m.send(sample_s, t + transport)
-        tm, ts = mm.truth, ms.truth
+        self.master_plant.command(dpm)
+        self.slave_plant.command(dps)
         row = self._rec
         for name, value in (
             ("t", t), ("theta_d", master.theta_d), ("theta_mf", master.ref[0]),
@@ -124,8 +140,6 @@ class Simulation:
         for name in OBSERVERS:
             row["est_m_" + name].append(m_est[name])
             row["est_s_" + name].append(s_est[name])
-        self._mm = self.master_plant.step(dpm, 0.0, dt)
-        self._ms = self.slave_plant.step(dps, 0.0, dt)
         self.k += 1
 
     def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
@@ -144,6 +158,11 @@ class Simulation:
         series = {c: np.asarray(v, dtype=float) for c, v in self._rec.items()}
         return SimResult(self.config, series, self.wall.theta_w if self.wall is not None else None)
 
+    def close(self) -> None:
+        """Release both plants (a real device's driver needs it)."""
+        self.master_plant.close()
+        self.slave_plant.close()
+
 
 def simulate(
     config: SimConfig,
@@ -160,7 +179,11 @@ def simulate(
     Returns:
         The recorded run with its metrics.
     """
-    return Simulation(config, plant_factory).run(progress)
+    sim = Simulation(config, plant_factory)
+    try:
+        return sim.run(progress)
+    finally:
+        sim.close()
 
 
 def summary(result: SimResult, wall_s: float) -> dict[str, object]:

@@ -203,7 +203,7 @@ class Station:
         est = self.bank.step(js, dt)
         self.tau_hat_nm = est[self.side.observer]
 
-    def _link(self, rx: "Received[Sample] | None", now_s: float) -> bool:
+    def _link(self, rx: Received[Sample] | None, now_s: float) -> bool:
         """Update link state and RTT from the newest peer sample; True while the link is fresh."""
         if rx is None:
             return False
@@ -296,7 +296,7 @@ class MasterStation(Station):
             self.filter.prepare(dt)
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
-             rx: "Received[Sample] | None", now_s: float, dt: float) -> tuple[float, Sample]:
+             rx: Received[Sample] | None, now_s: float, dt: float) -> tuple[float, Sample]:
         """One tick.
 
         Args:
@@ -344,7 +344,7 @@ class SlaveStation(Station):
         self._was_fresh = False
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
-             rx: "Received[Sample] | None", now_s: float, dt: float) -> tuple[float, Sample]:
+             rx: Received[Sample] | None, now_s: float, dt: float) -> tuple[float, Sample]:
         """One tick (arguments as :meth:`MasterStation.step`; ``rx`` comes from the master)."""
         self._sense(theta_rad, p1_bar, p2_bar, dt)
         if self.held_rad is None:  # first tick: hold where the arm is

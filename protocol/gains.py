@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 #: name -> (group, path inside the station's parameters). Groups become dashboard folders.
 GAINS: dict[str, tuple[str, str]] = {
@@ -79,7 +80,7 @@ class FieldSpec:
         return d
 
     @classmethod
-    def from_wire(cls, d: Mapping[str, Any]) -> "FieldSpec":
+    def from_wire(cls, d: Mapping[str, Any]) -> FieldSpec:
         lo = d.get("lo")
         hi = d.get("hi")
         return cls(name=str(d["name"]), group=str(d["group"]), value=float(d["value"]), default=float(d["default"]),

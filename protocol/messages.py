@@ -103,7 +103,7 @@ class ControlSample:
                               self.tau_hat_nm, self.echo_seq, self.echo_hold_s])
 
     @classmethod
-    def decode(cls, payload: bytes) -> "ControlSample":
+    def decode(cls, payload: bytes) -> ControlSample:
         obj = _unpack(payload, MAX_SAMPLE_BYTES)
         if not isinstance(obj, list):
             raise DecodeError("bad_type", "not an array")
@@ -144,7 +144,7 @@ class Telemetry:
                               "ch": chans, "st": self.status})
 
     @classmethod
-    def decode(cls, payload: bytes) -> "Telemetry":
+    def decode(cls, payload: bytes) -> Telemetry:
         obj = _unpack(payload, MAX_TELEMETRY_BYTES)
         _check_header(obj, cls.TAG)
         side = obj.get("side")
@@ -196,7 +196,7 @@ class Request:
         return msgpack.packb({"t": self.TAG, "v": SCHEMA_VERSION, "op": self.op, "args": self.args})
 
     @classmethod
-    def decode(cls, payload: bytes) -> "Request":
+    def decode(cls, payload: bytes) -> Request:
         obj = _unpack(payload, MAX_REQUEST_BYTES)
         _check_header(obj, cls.TAG)
         op, args = obj.get("op"), obj.get("args", {})
@@ -222,7 +222,7 @@ class Reply:
                               "error": self.error})
 
     @classmethod
-    def decode(cls, payload: bytes) -> "Reply":
+    def decode(cls, payload: bytes) -> Reply:
         obj = _unpack(payload, MAX_TELEMETRY_BYTES)
         _check_header(obj, cls.TAG)
         if not isinstance(obj.get("ok"), bool) or not isinstance(obj.get("data"), dict):

@@ -24,8 +24,9 @@ import json
 import math
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from bilateral.config import SimConfig, apply, parse_toml
 from bilateral.controllers import CONTROLLERS
@@ -179,28 +180,20 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 0
 
 
+BENCHMARKS = ("sim", "loop", "link", "dashboard", "multihost")
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
-    if args.which == "sim":
-        from bench import sim
+    """Run ``bench/<which>.py`` of the checkout this package runs from (bench/ is not installed)."""
+    import importlib
 
-        return sim.main(quick=args.quick)
-    if args.which == "loop":
-        from bench import loop
-
-        return loop.main(quick=args.quick)
-    if args.which == "link":
-        from bench import link
-
-        return link.main(quick=args.quick)
-    if args.which == "dashboard":
-        from bench import dashboard
-
-        return dashboard.main(quick=args.quick)
-    if args.which == "multihost":
-        from bench import multihost
-
-        return multihost.main(quick=args.quick)
-    raise ConfigError("bench", f"{args.which!r} is not one of: sim, loop, link, dashboard, multihost")
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "bench" / f"{args.which}.py").is_file():
+        raise ConfigError("bench", f"the benchmarks run from a checkout; no bench/{args.which}.py under {root}")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    module = importlib.import_module(f"bench.{args.which}")
+    return int(module.main(quick=args.quick))
 
 
 def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
@@ -215,14 +208,16 @@ def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
 
 
 def cmd_station(args: argparse.Namespace) -> int:
-    from services.station import run_station
+    from bilateral.simulator import simulated_plant
+    from services.station import load_plant_factory, run_station
     from services.zenoh_setup import make_config
 
     if not 1.0 <= args.rate_hz <= 1000.0:
         raise ConfigError("rate_hz", f"{args.rate_hz!r} is out of range (allowed [1, 1000])")
     cfg = _station_config(args, args.command)
+    factory = load_plant_factory(args.plant) if args.plant else simulated_plant
     return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario,
-                       args.rt_priority)
+                       args.rt_priority, factory)
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -306,8 +301,8 @@ def cmd_delay(args: argparse.Namespace) -> int:
 
 
 def cmd_gains(args: argparse.Namespace) -> int:
-    from protocol.gains import FieldSpec, parse_assignments
     from protocol.client import ask
+    from protocol.gains import FieldSpec, parse_assignments
 
     session = _tool_session(args)
     try:
@@ -490,6 +485,9 @@ def build_parser() -> argparse.ArgumentParser:
         st.add_argument("--controller", choices=CONTROLLERS)
         st.add_argument("--observer", choices=OBSERVERS)
         st.add_argument("--link-timeout-ms", type=float, help="watchdog margin beyond the configured delay (default 100)")
+        st.add_argument("--plant", metavar="MODULE:FACTORY",
+                        help="the arm: a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
+                             "default: the simulated APAM rig")
         st.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
         add_zenoh_arguments(st)
@@ -553,7 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
     dm.set_defaults(func=cmd_demo)
 
     b = sub.add_parser("bench", help="benchmarks (print figures, assert nothing)")
-    b.add_argument("which", choices=["sim", "loop", "link", "dashboard", "multihost"])
+    b.add_argument("which", choices=BENCHMARKS)
     b.add_argument("--quick", action="store_true", help="shorter runs")
     b.set_defaults(func=cmd_bench)
     return p

@@ -25,18 +25,20 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import zenoh
 
 from bilateral.config import LinkParams, SimConfig
-from bilateral.environment import WALL_PRESETS, HeldIntent, NoLoad, Operator, Wall, wall_preset
+from bilateral.environment import WALL_PRESETS, wall_preset
 from bilateral.link import DelayLine, Received
 from bilateral.observers import observer_warning
 from bilateral.params import ConfigError, Params, with_values
-from bilateral.plant import SimulatedAPAM
+from bilateral.plant import Plant
 from bilateral.scenarios import SCENARIOS, make_scenario
+from bilateral.simulator import PlantFactory, simulated_plant
 from bilateral.station import ImpedanceParams, MasterStation, Sample, SideParams, SlaveStation
 from protocol import keys
 from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
@@ -172,7 +174,7 @@ class StationRuntime:
     """One station (master or slave) running in real time over Zenoh."""
 
     def __init__(self, side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                 scenario: str = "manual", rt_priority: int = 0) -> None:
+                 scenario: str = "manual", rt_priority: int = 0, plant_factory: PlantFactory = simulated_plant) -> None:
         if side not in keys.SIDES:
             raise ValueError(side)
         self.rt_priority = rt_priority
@@ -185,8 +187,7 @@ class StationRuntime:
         self.clock = MonotonicClock()
         self.link_params = config.link
         self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s", config.seed)
-        rig_params = config.master_rig if side == "master" else config.slave_rig
-        self.plant = SimulatedAPAM(config.nominal, rig_params)
+        self.plant: Plant = plant_factory(side, config, self.clock, self.period_s)
         q = config.encoder_quantum(side)
         if side == "master":
             self.station: MasterStation | SlaveStation = MasterStation(
@@ -204,7 +205,6 @@ class StationRuntime:
         self.scenario_t0 = 0.0
         self.scenario_duration = math.inf
         self.wall_name = ""
-        self.hand: HeldIntent | None = None
         self._telemetry_q: queue.SimpleQueue[dict[str, list[float]] | None] = queue.SimpleQueue()
         self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)  # None stops the control thread
         self._initial_scenario = scenario
@@ -213,23 +213,10 @@ class StationRuntime:
     # ----- scenario handling (loop thread) -----
     def _start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
         scn = make_scenario(name, self.config.scenarios, wall_preset(wall) if wall else None)
-        if self.side == "master":
-            assert isinstance(self.station, MasterStation)
+        if isinstance(self.station, MasterStation):
             self.station.set_task(scn.reference, scn.impedance, now)
-            if scn.intent is not None:
-                intent = scn.intent
-                if isinstance(intent, HeldIntent):  # manual: the hand starts where the arm is
-                    intent = self.hand = HeldIntent(0.0)
-                    self.hand.value_rad = self.plant.theta
-                else:
-                    self.hand = None
-                t0 = self.plant.t_s  # the rig's own time base
-                self.plant.load = Operator(self.config.operator, lambda t, f=intent, t0=t0: f(t - t0))
-            else:
-                self.hand = None
-                self.plant.load = NoLoad()
-        else:
-            self.plant.load = Wall(scn.wall) if scn.wall is not None else NoLoad()
+        if self.plant.world is not None:  # a simulated arm: its wall or operator's hand changes too
+            self.plant.world.start(scn, self.side)
         self.scenario_name = name
         self.wall_name = wall or ("" if scn.wall is None else next(
             (k for k, v in WALL_PRESETS.items() if v == scn.wall), "custom"))
@@ -362,9 +349,13 @@ class StationRuntime:
                 return Reply(False, error=f"angle_deg: {v!r} must be a number in [-45, 45]; nothing changed")
 
             def apply() -> dict[str, Any]:
-                if self.hand is None:
-                    raise ConfigError("hand", "the hand can only be moved in the manual scenario")
-                self.hand.target_rad = v * math.pi / 180.0
+                world = self.plant.world
+                if world is None:
+                    raise ConfigError("hand", "on a real rig the operator's hand is their own")
+                try:
+                    world.move_hand(v * math.pi / 180.0)
+                except ValueError as err:
+                    raise ConfigError("hand", str(err)) from None
                 return {"angle_deg": v}
             return self._post(apply)
         return Reply(False, error=f"{req.op}: not handled")
@@ -517,6 +508,7 @@ class StationRuntime:
         try:
             self._ticks(pub)
         finally:
+            self.plant.close()  # valves balanced, device released, whatever ended the loop
             gc.enable()
 
     def _realtime(self) -> None:
@@ -535,6 +527,7 @@ class StationRuntime:
         clock = self.clock
         self.timer = timer = LoopTimer(clock, dt)
         self.t_start = clock.now()
+        self.plant.connect()
         self._start_scenario(self._initial_scenario, None, self.t_start)
         st = self.station
         st.prepare(dt)
@@ -543,15 +536,12 @@ class StationRuntime:
         batch = max(1, int(round(1.0 / (TELEMETRY_HZ * dt))))
         status_every = max(1, int(round(0.1 / dt)))  # live fields at 10 Hz
         gc_every = max(1, int(round(1.0 / dt)))
-        last_plant_t = self.t_start
         dp = 0.0
         n = 0
         while not self.stop_event.is_set():
             now = timer.wait()
-            # the rig: hold the previous command over the real elapsed time (capped after a stall)
-            elapsed = min(max(now - last_plant_t, 0.0), 4 * dt)
-            last_plant_t = now
-            meas = plant.step(dp, 0.0, elapsed) if elapsed > 0 else plant.read()
+            meas = plant.read()
+            truth = plant.truth()
             change = self.mailbox
             if change is not None:
                 self.mailbox = None
@@ -566,11 +556,11 @@ class StationRuntime:
                 self._start_scenario("manual", self.wall_name or None, now)
             rx = self.link.poll()
             dp, sample = st.step(meas.theta_rad, meas.p1_bar, meas.p2_bar, rx, now, dt)
+            plant.command(dp)
             try:
                 pub.put(to_wire(sample))
             except Exception:
                 pass  # the loop keeps its rate; the peer's watchdog will notice
-            truth = meas.truth
             peer = rx.sample if rx is not None else None
             est = st.bank.estimates
             r = rows
@@ -579,8 +569,7 @@ class StationRuntime:
             r["theta_enc_rad"].append(meas.theta_rad)
             r["ref_rad"].append(st.ref[0])
             r["theta_d_rad"].append(st.theta_d if isinstance(st, MasterStation) else math.nan)
-            load = plant.load
-            r["intent_rad"].append(load.intent_rad if isinstance(load, Operator) else math.nan)
+            r["intent_rad"].append(plant.world.intent_rad() if plant.world is not None else math.nan)
             r["tau_hat_nm"].append(st.tau_hat_nm)
             r["afob_nm"].append(est["afob"])
             r["ndo_nm"].append(est["ndo"])
@@ -613,10 +602,28 @@ def delay_dict(link: LinkParams) -> dict[str, float]:
             "loss": link.loss}
 
 
+def load_plant_factory(spec: str) -> PlantFactory:
+    """``module:Factory`` -> the callable, or a :class:`ConfigError` saying what is wrong."""
+    import importlib
+
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise ConfigError("plant", f"{spec!r} is not module:Factory (e.g. examples.daq_plant:make_plant)")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ConfigError("plant", f"cannot import {module_name!r}: {err}") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ConfigError("plant", f"{module_name!r} has no callable {attr!r}")
+    return factory  # type: ignore[no-any-return]
+
+
 def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                scenario: str = "manual", rt_priority: int = 0) -> int:
+                scenario: str = "manual", rt_priority: int = 0,
+                plant_factory: PlantFactory = simulated_plant) -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
-    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority)
+    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory)
 
     def stop(signum: int, frame: Any) -> None:
         rt.stop_event.set()

@@ -8,7 +8,7 @@ from bilateral.config import SimConfig
 from bilateral.simulator import SimResult, simulate
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run(scenario: str, controller: str = "fntsmc", observer: str = "afob", duration_s: float = 0.0) -> SimResult:
     """A cached lock-step run of the reference configuration (runs are deterministic)."""
     side = {"controller": controller, "observer": observer}

@@ -6,7 +6,7 @@ import ast
 import subprocess
 import sys
 
-from bench.harness import ROOT, running_rig
+from support.harness import ROOT, running_rig
 from protocol.client import ask
 
 CLIENT = ROOT / "examples" / "client.py"

@@ -12,12 +12,13 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import pytest
 
-from bench.harness import ROOT, free_port, http_ok, running_rig, wait_until
+from support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 from protocol.client import ask
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"

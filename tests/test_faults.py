@@ -18,7 +18,7 @@ import uuid
 import numpy as np
 import pytest
 
-from bench.harness import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
+from support.harness import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
 from protocol.client import ask
 
 RAD2DEG = 180.0 / math.pi

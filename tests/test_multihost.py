@@ -9,14 +9,14 @@ import json
 
 import pytest
 
-from bench.netns import Hosts, why_not
+from support.netns import Hosts, why_not
 
 REASON = why_not()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")
 
 
 def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]
-    r = h.run(host, ["-m", "bench.probe", "--seconds", str(seconds), *zenoh_args])
+    r = h.run(host, ["-m", "tests.support.probe", "--seconds", str(seconds), *zenoh_args])
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(f"{host}: L2 θm−θs {out['l2_ms_deg']:.3f} deg, θd−θs {out['l2_ds_deg']:.3f} deg, "

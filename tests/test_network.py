@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 import zenoh
 
+from support.harness import TelemetryLog, running_rig, teleop, wait_until
 from bilateral.config import SimConfig
 from bilateral.simulator import simulate
-from bench.harness import TelemetryLog, running_rig, teleop, wait_until
 from protocol import keys
-from protocol.messages import SCHEMA_VERSION, ControlSample, Request
 from protocol.client import ask
+from protocol.messages import SCHEMA_VERSION, ControlSample, Request
 
 RAD2DEG = 180.0 / math.pi
 

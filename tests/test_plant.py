@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from bench.sim import IvpAPAM
 from bilateral.environment import Wall, wall_preset
 from bilateral.model import NominalParams
 from bilateral.plant import RigParams, SimulatedAPAM
+from bilateral.reference import IvpAPAM
 
 DT = 0.005
 
@@ -25,9 +25,9 @@ def radau_reference(wall: Wall | None, bias: float, steps: int) -> np.ndarray:
     """The rig's angle at each period end, integrated by Radau (rtol 1e-10, atol 1e-12).
 
     The wall is a hybrid system there: its branch is switched at located events (see
-    ``bench.sim.IvpAPAM``), so the reference never integrates across the kink.
+    ``bilateral.reference.IvpAPAM``), so the reference never integrates across the kink.
     """
-    ref = IvpAPAM(NominalParams(), RigParams(inertia_factor=0.9), wall, "Radau", 1e-10, 1e-12)
+    ref = IvpAPAM(NominalParams(), RigParams(inertia_factor=0.9), "Radau", 1e-10, 1e-12, load=wall)
     out = []
     for k in range(steps):
         ref.step(chirp_dp(k, bias), 0.0, DT)
@@ -76,7 +76,7 @@ def test_encoder_and_pressure_quantisation() -> None:
     rig.p1 = 3.33333
     p = rig.read().p1_bar
     assert p == pytest.approx(round(3.33333 / 10 * 4095) * 10 / 4095, abs=1e-12)
-    assert m.truth is not None and m.truth.theta_rad == 0.0123
+    assert rig.truth().theta_rad == 0.0123  # the truth, for metrics, is not quantised
 
 
 def test_delta_p_limits_and_nan_hold() -> None:

@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from bench.harness import ROOT, TelemetryLog, free_port, wait_until
-from bench.secure import make_certs, setup_dir
+from support.harness import ROOT, TelemetryLog, free_port, wait_until
+from support.secure import make_certs, setup_dir
 from protocol import keys
 from protocol.client import ask, online
 from services.demo import stop_all

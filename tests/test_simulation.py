@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import run
 
 from bilateral.config import SimConfig
 from bilateral.link import DelayLine, SimClock
 from bilateral.params import with_values
 from bilateral.simulator import Simulation, simulate
-from conftest import run
 
 
 def test_free_space_pid_error_exceeds_fntsmc() -> None:

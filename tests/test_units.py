@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.harness import free_port
+from support.harness import free_port
 from bilateral.params import ConfigError
 from services.units import delay_warnings, fix_negative_values, parse_duration_ms, parse_percent
 

@@ -15,8 +15,9 @@ import sys
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -25,7 +26,7 @@ from protocol import keys
 from protocol.messages import Telemetry
 from services.demo import stop_all
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: Stations started here run their loop under SCHED_FIFO when we may (root): the tests check
 #: behaviour, and on a shared 2-core machine a normal-priority loop is at the mercy of whatever else
 #: runs. TELEOP_TEST_NORMAL_PRIORITY=1 turns it off; `teleop bench loop` measures both.
@@ -138,11 +139,14 @@ class TelemetryLog:
 
 
 @contextlib.contextmanager
-def running_rig(*extra: str) -> Iterator[tuple[Rig, Any]]:
-    """Master and slave running on fresh ports; yields the rig and an open tool session."""
+def running_rig(*extra: str, slave_args: tuple[str, ...] = ()) -> Iterator[tuple[Rig, Any]]:
+    """Master and slave running on fresh ports; yields the rig and an open tool session.
+
+    ``extra`` goes to both stations, ``slave_args`` to the slave only.
+    """
     rig = Rig()
     rig.start("master", *extra)
-    rig.start("slave", *extra)
+    rig.start("slave", *extra, *slave_args)
     session = rig.session()
     try:
         from protocol.client import online

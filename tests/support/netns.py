@@ -15,7 +15,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def why_not() -> str | None:
@@ -55,7 +55,7 @@ class Hosts:
         self._links = 0
         self._tag = tag
 
-    def __enter__(self) -> "Hosts":
+    def __enter__(self) -> Hosts:
         try:
             for ns in self.ns.values():
                 _ip("netns", "add", ns)
@@ -86,8 +86,8 @@ class Hosts:
         return ["ip", "netns", "exec", self.ns[host], *argv]
 
     def spawn(self, host: str, teleop_args: list[str], cwd: Path = ROOT) -> subprocess.Popen[str]:
-        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in bench.harness)."""
-        from bench.harness import REALTIME
+        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in tests.support.harness)."""
+        from .harness import REALTIME
 
         if REALTIME and teleop_args[:1] in (["master"], ["slave"]) and "--rt-priority" not in teleop_args:
             teleop_args = [*teleop_args, "--rt-priority", "50"]

@@ -1,0 +1,71 @@
+"""A station on a real-rig driver: examples/daq_plant.py against a fake DAQ card (volts and counts)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bilateral.config import SimConfig
+from bilateral.simulator import Simulation, simulate, simulated_plant
+from examples.daq_plant import DaqPlant, PlaceholderDevice
+from support.fake_daq import make_plant
+from support.harness import ROOT, running_rig, wait_until
+from protocol.client import ask
+
+RAD2DEG = 180.0 / math.pi
+
+
+def slave_on_the_driver(side, config, clock, period_s):  # type: ignore[no-untyped-def]
+    return (make_plant if side == "slave" else simulated_plant)(side, config, clock, period_s)
+
+
+def test_the_slave_tracks_the_master_through_the_driver() -> None:
+    cfg = SimConfig(scenario="free-space", duration_s=8.0)
+    sim = Simulation(cfg, plant_factory=slave_on_the_driver)
+    assert isinstance(sim.slave_plant, DaqPlant) and sim.slave_plant.truth() is None
+    res = sim.run()
+    sim.close()
+    s = res.series
+    # the driver's angle is the encoder's (counts -> rad), the same quantisation as the simulated rig
+    err = (s["theta_m_enc"] - s["theta_s_enc"]) * RAD2DEG
+    ref = simulate(cfg).series
+    err_sim = (ref["theta_m_enc"] - ref["theta_s_enc"]) * RAD2DEG
+    l2, l2_sim = float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(err_sim**2)))
+    print(f"L2 theta_m - theta_s (encoders): driver {l2:.4f} deg, simulated rig {l2_sim:.4f} deg")
+    # same arm behind the card, same station: the same tracking (within 5 %: pressures read
+    # through volts are not quantised to 12 bits here, so they differ by up to a count)
+    assert l2 == pytest.approx(l2_sim, rel=0.05)
+    assert np.ptp(s["theta_s_enc"]) > math.radians(20)  # the arm really followed the chirp
+    assert np.all(np.isnan(s["theta_s"]))  # a real rig has no truth: the records say so
+    # closing the driver balanced the valves (P0 = 3 bar on both) before releasing the card
+    assert sim.slave_plant.device.closed_with == (3.0, 3.0)
+
+
+def test_the_placeholder_says_what_to_replace() -> None:
+    plant = DaqPlant(PlaceholderDevice(), clock=None)
+    with pytest.raises(NotImplementedError, match="replace PlaceholderDevice with your DAQ card"):
+        plant.connect()
+
+
+def test_a_station_process_runs_on_the_driver_with_plant_option() -> None:
+    """`teleop slave --plant module:Factory` over Zenoh, the master on the simulated rig."""
+    with running_rig(slave_args=("--plant", "tests.support.fake_daq:make_plant")) as (rig, s):
+        for side in ("master", "slave"):
+            assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
+        st = wait_until(lambda: (d := ask(s, rig.name, "slave", "status").data).get("scenario_time_s", 0) > 3.0 and d,
+                        10.0, 0.2, "3 s of free space")
+        assert st["link"] == "ok" and abs(st["pair_error_deg"]) < 3.0  # tracking the 12.6 deg chirp
+        assert abs(ask(s, rig.name, "master", "status").data["theta_deg"]) > 0.5  # the master moves
+        rep = ask(s, rig.name, "slave", "hand", {"angle_deg": 5.0})
+        assert not rep.ok  # the slave has no hand; and a real rig's hand would be the operator's own
+
+
+def test_a_bad_plant_option_is_one_line() -> None:
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "slave", "--plant", "nowhere:make"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith("teleop: error: plant: cannot import 'nowhere'")
