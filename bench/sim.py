@@ -39,8 +39,8 @@ def _timed(fn: Callable[[], SimResult]) -> tuple[SimResult, float]:
 
 
 def _max_diff_deg(a: SimResult, b: SimResult) -> float:
-    d = max(np.max(np.abs(a.series["theta_m"] - b.series["theta_m"])),
-            np.max(np.abs(a.series["theta_s"] - b.series["theta_s"])))
+    d = max(np.max(np.abs(a.master["theta_rad"] - b.master["theta_rad"])),
+            np.max(np.abs(a.slave["theta_rad"] - b.slave["theta_rad"])))
     return float(d) * RAD2DEG
 
 

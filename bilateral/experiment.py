@@ -87,7 +87,7 @@ def run_paper(base: SimConfig = SimConfig(),
 
 def _hold_window(result: SimResult) -> np.ndarray:
     """Samples of the steady contact phase: in contact, after the push settled, before release."""
-    t = result.series["t"]
+    t = result.t
     intervals = result.metrics["contact_intervals_s"]
     if not intervals:
         return np.zeros_like(t, dtype=bool)
@@ -129,9 +129,8 @@ def claims(runs: PaperRuns) -> list[Claim]:
         out.append(Claim(f"{scn}: one contact from about {lo:g} s to {hi:g} s", ok, ev))
         hold = _hold_window(r)
         if hold.any():
-            s = r.series
-            err = float(np.mean(np.abs(s["tau_hat_md"][hold] + s["tau_hat_sd"][hold])))
-            sd = float(np.mean(np.abs(s["tau_hat_sd"][hold])))
+            err = float(np.mean(np.abs(r.master["tau_hat_nm"][hold] + r.slave["tau_hat_nm"][hold])))
+            sd = float(np.mean(np.abs(r.slave["tau_hat_nm"][hold])))
             ok = err < 0.25 * sd
             ev = (f"mean |τ̂md+τ̂sd| = {err:.3f} N m against mean |τ̂sd| = {sd:.3f} N m while holding "
                   f"(the impedance spring K_d θm accounts for the difference)")

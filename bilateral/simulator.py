@@ -20,15 +20,12 @@ from . import metrics
 from .config import SimConfig
 from .environment import Wall
 from .link import Clock, DelayLine, SimClock
-from .observers import OBSERVERS
-from .plant import Plant, SimulatedAPAM, Truth
+from .plant import Plant, SimulatedAPAM
+from .record import Record
 from .station import MasterStation, SlaveStation
 
 #: Builds one side's plant: (side, configuration, clock, control period) -> a :class:`Plant`.
 PlantFactory = Callable[[str, SimConfig, Clock, float], Plant]
-
-_NO_TRUTH = Truth(math.nan, math.nan, math.nan, math.nan, math.nan)
-
 
 def simulated_plant(side: str, config: SimConfig, clock: Clock, period_s: float) -> Plant:
     """The project's simulated APAM rig for ``side``: the default plant factory everywhere.
@@ -40,30 +37,29 @@ def simulated_plant(side: str, config: SimConfig, clock: Clock, period_s: float)
     return SimulatedAPAM(config.nominal, rig, clock=clock, max_advance_s=4 * period_s, operator=config.operator)
 
 
-CHANNELS = (
-    "t", "theta_d", "theta_mf", "theta_m", "theta_s", "theta_m_enc", "theta_s_enc",
-    "omega_m", "omega_s", "theta_sd", "tau_md", "tau_sd", "tau_hat_md", "tau_hat_sd",
-    "tau_sd_reflected", "tau_m_cmd", "tau_s_cmd", "dp_m", "dp_s", "p1_m", "p2_m", "p1_s", "p2_s",
-    "fade", "rtt_m", "rtt_s",
-    *(f"est_m_{n}" for n in OBSERVERS), *(f"est_s_{n}" for n in OBSERVERS),
-)
-
-
 class SimResult:
     """A finished run.
 
     Attributes:
         config: The configuration it ran.
-        series: Channel name -> array, one entry per control tick (SI units).
+        master: The master's per-tick record (:data:`bilateral.record.FIELDS`, SI units).
+        slave: The slave's, tick for tick with the master's.
         metrics: The paper's indices (see :mod:`bilateral.metrics`).
         wall_theta_rad: Wall position, None in free space.
     """
 
-    def __init__(self, config: SimConfig, series: dict[str, np.ndarray], wall_theta_rad: float | None) -> None:
+    def __init__(self, config: SimConfig, master: dict[str, np.ndarray], slave: dict[str, np.ndarray],
+                 wall_theta_rad: float | None) -> None:
         self.config = config
-        self.series = series
+        self.master = master
+        self.slave = slave
         self.wall_theta_rad = wall_theta_rad
-        self.metrics = metrics.compute(series, wall_theta_rad)
+        self.metrics = metrics.compute(master, slave, wall_theta_rad)
+
+    @property
+    def t(self) -> np.ndarray:
+        """The ticks' times [s] (shared by both records)."""
+        return self.master["t_s"]
 
 
 def build(config: SimConfig, plant_factory: PlantFactory | None = None):  # type: ignore[no-untyped-def]
@@ -107,7 +103,7 @@ class Simulation:
         self.dt = config.dt_s
         self.n = int(round(config.run_length_s() / self.dt))
         self.k = 0
-        self._rec: dict[str, list[float]] = {c: [] for c in CHANNELS}
+        self.records = {"master": Record(), "slave": Record()}
 
     def step(self) -> None:
         """One control tick of both stations and both plants, recorded."""
@@ -115,31 +111,22 @@ class Simulation:
         master, slave, transport = self.master, self.slave, self.config.link.transport_s
         self.clock.t_s = t
         mm, ms = self.master_plant.read(), self.slave_plant.read()
-        tm, ts = self.master_plant.truth() or _NO_TRUTH, self.slave_plant.truth() or _NO_TRUTH
-        dpm, sample_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, self.s2m.latest(), t, dt)
+        truth_m, truth_s = self.master_plant.truth(), self.slave_plant.truth()
+        rx_m = self.s2m.latest()
+        dpm, sample_m = master.step(mm.theta_rad, mm.p1_bar, mm.p2_bar, rx_m, t, dt)
         self.m2s.send(sample_m, t + transport)
-        dps, sample_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, self.m2s.latest(), t, dt)
+        rx_s = self.m2s.latest()
+        dps, sample_s = slave.step(ms.theta_rad, ms.p1_bar, ms.p2_bar, rx_s, t, dt)
         self.s2m.send(sample_s, t + transport)
         self.master_plant.command(dpm)
         self.slave_plant.command(dps)
-        row = self._rec
-        for name, value in (
-            ("t", t), ("theta_d", master.theta_d), ("theta_mf", master.ref[0]),
-            ("theta_m", tm.theta_rad), ("theta_s", ts.theta_rad),
-            ("theta_m_enc", mm.theta_rad), ("theta_s_enc", ms.theta_rad),
-            ("omega_m", tm.omega_rad_s), ("omega_s", ts.omega_rad_s), ("theta_sd", slave.ref[0]),
-            ("tau_md", tm.tau_ext_nm), ("tau_sd", ts.tau_ext_nm),
-            ("tau_hat_md", master.tau_hat_nm), ("tau_hat_sd", slave.tau_hat_nm),
-            ("tau_sd_reflected", master.tau_sd_hat_nm), ("tau_m_cmd", master.tau_cmd_nm),
-            ("tau_s_cmd", slave.tau_cmd_nm), ("dp_m", dpm), ("dp_s", dps),
-            ("p1_m", tm.p1_bar), ("p2_m", tm.p2_bar), ("p1_s", ts.p1_bar), ("p2_s", ts.p2_bar),
-            ("fade", master.fade), ("rtt_m", master.rtt_s), ("rtt_s", slave.rtt_s),
-        ):
-            row[name].append(value)
-        m_est, s_est = master.bank.estimates, slave.bank.estimates
-        for name in OBSERVERS:
-            row["est_m_" + name].append(m_est[name])
-            row["est_s_" + name].append(s_est[name])
+        for side, station, plant, meas, truth, rx in (
+                ("master", master, self.master_plant, mm, truth_m, rx_m),
+                ("slave", slave, self.slave_plant, ms, truth_s, rx_s)):
+            rec = self.records[side]
+            rec.add(t, station, meas, truth, rx)
+            if plant.world is not None:
+                rec.set_last("intent_rad", plant.world.intent_rad())
         self.k += 1
 
     def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
@@ -155,8 +142,8 @@ class Simulation:
 
     def result(self) -> SimResult:
         """What has been recorded so far, with its metrics."""
-        series = {c: np.asarray(v, dtype=float) for c, v in self._rec.items()}
-        return SimResult(self.config, series, self.wall.theta_w if self.wall is not None else None)
+        return SimResult(self.config, self.records["master"].arrays(), self.records["slave"].arrays(),
+                         self.wall.theta_w if self.wall is not None else None)
 
     def close(self) -> None:
         """Release both plants (a real device's driver needs it)."""
@@ -196,9 +183,9 @@ def summary(result: SimResult, wall_s: float) -> dict[str, object]:
         "observer": cfg.master.observer if cfg.master.observer == cfg.slave.observer else
         {"master": cfg.master.observer, "slave": cfg.slave.observer},
         "delay_ms": {"m2s": cfg.link.m2s_delay_s * 1e3, "s2m": cfg.link.s2m_delay_s * 1e3},
-        "duration_s": float(len(result.series["t"]) * cfg.dt_s),
+        "duration_s": float(len(result.t) * cfg.dt_s),
         "wall_s": wall_s,
-        "realtime_factor": (len(result.series["t"]) * cfg.dt_s) / wall_s if wall_s > 0 else math.inf,
+        "realtime_factor": (len(result.t) * cfg.dt_s) / wall_s if wall_s > 0 else math.inf,
         "metrics": result.metrics,
     }
 

@@ -162,6 +162,10 @@ class Station:
         self.tau_cmd_nm = self.delta_p_bar = 0.0
         self.ref = (0.0, 0.0, 0.0)
         self._handover: tuple[float | None, float] | None = None
+        # for records; each side fills what applies to it (NaN: not applicable)
+        self.theta_d = math.nan  # the master's task reference
+        self.fade = math.nan  # the master's reflected-force fade
+        self.peer_tau_nm = math.nan  # master: reflected tau_hat_sd; slave: received tau_hat_md
 
     def reset_link(self) -> None:
         """Forget the peer (sequence numbers, RTT, link state)."""
@@ -314,7 +318,7 @@ class MasterStation(Station):
         fresh = self._link(rx, now_s)
         step = dt / self.watchdog.fade_s
         self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
-        self.tau_sd_hat_nm = rx.sample.tau_hat_nm * self.fade if rx is not None else 0.0
+        self.tau_sd_hat_nm = self.peer_tau_nm = rx.sample.tau_hat_nm * self.fade if rx is not None else 0.0
         self._started = True
         th, dth, ddth = self.reference(now_s - self.t0_s)
         self.theta_d = th  # the task's theta_d (before any glide or impedance), for records
@@ -351,6 +355,7 @@ class SlaveStation(Station):
             self.held_rad = theta_rad
             self.svf.reset(theta_rad)
         fresh = self._link(rx, now_s)
+        self.peer_tau_nm = rx.sample.tau_hat_nm if rx is not None else math.nan
         rate = 0.0
         if fresh:
             sample = rx.sample  # type: ignore[union-attr]

@@ -14,22 +14,22 @@ import numpy as np
 from bilateral.simulator import SimResult
 
 RAD2DEG = 180.0 / math.pi
-ANGLE_CHANNELS = {"theta_d", "theta_mf", "theta_m", "theta_s", "theta_m_enc", "theta_s_enc", "theta_sd"}
 
 
 def write_csv(result: SimResult, path: Path) -> None:
-    """All channels of a run as CSV (angles in degrees, labelled in the header)."""
-    names = list(result.series)
-    cols = []
-    header = []
-    for n in names:
-        v = result.series[n]
-        if n in ANGLE_CHANNELS:
-            cols.append(v * RAD2DEG)
-            header.append(f"{n}_deg")
-        else:
-            cols.append(v)
-            header.append(n)
+    """Both stations' records as CSV, one row per tick: ``master_<field>``, ``slave_<field>`` columns
+    (the record's names; angles in degrees, their columns named ``..._deg``)."""
+    cols, header = [result.t], ["t_s"]
+    for side, rec in (("master", result.master), ("slave", result.slave)):
+        for name, v in rec.items():
+            if name == "t_s":
+                continue
+            if name.endswith("_rad"):
+                cols.append(v * RAD2DEG)
+                header.append(f"{side}_{name.removesuffix('_rad')}_deg")
+            else:
+                cols.append(v)
+                header.append(f"{side}_{name}")
     np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(header), comments="", fmt="%.7g")
 
 
@@ -42,29 +42,29 @@ def write_plot(result: SimResult, path: Path, title: str) -> bool:
         import matplotlib.pyplot as plt
     except ImportError:
         return False
-    s = result.series
-    t = s["t"]
+    m, s, t = result.master, result.slave, result.t
+    th_d, th_m, th_s = m["theta_d_rad"] * RAD2DEG, m["theta_rad"] * RAD2DEG, s["theta_rad"] * RAD2DEG
     fig, ax = plt.subplots(4, 1, figsize=(10, 11), sharex=True)
-    ax[0].plot(t, s["theta_d"] * RAD2DEG, "k--", lw=1, label="θd")
-    ax[0].plot(t, s["theta_mf"] * RAD2DEG, color="0.6", lw=1, label="θmf (master ref)")
-    ax[0].plot(t, s["theta_m"] * RAD2DEG, label="θm")
-    ax[0].plot(t, s["theta_s"] * RAD2DEG, label="θs")
+    ax[0].plot(t, th_d, "k--", lw=1, label="θd")
+    ax[0].plot(t, m["ref_rad"] * RAD2DEG, color="0.6", lw=1, label="θmf (master ref)")
+    ax[0].plot(t, th_m, label="θm")
+    ax[0].plot(t, th_s, label="θs")
     if result.wall_theta_rad is not None:
         ax[0].axhline(result.wall_theta_rad * RAD2DEG, color="r", lw=0.8, label="wall")
     ax[0].set_ylabel("angle [deg]")
     ax[0].legend(loc="upper right", fontsize=8)
-    ax[1].plot(t, (s["theta_m"] - s["theta_s"]) * RAD2DEG, label="θm−θs")
-    ax[1].plot(t, (s["theta_d"] - s["theta_s"]) * RAD2DEG, label="θd−θs")
+    ax[1].plot(t, th_m - th_s, label="θm−θs")
+    ax[1].plot(t, th_d - th_s, label="θd−θs")
     ax[1].set_ylabel("error [deg]")
     ax[1].legend(loc="upper right", fontsize=8)
-    ax[2].plot(t, s["tau_hat_md"], label="τ̂md")
-    ax[2].plot(t, -s["tau_hat_sd"], label="−τ̂sd")
-    ax[2].plot(t, s["tau_md"], "--", lw=0.8, label="τmd (true)")
-    ax[2].plot(t, -s["tau_sd"], "--", lw=0.8, label="−τsd (true)")
+    ax[2].plot(t, m["tau_hat_nm"], label="τ̂md")
+    ax[2].plot(t, -s["tau_hat_nm"], label="−τ̂sd")
+    ax[2].plot(t, m["tau_ext_nm"], "--", lw=0.8, label="τmd (true)")
+    ax[2].plot(t, -s["tau_ext_nm"], "--", lw=0.8, label="−τsd (true)")
     ax[2].set_ylabel("torque [N m]")
     ax[2].legend(loc="upper right", fontsize=8)
-    ax[3].plot(t, s["dp_m"], label="ΔP master")
-    ax[3].plot(t, s["dp_s"], label="ΔP slave")
+    ax[3].plot(t, m["delta_p_bar"], label="ΔP master")
+    ax[3].plot(t, s["delta_p_bar"], label="ΔP slave")
     ax[3].set_ylabel("ΔP [bar]")
     ax[3].set_xlabel("time [s]")
     ax[3].legend(loc="upper right", fontsize=8)

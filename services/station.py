@@ -38,6 +38,7 @@ from bilateral.observers import observer_warning
 from bilateral.params import ConfigError, Params, with_values
 from bilateral.plant import Plant
 from bilateral.scenarios import SCENARIOS, make_scenario
+from bilateral.record import Record
 from bilateral.simulator import PlantFactory, simulated_plant
 from bilateral.station import ImpedanceParams, MasterStation, Sample, SideParams, SlaveStation
 from protocol import keys
@@ -48,12 +49,6 @@ from services.zenoh_setup import open_session
 
 RAD2DEG = 180.0 / math.pi
 TELEMETRY_HZ = 50.0
-
-#: Per-tick telemetry channels (SI units, named with them).
-CHANNELS = ("t_s", "theta_rad", "theta_enc_rad", "ref_rad", "theta_d_rad", "intent_rad", "tau_hat_nm", "afob_nm", "ndo_nm",
-            "rtob_nm", "tau_ext_nm", "delta_p_bar", "p1_bar", "p2_bar", "peer_theta_rad", "peer_tau_nm",
-            "rtt_s", "late_s", "compute_s", "link_ok")
-
 
 def to_wire(s: Sample) -> bytes:
     return ControlSample(s.seq, s.t_s, s.theta_rad, s.omega_rad_s, s.tau_hat_nm, s.echo_seq, s.echo_hold_s).encode()
@@ -532,7 +527,9 @@ class StationRuntime:
         st = self.station
         st.prepare(dt)
         plant = self.plant
-        rows: dict[str, list[float]] = {c: [] for c in CHANNELS}
+        record = Record()
+        late: list[float] = []  # loop timing, telemetry only
+        compute: list[float] = []
         batch = max(1, int(round(1.0 / (TELEMETRY_HZ * dt))))
         status_every = max(1, int(round(0.1 / dt)))  # live fields at 10 Hz
         gc_every = max(1, int(round(1.0 / dt)))
@@ -561,38 +558,21 @@ class StationRuntime:
                 pub.put(to_wire(sample))
             except Exception:
                 pass  # the loop keeps its rate; the peer's watchdog will notice
-            peer = rx.sample if rx is not None else None
-            est = st.bank.estimates
-            r = rows
-            r["t_s"].append(now - self.t_start)
-            r["theta_rad"].append(truth.theta_rad if truth else meas.theta_rad)
-            r["theta_enc_rad"].append(meas.theta_rad)
-            r["ref_rad"].append(st.ref[0])
-            r["theta_d_rad"].append(st.theta_d if isinstance(st, MasterStation) else math.nan)
-            r["intent_rad"].append(plant.world.intent_rad() if plant.world is not None else math.nan)
-            r["tau_hat_nm"].append(st.tau_hat_nm)
-            r["afob_nm"].append(est["afob"])
-            r["ndo_nm"].append(est["ndo"])
-            r["rtob_nm"].append(est["rtob"])
-            r["tau_ext_nm"].append(truth.tau_ext_nm if truth else math.nan)
-            r["delta_p_bar"].append(dp)
-            r["p1_bar"].append(truth.p1_bar if truth else meas.p1_bar)
-            r["p2_bar"].append(truth.p2_bar if truth else meas.p2_bar)
-            r["peer_theta_rad"].append(peer.theta_rad if peer else math.nan)
-            r["peer_tau_nm"].append(st.tau_sd_hat_nm if isinstance(st, MasterStation) else
-                                    (peer.tau_hat_nm if peer else math.nan))
-            r["rtt_s"].append(st.rtt_s)
-            r["late_s"].append(now - timer.deadline)
-            r["compute_s"].append(timer.last_compute_s)  # the previous tick's
-            r["link_ok"].append(1.0 if st.link == "ok" else 0.0)
+            record.add(now - self.t_start, st, meas, truth, rx)
+            if plant.world is not None:
+                record.set_last("intent_rad", plant.world.intent_rad())
+            late.append(now - timer.deadline)
+            compute.append(timer.last_compute_s)  # the previous tick's
             n += 1
             if n % gc_every == 0:
                 gc.collect(0)
             if n % status_every == 0 or not self.status:
                 self.status = self._status(now)
             if n % batch == 0:
+                rows = record.take()
+                rows["late_s"], rows["compute_s"] = late, compute
                 self._telemetry_q.put(rows)
-                rows = {c: [] for c in CHANNELS}
+                late, compute = [], []
             timer.done()
 
 

@@ -39,7 +39,8 @@ def test_sim_human_output_and_delay(tmp_path: Path) -> None:
     assert "θm − θs" in proc.stdout and "AFOB (selected)" in proc.stdout and "40 ms" in proc.stdout
     csv = next(tmp_path.glob("*.csv"))
     header = csv.read_text().splitlines()[0].split(",")
-    assert "theta_m_deg" in header and "tau_hat_sd" in header
+    assert header[0] == "t_s" and "master_theta_deg" in header and "slave_tau_hat_nm" in header
+    assert "slave_est_afob_nm" in header and "master_delta_p_bar" in header
 
 
 def test_bad_config_file_gives_one_line_and_status_2(tmp_path: Path) -> None:

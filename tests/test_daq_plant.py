@@ -29,18 +29,17 @@ def test_the_slave_tracks_the_master_through_the_driver() -> None:
     assert isinstance(sim.slave_plant, DaqPlant) and sim.slave_plant.truth() is None
     res = sim.run()
     sim.close()
-    s = res.series
     # the driver's angle is the encoder's (counts -> rad), the same quantisation as the simulated rig
-    err = (s["theta_m_enc"] - s["theta_s_enc"]) * RAD2DEG
-    ref = simulate(cfg).series
-    err_sim = (ref["theta_m_enc"] - ref["theta_s_enc"]) * RAD2DEG
+    err = (res.master["theta_enc_rad"] - res.slave["theta_enc_rad"]) * RAD2DEG
+    ref = simulate(cfg)
+    err_sim = (ref.master["theta_enc_rad"] - ref.slave["theta_enc_rad"]) * RAD2DEG
     l2, l2_sim = float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(err_sim**2)))
     print(f"L2 theta_m - theta_s (encoders): driver {l2:.4f} deg, simulated rig {l2_sim:.4f} deg")
     # same arm behind the card, same station: the same tracking (within 5 %: pressures read
     # through volts are not quantised to 12 bits here, so they differ by up to a count)
     assert l2 == pytest.approx(l2_sim, rel=0.05)
-    assert np.ptp(s["theta_s_enc"]) > math.radians(20)  # the arm really followed the chirp
-    assert np.all(np.isnan(s["theta_s"]))  # a real rig has no truth: the records say so
+    assert np.ptp(res.slave["theta_enc_rad"]) > math.radians(20)  # the arm really followed the chirp
+    assert np.all(np.isnan(res.slave["tau_ext_nm"]))  # a real rig has no truth: the records say so
     # closing the driver balanced the valves (P0 = 3 bar on both) before releasing the card
     assert sim.slave_plant.device.closed_with == (3.0, 3.0)
 

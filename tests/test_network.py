@@ -14,8 +14,9 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-
 from support.harness import TelemetryLog, running_rig, teleop, wait_until
+
+from bilateral import metrics
 from bilateral.config import SimConfig
 from bilateral.simulator import simulate
 from protocol import keys
@@ -23,10 +24,6 @@ from protocol.client import ask
 from protocol.messages import SCHEMA_VERSION, ControlSample, Request
 
 RAD2DEG = 180.0 / math.pi
-
-
-def l2(e: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(e)))) * RAD2DEG
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +50,9 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
     t0 = m["mono"][i0] - 0.005
     sel = (m["mono"] >= t0) & (m["mono"] < t0 + 10.0)
     tm, th_m, th_d = m["mono"][sel], m["theta_rad"][sel], m["theta_d_rad"][sel]
-    th_s = np.interp(tm, sl["mono"], sl["theta_rad"])  # same host: one monotonic clock
-    net = {"ms": l2(th_m - th_s), "ds": l2(th_d - th_s), "dm": l2(th_d - th_m)}
+    th_s = metrics.on_grid(tm, sl["mono"], sl["theta_rad"])  # same host: one monotonic clock
+    net = {k: v for k, v in metrics.tracking(th_d, th_m, th_s).items() if k.startswith("l2_")}
+    net = {"ms": net["l2_ms_deg"], "ds": net["l2_ds_deg"], "dm": net["l2_dm_deg"]}
     # The stations' real latency is the Zenoh transport (~0.2 ms here) plus the phase between the
     # two loops (0 to one period, set by when each started): the slave acts on the master's angle
     # somewhere between the same tick and one tick later. So the networked errors lie between the

@@ -29,42 +29,43 @@ def test_free_space_master_tracks_its_chirp() -> None:
 @pytest.mark.parametrize("scenario,start,end", [("contact-soft", 12.0, 18.0), ("contact-stiff", 13.0, 19.0)])
 def test_contact_runs_are_stable_with_one_episode(scenario: str, start: float, end: float) -> None:
     r = run(scenario)
-    m, s = r.metrics, r.series
+    m, ms, sl, t = r.metrics, r.master, r.slave, r.t
     assert m["contact_episodes"] == 1
     (a, b), = m["contact_intervals_s"]
     assert abs(a - start) < 0.5 and abs(b - end) < 0.5  # timed as the design asks
-    assert np.all(np.abs(s["theta_m"]) < math.radians(20)) and np.all(np.abs(s["theta_s"]) < math.radians(20))
-    assert np.max(np.abs(s["dp_m"])) <= 3.0 and np.max(np.abs(s["dp_s"])) <= 3.0
+    assert np.all(np.abs(ms["theta_rad"]) < math.radians(20)) and np.all(np.abs(sl["theta_rad"]) < math.radians(20))
+    assert np.max(np.abs(ms["delta_p_bar"])) <= 3.0 and np.max(np.abs(sl["delta_p_bar"])) <= 3.0
     # after release the arms come home and settle
-    tail = s["t"] > s["t"][-1] - 2.0
-    assert np.max(np.abs(s["theta_s"][tail])) < math.radians(1.0)
-    # signs (design sec. 4): the operator pushes +theta -> tau_md < 0; the wall resists -> tau_sd > 0
-    hold = (s["t"] > a + 1.5) & (s["t"] < b - 0.5)
-    assert np.all(s["tau_md"][hold] < 0) and np.all(s["tau_sd"][hold] > 0)
-    assert np.all(s["tau_hat_sd"][hold] > 0)
+    tail = t > t[-1] - 2.0
+    assert np.max(np.abs(sl["theta_rad"][tail])) < math.radians(1.0)
+    # signs: the operator pushes +theta -> tau_md < 0; the wall resists -> tau_sd > 0
+    hold = (t > a + 1.5) & (t < b - 0.5)
+    assert np.all(ms["tau_ext_nm"][hold] < 0) and np.all(sl["tau_ext_nm"][hold] > 0)
+    assert np.all(sl["tau_hat_nm"][hold] > 0)
 
 
 def test_literal_stiff_wall_is_stable() -> None:
     r = run("contact-stiff-literal")
     assert r.metrics["contact_episodes"] >= 1
     assert r.metrics["max_penetration_deg"] < 0.05  # 28 000 N m/rad: rigid at encoder resolution
-    assert np.all(np.isfinite(r.series["theta_s"]))
+    assert np.all(np.isfinite(r.slave["theta_rad"]))
 
 
 def test_same_config_and_seed_give_identical_runs() -> None:
     cfg = SimConfig(scenario="contact-soft", duration_s=14.0, seed=7).replace(
         link={"m2s_delay_s": 0.03, "s2m_delay_s": 0.02, "jitter_s": 0.005, "loss": 0.05})
     a, b = simulate(cfg), simulate(cfg)
-    for name in a.series:
-        np.testing.assert_array_equal(a.series[name], b.series[name], err_msg=name)
+    for side in ("master", "slave"):
+        for name in getattr(a, side):
+            np.testing.assert_array_equal(getattr(a, side)[name], getattr(b, side)[name], err_msg=f"{side}.{name}")
     c = simulate(cfg.replace(seed=8))
-    assert not np.array_equal(a.series["theta_s"], c.series["theta_s"])
+    assert not np.array_equal(a.slave["theta_rad"], c.slave["theta_rad"])
 
 
 def test_delay_raises_measured_rtt() -> None:
     cfg = SimConfig(scenario="free-space", duration_s=3.0)
-    base = simulate(cfg).series["rtt_m"]
-    slow = simulate(cfg.replace(link={"m2s_delay_s": 0.1, "s2m_delay_s": 0.1})).series["rtt_m"]
+    base = simulate(cfg).master["rtt_s"]
+    slow = simulate(cfg.replace(link={"m2s_delay_s": 0.1, "s2m_delay_s": 0.1})).master["rtt_s"]
     # RTT at zero delay on the ideal rig: the slave answers in the tick the master sent (hold 0),
     # and the master, which steps first, reads that answer one tick later: one period (5 ms).
     # At 100 ms each way the answer is due exactly 40 ticks after the send: RTT = 2 D, no extra tick
@@ -77,9 +78,9 @@ def test_slave_reference_is_the_received_master_angle_delayed_by_exactly_d(delay
     """The slave's position reference equals the master's encoder angle D/Ts ticks earlier, to the bit."""
     cfg = SimConfig(scenario="free-space", duration_s=4.0).replace(
         link={"m2s_delay_s": delay_ms / 1e3, "s2m_delay_s": delay_ms / 1e3})
-    s = simulate(cfg).series
+    r = simulate(cfg)
     lag = round(delay_ms / 1e3 / cfg.dt_s)
-    enc, ref = s["theta_m_enc"], s["theta_sd"]
+    enc, ref = r.master["theta_enc_rad"], r.slave["ref_rad"]
     # before the first sample arrives the slave holds where it is (home, 0); afterwards the
     # reference is the master's sent angle itself, not a filtered copy (bit-for-bit equality)
     np.testing.assert_array_equal(ref[lag:], enc[:len(enc) - lag])
@@ -91,8 +92,8 @@ def test_slave_reference_is_the_received_master_angle_delayed_by_exactly_d(delay
 def test_transport_latency_is_its_own_parameter() -> None:
     """``link.transport_s`` adds to the delay the user sets: 5 ms of wire latency = one tick more."""
     cfg = SimConfig(scenario="free-space", duration_s=2.0).replace(link={"transport_s": 0.005})
-    s = simulate(cfg).series
-    np.testing.assert_array_equal(s["theta_sd"][1:], s["theta_m_enc"][:-1])
+    r = simulate(cfg)
+    np.testing.assert_array_equal(r.slave["ref_rad"][1:], r.master["theta_enc_rad"][:-1])
 
 
 def test_delay_line_preserves_order_and_drops_requested_fraction() -> None:

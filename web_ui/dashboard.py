@@ -29,6 +29,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from bilateral.metrics import RunningErrors
 from protocol import keys
 from protocol.client import ask, online
 from protocol.gains import FieldSpec
@@ -85,38 +86,32 @@ class SideBuffer:
 
 
 class RunningMetrics:
-    """L2[e] and e_max of the paper's errors since the current scenario began (dashboard side)."""
+    """The paper's errors since the current scenario began: :class:`bilateral.metrics.RunningErrors`
+    fed only the samples not seen yet, rendered as a table."""
 
     def __init__(self) -> None:
+        self.errors = RunningErrors()
         self.reset("")
 
     def reset(self, scenario: str) -> None:
         self.scenario = scenario
-        self.sum = {"ms": 0.0, "ds": 0.0, "dm": 0.0}
-        self.max = {"ms": 0.0, "ds": 0.0, "dm": 0.0}
-        self.count = 0
+        self.errors.reset()
         self.t_done = -math.inf
 
     def update(self, t: np.ndarray, th_d: np.ndarray, th_m: np.ndarray, th_s: np.ndarray) -> None:
         new = t > self.t_done
         if not new.any():
             return
-        errs = {"ms": th_m[new] - th_s[new], "ds": th_d[new] - th_s[new], "dm": th_d[new] - th_m[new]}
-        for k, e in errs.items():
-            e = e[np.isfinite(e)]
-            if e.size:
-                self.sum[k] += float(np.sum(e.astype(np.float64) ** 2))
-                self.max[k] = max(self.max[k], float(np.max(np.abs(e))))
-        self.count += int(new.sum())
+        self.errors.add(th_d[new], th_m[new], th_s[new])
         self.t_done = float(t[new][-1])
 
     def table(self) -> str:
-        if not self.count:
+        if not self.errors.count:
             return "_no data yet_"
+        v = self.errors.value()
         rows = ["| error | L2[e] (deg) | e_max (deg) |", "|---|---:|---:|"]
         for k, label in (("ms", "θm − θs"), ("ds", "θd − θs"), ("dm", "θd − θm")):
-            rows.append(f"| {label} | {math.sqrt(self.sum[k] / self.count) * RAD2DEG:.4f} | "
-                        f"{self.max[k] * RAD2DEG:.4f} |")
+            rows.append(f"| {label} | {v[f'l2_{k}_deg']:.4f} | {v[f'emax_{k}_deg']:.4f} |")
         return "\n".join(rows)
 
 

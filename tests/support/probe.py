@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from bilateral import metrics
 from protocol.client import ask, online
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
@@ -45,11 +46,12 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
     for side in ("master", "slave"):
         ask(session, rig, side, "scenario.stop")
     sel = m["mono"] > m["mono"][-1] - seconds + 0.5
-    th_s = np.interp(m["mono"][sel], s["mono"], s["theta_rad"])
+    th_s = metrics.on_grid(m["mono"][sel], s["mono"], s["theta_rad"])
+    err = metrics.tracking(m["theta_d_rad"][sel], m["theta_rad"][sel], th_s)
     rtt = m["rtt_s"][sel]
     return {
-        "l2_ms_deg": float(np.sqrt(np.mean((m["theta_rad"][sel] - th_s) ** 2)) * RAD2DEG),
-        "l2_ds_deg": float(np.sqrt(np.mean((m["theta_d_rad"][sel] - th_s) ** 2)) * RAD2DEG),
+        "l2_ms_deg": err["l2_ms_deg"],
+        "l2_ds_deg": err["l2_ds_deg"],
         "rtt_ms_p50": float(np.nanmedian(rtt) * 1e3),
         "rtt_ms_p99": float(np.nanpercentile(rtt, 99) * 1e3),
         "rows": int(sel.sum()),

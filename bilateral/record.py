@@ -1,0 +1,93 @@
+"""The per-tick record of one station: one schema for the simulator, the stations and their users.
+
+Every tick each station appends one row, written by :meth:`Record.add` in both modes, so the
+lock-step simulator's results, the networked stations' telemetry and the metrics of
+:mod:`bilateral.metrics` all speak the same names (with their units). NaN means "not applicable":
+the slave has no theta_d, a real rig has no true torque.
+"""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+
+from .link import Received
+from .observers import OBSERVERS
+from .plant import Measurement, Truth
+from .station import Sample, Station
+
+#: Field name -> what it is. The names carry their units.
+FIELDS: dict[str, str] = {
+    "t_s": "station time [s]",
+    "theta_rad": "true joint angle where the rig knows it, else the encoder's",
+    "theta_enc_rad": "encoder angle, as the station sees it",
+    "omega_rad_s": "the station's filtered velocity",
+    "ref_rad": "the station's own position reference (master: theta_d or theta_mf; slave: received theta_m)",
+    "theta_d_rad": "the master's task reference theta_d (NaN on the slave)",
+    "intent_rad": "the simulated operator's intended angle (NaN without a simulated hand)",
+    "tau_hat_nm": "the selected external-torque estimate (load convention)",
+    **{f"est_{n}_nm": f"the {n.upper()} estimate (all three run on the same data)" for n in OBSERVERS},
+    "tau_ext_nm": "true external torque (simulated rig; NaN on a real one)",
+    "tau_cmd_nm": "torque the controller commanded",
+    "delta_p_bar": "commanded pressure difference (clamped)",
+    "p1_bar": "muscle 1 pressure (true where known, else measured)",
+    "p2_bar": "muscle 2 pressure (true where known, else measured)",
+    "peer_theta_rad": "the newest peer sample's angle (NaN before the first)",
+    "peer_tau_nm": "master: the reflected tau_hat_sd after the watchdog's fade; slave: the received tau_hat_md",
+    "fade": "master: the reflected force's fade factor 0..1 (NaN on the slave)",
+    "rtt_s": "measured round-trip time (NaN before the first echo)",
+    "link_ok": "1 while the peer's samples are fresh, else 0",
+}
+
+
+class Record:
+    """Rows of :data:`FIELDS`, appended a tick at a time (plain lists: cheap in a control loop)."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list[float]] = {name: [] for name in FIELDS}
+
+    def add(self, t_s: float, station: Station, meas: Measurement, truth: Truth | None,
+            rx: Received[Sample] | None) -> None:
+        """Append this tick of ``station``, after its step (``truth`` None on a real rig)."""
+        r = self.rows
+        est = station.bank.estimates
+        peer = rx.sample if rx is not None else None
+        r["t_s"].append(t_s)
+        r["theta_rad"].append(truth.theta_rad if truth is not None else meas.theta_rad)
+        r["theta_enc_rad"].append(meas.theta_rad)
+        r["omega_rad_s"].append(station.omega_rad_s)
+        r["ref_rad"].append(station.ref[0])
+        r["theta_d_rad"].append(station.theta_d)
+        r["intent_rad"].append(math.nan)
+        r["tau_hat_nm"].append(station.tau_hat_nm)
+        for name in OBSERVERS:
+            r[f"est_{name}_nm"].append(est[name])
+        r["tau_ext_nm"].append(truth.tau_ext_nm if truth is not None else math.nan)
+        r["tau_cmd_nm"].append(station.tau_cmd_nm)
+        r["delta_p_bar"].append(station.delta_p_bar)
+        r["p1_bar"].append(truth.p1_bar if truth is not None else meas.p1_bar)
+        r["p2_bar"].append(truth.p2_bar if truth is not None else meas.p2_bar)
+        r["peer_theta_rad"].append(peer.theta_rad if peer is not None else math.nan)
+        r["peer_tau_nm"].append(station.peer_tau_nm)
+        r["fade"].append(station.fade)
+        r["rtt_s"].append(station.rtt_s)
+        r["link_ok"].append(1.0 if station.link == "ok" else 0.0)
+
+    def set_last(self, name: str, value: float) -> None:
+        """Fill a field the station does not know for the row just added (e.g. intent_rad)."""
+        self.rows[name][-1] = value
+
+    def take(self) -> dict[str, list[float]]:
+        """Hand over the rows so far and start empty (for batched telemetry)."""
+        rows, self.rows = self.rows, {name: [] for name in FIELDS}
+        return rows
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The rows as float64 arrays."""
+        return {name: np.asarray(v, dtype=float) for name, v in self.rows.items()}
+
+
+def angle_fields() -> tuple[str, ...]:
+    """The fields in radians (shown in degrees at the edges)."""
+    return tuple(n for n in FIELDS if n.endswith("_rad"))
+
