@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from .params import ConfigError, Params, param
+from .trajectories import min_jerk
 
 DEG = math.pi / 180.0
 
@@ -133,16 +134,6 @@ class OperatorParams(Params):
 
 #: An intent profile: time -> (intended angle [rad], its rate [rad/s]).
 Intent = Callable[[float], "tuple[float, float]"]
-
-
-def min_jerk(x: float) -> tuple[float, float]:
-    """Minimum-jerk blend s(x) = 10x^3 - 15x^4 + 6x^5 on [0, 1] and ds/dx, clamped outside."""
-    if x <= 0.0:
-        return 0.0, 0.0
-    if x >= 1.0:
-        return 1.0, 0.0
-    x2 = x * x
-    return x2 * x * (10.0 - 15.0 * x + 6.0 * x2), 30.0 * x2 * (1.0 - x) ** 2
 
 
 @dataclasses.dataclass(frozen=True)

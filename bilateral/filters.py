@@ -62,6 +62,81 @@ class SecondOrderZOH:
         return self.y
 
 
+class ImpedanceFilter:
+    """The master's impedance filter, paper eq. 23 in joint space, with a consistent sign.
+
+    ``theta_mf = theta_d + x`` with ``J_d x'' + B_d x' + K_d x = -tau_hat_md - tau_hat_sd``: the
+    input is the operator's applied torque (-tau_hat_md; an operator pushing +theta gives
+    tau_hat_md < 0 in the load convention) minus the environment's reaction (tau_hat_sd > 0 when a
+    wall resists +theta). Pushing moves the master's reference forward; the wall's reaction holds
+    it back. (The sign as printed in the paper makes the master run away from the operator.)
+    Discretised exactly (zero-order hold).
+    """
+
+    __slots__ = ("_f",)
+
+    def __init__(self, j_d: float, b_d: float, k_d: float) -> None:
+        self._f = SecondOrderZOH(j_d, b_d, k_d)
+
+    @property
+    def y(self) -> float:
+        """Offset x added to theta_d [rad]."""
+        return self._f.y
+
+    @property
+    def v(self) -> float:
+        """Its rate [rad/s]."""
+        return self._f.v
+
+    @property
+    def acc(self) -> float:
+        """Its acceleration [rad/s^2]."""
+        return self._f.acc
+
+    def reset(self, y: float = 0.0, v: float = 0.0) -> None:
+        """Start from offset ``y`` moving at ``v``."""
+        self._f.reset(y, v)
+
+    def prepare(self, dt: float) -> None:
+        """Discretise for ``dt`` before the first real-time tick."""
+        self._f.prepare(dt)
+
+    def step(self, tau_hat_md_nm: float, tau_hat_sd_nm: float, dt: float) -> None:
+        """Advance one period with the two estimates (load convention, as the observers give them)."""
+        self._f.step(-tau_hat_md_nm - tau_hat_sd_nm, dt)
+
+
+class ReferenceFilter:
+    """The slave's reference from the received master angle.
+
+    The position reference is the received theta_m itself: filtering it would add the filter's
+    lag (2/omega = 50 ms at 40 rad/s) to the tracking error. Its rate and acceleration come from a
+    critically damped state-variable filter at ``omega_rad_s`` driven by theta_m, or the rate is
+    the master's sent omega_m (``velocity="received"``, an option to compare).
+    """
+
+    __slots__ = ("_svf", "_received")
+
+    def __init__(self, omega_rad_s: float, velocity: str = "filter") -> None:
+        w = omega_rad_s
+        self._svf = SecondOrderZOH(1.0, 2.0 * w, w * w, w * w)
+        self._received = velocity == "received"
+
+    def reset(self, theta_rad: float) -> None:
+        """At rest at ``theta_rad``."""
+        self._svf.reset(theta_rad)
+
+    def prepare(self, dt: float) -> None:
+        """Discretise for ``dt`` before the first real-time tick."""
+        self._svf.prepare(dt)
+
+    def step(self, theta_m_rad: float, omega_m_rad_s: float, dt: float) -> tuple[float, float, float]:
+        """(position, rate, acceleration) of the reference for this tick."""
+        f = self._svf
+        f.step(theta_m_rad, dt)
+        return theta_m_rad, omega_m_rad_s if self._received else f.v, f.acc
+
+
 class VelocityEstimator:
     """Backward difference of the encoder angle through a first-order low-pass (exact ZOH)."""
 

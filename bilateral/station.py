@@ -22,13 +22,13 @@ import dataclasses
 import math
 
 from .controllers import CONTROLLERS, ControlInput, ControllerParams, make_controller
-from .environment import min_jerk
-from .filters import SecondOrderZOH, VelocityEstimator
+from .filters import ImpedanceFilter, ReferenceFilter, VelocityEstimator
 from .link import Received
 from .model import NominalParams
 from .observers import OBSERVERS, JointSample, ObserverBank, ObserverParams
 from .params import Params, choice, param
-from .scenarios import Reference, zero_reference
+from .scenarios import Reference, Scenario, zero_reference
+from .trajectories import Glide, min_jerk
 
 
 class Sample:
@@ -109,34 +109,6 @@ class WatchdogParams(Params):
 LINK_WAITING, LINK_OK, LINK_LOST = "waiting", "ok", "lost"
 
 
-class Glide:
-    """An offset that fades to zero along a minimum-jerk path at a bounded speed.
-
-    Used wherever a reference would otherwise jump: the slave re-joining the live master angle
-    after a link loss, and the master changing task (scenario start or stop).
-    """
-
-    __slots__ = ("rate", "offset", "t0", "dur")
-
-    def __init__(self, rate_rad_s: float) -> None:
-        self.rate = rate_rad_s
-        self.offset = 0.0
-        self.t0 = 0.0
-        self.dur = 0.0
-
-    def start(self, offset: float, now_s: float) -> None:
-        """Begin fading ``offset`` out from ``now_s``."""
-        self.offset, self.t0, self.dur = offset, now_s, abs(offset) / self.rate
-
-    def value(self, now_s: float) -> tuple[float, float]:
-        """Current offset and its rate."""
-        if self.offset == 0.0:
-            return 0.0, 0.0
-        if self.dur <= 0.0 or now_s >= self.t0 + self.dur:
-            self.offset = 0.0
-            return 0.0, 0.0
-        s, ds = min_jerk((now_s - self.t0) / self.dur)
-        return self.offset * (1.0 - s), -self.offset * ds / self.dur
 _RING = 4096  # sent-time ring for RTT: covers 4 s of delay at 1 kHz
 HANDOVER_S = 0.5  # bumpless transfer when laws or gains change at run time
 
@@ -166,6 +138,7 @@ class Station:
         self.theta_d = math.nan  # the master's task reference
         self.fade = math.nan  # the master's reflected-force fade
         self.peer_tau_nm = math.nan  # master: reflected tau_hat_sd; slave: received tau_hat_md
+        self.impedance_params: ImpedanceParams | None = None  # the master's impedance filter
 
     def reset_link(self) -> None:
         """Forget the peer (sequence numbers, RTT, link state)."""
@@ -178,9 +151,13 @@ class Station:
 
     def prepare(self, dt: float) -> None:
         """Do the one-off work (filter discretisation) before the first real-time tick."""
-        for f in (getattr(self, "filter", None), getattr(self, "svf", None)):
-            if f is not None:
-                f.prepare(dt)
+
+    def start_task(self, scenario: Scenario, now_s: float) -> None:
+        """A scenario starts (the master follows its theta_d; the slave has no task of its own)."""
+
+    def set_impedance(self, params: ImpedanceParams, dt: float | None = None) -> None:
+        """New impedance-filter parameters (the master's; the slave has none)."""
+        raise ValueError("only the master has an impedance filter")
 
     def apply_side(self, side: SideParams) -> None:
         """Swap controller/observer choice and gains at a tick boundary, without a bump.
@@ -265,7 +242,7 @@ class MasterStation(Station):
                  encoder_quantum_rad: float = 2 * math.pi / 4096) -> None:
         super().__init__(side, nominal, watchdog, encoder_quantum_rad)
         self.impedance_params = impedance
-        self.filter = SecondOrderZOH(impedance.j_d, impedance.b_d, impedance.k_d)
+        self.filter = ImpedanceFilter(impedance.j_d, impedance.b_d, impedance.k_d)
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self.reference: Reference = zero_reference
         self.impedance = False
@@ -290,11 +267,17 @@ class MasterStation(Station):
         self.impedance = impedance
         self.t0_s = now_s
 
+    def prepare(self, dt: float) -> None:
+        self.filter.prepare(dt)
+
+    def start_task(self, scenario: Scenario, now_s: float) -> None:
+        self.set_task(scenario.reference, scenario.impedance, now_s)
+
     def set_impedance(self, params: ImpedanceParams, dt: float | None = None) -> None:
         """New impedance parameters; the filter state carries over (discretised for ``dt``)."""
         y, v = self.filter.y, self.filter.v
         self.impedance_params = params
-        self.filter = SecondOrderZOH(params.j_d, params.b_d, params.k_d)
+        self.filter = ImpedanceFilter(params.j_d, params.b_d, params.k_d)
         self.filter.reset(y, v)
         if dt is not None:
             self.filter.prepare(dt)
@@ -326,8 +309,7 @@ class MasterStation(Station):
         th, dth = th + g, dth + dg
         if self.impedance:
             f = self.filter
-            # eq. 23 with a consistent sign: operator's applied torque minus environment reaction.
-            f.step(-self.tau_hat_nm - self.tau_sd_hat_nm, dt)
+            f.step(self.tau_hat_nm, self.tau_sd_hat_nm, dt)
             th, dth, ddth = th + f.y, dth + f.v, ddth + f.acc
         return self._actuate((th, dth, ddth), dt), self._sample(now_s)
 
@@ -340,12 +322,13 @@ class SlaveStation(Station):
                  watchdog: WatchdogParams = WatchdogParams(),
                  encoder_quantum_rad: float = 2 * math.pi / 4096) -> None:
         super().__init__(side, nominal, watchdog, encoder_quantum_rad)
-        w = reference_filter.omega_rad_s
-        self.svf = SecondOrderZOH(1.0, 2.0 * w, w * w, w * w)
-        self._received_velocity = reference_filter.velocity == "received"
+        self.svf = ReferenceFilter(reference_filter.omega_rad_s, reference_filter.velocity)
         self.held_rad: float | None = None
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self._was_fresh = False
+
+    def prepare(self, dt: float) -> None:
+        self.svf.prepare(dt)
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
              rx: Received[Sample] | None, now_s: float, dt: float) -> tuple[float, Sample]:
@@ -365,7 +348,4 @@ class SlaveStation(Station):
             self.held_rad = sample.theta_rad + g
             rate = sample.omega_rad_s + dg
         self._was_fresh = fresh
-        f = self.svf
-        f.step(self.held_rad, dt)
-        ref = (self.held_rad, rate if self._received_velocity else f.v, f.acc)
-        return self._actuate(ref, dt), self._sample(now_s)
+        return self._actuate(self.svf.step(self.held_rad, rate, dt), dt), self._sample(now_s)

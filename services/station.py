@@ -16,153 +16,38 @@ Threads and who owns what:
 from __future__ import annotations
 
 import collections
-import dataclasses
 import gc
+import logging
 import math
 import os
 import queue
 import signal
 import sys
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import zenoh
 
-from bilateral.config import LinkParams, SimConfig
+from bilateral.config import SimConfig
 from bilateral.environment import WALL_PRESETS, wall_preset
-from bilateral.link import DelayLine, Received
 from bilateral.observers import observer_warning
-from bilateral.params import ConfigError, Params, with_values
+from bilateral.params import ConfigError
 from bilateral.plant import Plant
-from bilateral.scenarios import SCENARIOS, make_scenario
 from bilateral.record import Record
+from bilateral.scenarios import make_scenario
 from bilateral.simulator import PlantFactory, simulated_plant
-from bilateral.station import ImpedanceParams, MasterStation, Sample, SideParams, SlaveStation
+from bilateral.station import MasterStation, SlaveStation, Station
 from protocol import keys
-from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
-from protocol.messages import ControlSample, DecodeError, Reply, Request, Telemetry
+from protocol.messages import DecodeError, Reply, Request
+from services.link import ZenohLink, to_wire
 from services.loop import LoopTimer, MonotonicClock
+from services.requests import Change, RequestHandler, delay_dict
+from services.telemetry import TELEMETRY_HZ, publish_telemetry
 from services.zenoh_setup import open_session
 
+log = logging.getLogger("teleop.station")
 RAD2DEG = 180.0 / math.pi
-TELEMETRY_HZ = 50.0
-
-def to_wire(s: Sample) -> bytes:
-    return ControlSample(s.seq, s.t_s, s.theta_rad, s.omega_rad_s, s.tau_hat_nm, s.echo_seq, s.echo_hold_s).encode()
-
-
-def from_wire(c: ControlSample) -> Sample:
-    return Sample(c.seq, c.t_s, c.theta_rad, c.omega_rad_s, c.tau_hat_nm, c.echo_seq, c.echo_hold_s)
-
-
-class ZenohLink:
-    """Inbound samples: Zenoh callback -> bounded inbox -> (loop) decode -> delay line -> newest.
-
-    The callback only stamps the arrival time and appends the raw bytes (about a microsecond
-    under the interpreter lock); decoding and validation run in the loop, at most ``PER_TICK``
-    payloads a tick, so a flood costs the loop a bounded amount of time. The inbox keeps the
-    newest ``INBOX`` payloads; anything pushed out is counted as ``overflow``, so every message
-    that ever arrived is either used or counted under a drop reason.
-    """
-
-    INBOX = 1024
-    PER_TICK = 64
-
-    def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, seed: int = 0) -> None:
-        self.direction = direction  # the inbound direction this link emulates ("m2s" at the slave)
-        self.line: DelayLine[Sample] = DelayLine(clock, seed=seed)
-        self.configure(link)
-        self._inbox: collections.deque[tuple[bytes, float]] = collections.deque(maxlen=self.INBOX)
-        self.received = 0
-        self.drops: collections.Counter[str] = collections.Counter()
-        self._overflow = 0  # written by the callback thread only
-
-    def configure(self, link: LinkParams) -> None:
-        """Apply this direction's delay, the jitter and the loss."""
-        delay = link.m2s_delay_s if self.direction == "m2s" else link.s2m_delay_s
-        self.line.configure(delay, link.jitter_s, link.loss)
-
-    def on_sample(self, zsample: Any) -> None:
-        """Zenoh callback: stamp and hand over the raw payload. Never raises."""
-        try:
-            if len(self._inbox) >= self.INBOX:
-                self._overflow += 1
-            self._inbox.append((zsample.payload.to_bytes(), time.monotonic()))
-        except Exception:
-            self._overflow += 1
-
-    def accept(self, payload: bytes, arrived_s: float) -> None:
-        """Decode and validate one payload; a good one enters the delay line. Never raises."""
-        try:
-            c = ControlSample.decode(payload)
-        except DecodeError as err:
-            self.drops[err.reason] += 1
-            return
-        except Exception:  # the loop must not die of its input
-            self.drops["undecodable"] += 1
-            return
-        self.received += 1
-        self.line.send(from_wire(c), arrived_s)
-
-    def poll(self) -> Received[Sample] | None:
-        """(Loop) take in up to ``PER_TICK`` arrivals; the newest released sample."""
-        inbox = self._inbox
-        for _ in range(min(len(inbox), self.PER_TICK)):
-            payload, arrived = inbox.popleft()
-            self.accept(payload, arrived)
-        if self._overflow:
-            self.drops["overflow"] = self._overflow
-        return self.line.latest()
-
-
-@dataclasses.dataclass
-class Change:
-    """A validated change waiting in the mailbox; the loop applies it and fills ``result``."""
-
-    apply: Callable[[], dict[str, Any]]
-    done: threading.Event = dataclasses.field(default_factory=threading.Event)
-    result: dict[str, Any] | None = None
-    error: str = ""
-
-
-def gain_specs(side: str, params: SideParams, impedance: ImpedanceParams) -> list[FieldSpec]:
-    """The run-time gains of a side with their current values and the library's bounds."""
-    out = []
-    for name, (group, path) in GAINS.items():
-        if side == "slave" and name in MASTER_ONLY:
-            continue
-        parts = path.split(".")
-        holder: Params = impedance if parts[0] == "impedance" else params
-        for p in parts[1:-1] if parts[0] == "impedance" else parts[:-1]:
-            holder = getattr(holder, p)
-        f = next(f for f in dataclasses.fields(holder) if f.name == parts[-1])
-        m = f.metadata
-        out.append(FieldSpec(name, group, float(getattr(holder, parts[-1])), float(f.default), m["lo"], m["hi"],
-                             m["lo_open"], m["hi_open"], m["unit"], m["doc"]))
-    return out
-
-
-def nested(path: str, value: Any) -> dict[str, Any]:
-    """``"a.b.c", v`` -> ``{"a": {"b": {"c": v}}}``."""
-    out: dict[str, Any] = {}
-    cur = out
-    parts = path.split(".")
-    for p in parts[:-1]:
-        cur = cur.setdefault(p, {})
-    cur[parts[-1]] = value
-    return out
-
-
-def merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    for k, v in b.items():
-        if isinstance(v, dict) and isinstance(a.get(k), dict):
-            merge(a[k], v)
-        else:
-            a[k] = v
-    return a
 
 
 class StationRuntime:
@@ -185,8 +70,7 @@ class StationRuntime:
         self.plant: Plant = plant_factory(side, config, self.clock, self.period_s)
         q = config.encoder_quantum(side)
         if side == "master":
-            self.station: MasterStation | SlaveStation = MasterStation(
-                config.master, config.nominal, config.impedance, config.watchdog, q)
+            self.station: Station = MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q)
         else:
             self.station = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q)
         self.mailbox: Change | None = None
@@ -204,12 +88,13 @@ class StationRuntime:
         self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)  # None stops the control thread
         self._initial_scenario = scenario
         self.timer: LoopTimer | None = None
+        self.requests = RequestHandler(self)
 
     # ----- scenario handling (loop thread) -----
-    def _start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
+    def start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
+        """(Loop) both the station's task and, on a simulated rig, its world."""
         scn = make_scenario(name, self.config.scenarios, wall_preset(wall) if wall else None)
-        if isinstance(self.station, MasterStation):
-            self.station.set_task(scn.reference, scn.impedance, now)
+        self.station.start_task(scn, now)
         if self.plant.world is not None:  # a simulated arm: its wall or operator's hand changes too
             self.plant.world.start(scn, self.side)
         self.scenario_name = name
@@ -230,7 +115,8 @@ class StationRuntime:
             except Exception:
                 pass
 
-    def _post(self, apply: Callable[[], dict[str, Any]], timeout: float = 2.0) -> Reply:
+    def post(self, apply: Callable[[], dict[str, Any]], timeout: float = 2.0) -> Reply:
+        """(Control thread) hand a complete change to the loop; its reply once applied."""
         change = Change(apply)
         with self._mail_lock:  # one change in flight at a time
             self.mailbox = change
@@ -240,120 +126,6 @@ class StationRuntime:
         if change.error:
             return Reply(False, error=change.error)
         return Reply(True, data=change.result or {})
-
-    def handle(self, req: Request) -> Reply:
-        """Validate a request against the current state; post changes to the loop."""
-        st = self.station
-        a = req.args
-        if req.op == "status":
-            return Reply(True, data=self.snapshot())
-        if req.op == "gains.show":
-            imp = st.impedance_params if isinstance(st, MasterStation) else ImpedanceParams()
-            return Reply(True, data={"side": self.side, "controller": st.side.controller, "observer": st.side.observer,
-                                     "fields": [f.to_wire() for f in gain_specs(self.side, st.side, imp)]})
-        if req.op == "gains.set":
-            values = a.get("values")
-            if not isinstance(values, dict) or not values:
-                return Reply(False, error="gains.set needs values: {name: number}")
-            side_changes: dict[str, Any] = {}
-            imp_changes: dict[str, Any] = {}
-            for name, v in values.items():
-                if name not in GAINS:
-                    return Reply(False, error=f"{name}: not a run-time gain (known: {', '.join(GAINS)})")
-                if name in MASTER_ONLY and self.side != "master":
-                    return Reply(False, error=f"{name}: only the master has an impedance filter")
-                path = GAINS[name][1]
-                if path.startswith("impedance."):
-                    merge(imp_changes, nested(path.removeprefix("impedance."), v))
-                else:
-                    merge(side_changes, nested(path, v))
-            try:
-                new_side = with_values(st.side, side_changes, self.side)
-                new_imp = with_values(st.impedance_params, imp_changes, "impedance") if imp_changes else None  # type: ignore[union-attr]
-            except ConfigError as err:
-                return Reply(False, error=f"{err.key.split('.')[-1].rstrip('_')}: {err.reason}; nothing changed")
-
-            def apply() -> dict[str, Any]:
-                st.apply_side(new_side)
-                if new_imp is not None and isinstance(st, MasterStation):
-                    st.set_impedance(new_imp, self.period_s)
-                return {"applied": values}
-            return self._post(apply)
-        if req.op == "select":
-            changes = {k: a[k] for k in ("controller", "observer") if k in a}
-            if not changes or set(a) - {"controller", "observer"}:
-                return Reply(False, error="select takes controller and/or observer")
-            try:
-                new_side = st.side.replace(**changes)
-            except ConfigError as err:
-                return Reply(False, error=f"{err}; nothing changed")
-
-            def apply() -> dict[str, Any]:
-                st.apply_side(new_side)
-                out = {"controller": new_side.controller, "observer": new_side.observer}
-                warning = observer_warning(new_side.controller, new_side.observer)
-                if warning:
-                    out["warning"] = warning
-                return out
-            return self._post(apply)
-        if req.op == "delay.show":
-            return Reply(True, data=delay_dict(self.link_params))
-        if req.op == "delay.set":
-            unknown = set(a) - {"m2s_ms", "s2m_ms", "jitter_ms", "loss"}
-            if unknown:
-                return Reply(False, error=f"{sorted(unknown)[0]}: unknown delay setting (m2s_ms, s2m_ms, jitter_ms, loss)")
-            changes = {}
-            for key, field, scale in (("m2s_ms", "m2s_delay_s", 1e-3), ("s2m_ms", "s2m_delay_s", 1e-3),
-                                      ("jitter_ms", "jitter_s", 1e-3), ("loss", "loss", 1.0)):
-                if key in a:
-                    v = a[key]
-                    if isinstance(v, bool) or not isinstance(v, (int, float)):
-                        return Reply(False, error=f"{key}: {v!r} is not a number; nothing changed")
-                    changes[field] = v * scale
-            try:
-                new_link = self.link_params.replace(**changes)
-            except ConfigError as err:  # said back in the units the request used: ms, and % for loss
-                key = {"m2s_delay_s": "m2s_ms", "s2m_delay_s": "s2m_ms", "jitter_s": "jitter_ms", "loss": "loss"}[err.key]
-                meta = LinkParams.schema()[err.key]
-                if key == "loss":
-                    text = f"{a[key] * 100:g}% is out of range (allowed 0% to 100%)"
-                else:
-                    text = f"{a[key]:g} ms is out of range (allowed {meta['lo'] * 1e3:g} to {meta['hi'] * 1e3:g} ms)"
-                return Reply(False, error=f"{key.removesuffix('_ms')}: {text}; nothing changed")
-
-            def apply() -> dict[str, Any]:
-                self.link_params = new_link
-                self.link.configure(new_link)
-                return delay_dict(new_link)
-            return self._post(apply)
-        if req.op == "scenario.start":
-            name = a.get("name")
-            wall = a.get("wall")
-            if name not in SCENARIOS:
-                return Reply(False, error=f"name: {name!r} is not one of: {', '.join(SCENARIOS)}")
-            if wall is not None and wall not in WALL_PRESETS:
-                return Reply(False, error=f"wall: {wall!r} is not one of: {', '.join(WALL_PRESETS)}")
-            return self._post(lambda: self._start_scenario(name, wall, self.clock.now()))
-        if req.op in ("scenario.stop", "safe"):
-            return self._post(lambda: self._start_scenario("manual", self.wall_name or None, self.clock.now()))
-        if req.op == "hand":
-            if self.side != "master":
-                return Reply(False, error="hand: only the master has an operator")
-            v = a.get("angle_deg")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not -45.0 <= v <= 45.0:
-                return Reply(False, error=f"angle_deg: {v!r} must be a number in [-45, 45]; nothing changed")
-
-            def apply() -> dict[str, Any]:
-                world = self.plant.world
-                if world is None:
-                    raise ConfigError("hand", "on a real rig the operator's hand is their own")
-                try:
-                    world.move_hand(v * math.pi / 180.0)
-                except ValueError as err:
-                    raise ConfigError("hand", str(err)) from None
-                return {"angle_deg": v}
-            return self._post(apply)
-        return Reply(False, error=f"{req.op}: not handled")
 
     def _control_thread(self) -> None:
         while True:
@@ -368,7 +140,7 @@ class StationRuntime:
                     self.request_drops[err.reason] += 1
                     reply = Reply(False, error=f"rejected request ({err}); nothing changed")
                 else:
-                    reply = self.handle(req)
+                    reply = self.requests.handle(req)
                     if reply.ok:
                         self.requests_ok += 1
                     else:
@@ -376,9 +148,12 @@ class StationRuntime:
                 query.reply(keys.control(self.rig, self.side), reply.encode())
             except Exception as err:  # never let one request kill the control thread
                 self.request_drops["error"] += 1
-                print(f"teleop {self.side}: request failed: {err!r}", file=sys.stderr)
+                log.error("teleop %s: request failed: %r", self.side, err)
             finally:
                 del query
+
+    def _set_timing(self, timing: dict[str, float]) -> None:
+        self.timing = timing
 
     def snapshot(self) -> dict[str, Any]:
         """The status the loop last wrote, with the timing figures this thread computes."""
@@ -388,42 +163,6 @@ class StationRuntime:
             out["ticks"] = self.timer.stats.ticks
             out["deadline_misses"] = self.timer.stats.misses
         return out
-
-    def _telemetry_thread(self, publisher: Any) -> None:
-        """Publish telemetry batches; keep the loop-timing percentiles (off the loop thread)."""
-        seq = 0
-        window = max(100, int(2.0 / self.period_s))  # last 2 s of ticks
-        late: collections.deque[float] = collections.deque(maxlen=window)
-        comp: collections.deque[float] = collections.deque(maxlen=window)
-        starts: collections.deque[float] = collections.deque(maxlen=window)
-        last_summary = 0.0
-        while True:
-            rows = self._telemetry_q.get()
-            if rows is None:
-                return
-            late.extend(rows["late_s"])
-            comp.extend(rows["compute_s"])
-            starts.extend(rows["t_s"])
-            now = time.monotonic()
-            if now - last_summary >= 0.5:
-                last_summary = now
-                lat, cmp_ = np.asarray(late) * 1e3, np.asarray(comp) * 1e3
-                span = starts[-1] - starts[0] if len(starts) > 1 else 0.0
-                self.timing = {
-                    "rate_hz": (len(starts) - 1) / span if span > 0 else 0.0,
-                    "period_error_p50_ms": float(np.percentile(lat, 50)),
-                    "period_error_p99_ms": float(np.percentile(lat, 99)),
-                    "period_error_max_ms": float(lat.max()),
-                    "compute_p50_ms": float(np.percentile(cmp_, 50)),
-                    "compute_max_ms": float(cmp_.max()),
-                }
-            msg = Telemetry(self.side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()},
-                            self.snapshot())
-            try:
-                publisher.put(msg.encode())
-            except Exception as err:
-                print(f"teleop {self.side}: telemetry publish failed: {err!r}", file=sys.stderr)
-            seq += 1
 
     # ----- the loop -----
     def _status(self, now: float) -> dict[str, Any]:
@@ -450,7 +189,7 @@ class StationRuntime:
             "samples_received": self.link.received, "sample_drops": dict(self.link.drops),
             "samples_lost_emulated": self.link.line.lost,
             "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
-            "fade": getattr(st, "fade", None), "scheduling": self.scheduling,
+            "fade": st.fade, "scheduling": self.scheduling,
         }
 
     def run(self) -> int:
@@ -471,7 +210,9 @@ class StationRuntime:
         qbl = session.declare_queryable(keys.control(rig, side), self._on_query)
         token = session.liveliness().declare_token(keys.alive(rig, side))
         threads = [threading.Thread(target=self._control_thread, name="control", daemon=True),
-                   threading.Thread(target=self._telemetry_thread, args=(tpub,), name="telemetry", daemon=True)]
+                   threading.Thread(target=publish_telemetry, name="telemetry", daemon=True,
+                                    args=(side, self.period_s, self._telemetry_q, tpub, self.snapshot,
+                                          self._set_timing))]
         for th in threads:
             th.start()
         try:
@@ -514,8 +255,8 @@ class StationRuntime:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
             self.scheduling = f"fifo:{self.rt_priority}"
         except (AttributeError, PermissionError, OSError) as err:
-            print(f"teleop {self.side}: real-time priority {self.rt_priority} not available ({err}); "
-                  "running with normal scheduling", file=sys.stderr, flush=True)
+            log.warning("teleop %s: real-time priority %d not available (%s); running with normal scheduling",
+                        self.side, self.rt_priority, err)
 
     def _ticks(self, pub: Any) -> None:
         dt = self.period_s
@@ -523,7 +264,7 @@ class StationRuntime:
         self.timer = timer = LoopTimer(clock, dt)
         self.t_start = clock.now()
         self.plant.connect()
-        self._start_scenario(self._initial_scenario, None, self.t_start)
+        self.start_scenario(self._initial_scenario, None, self.t_start)
         st = self.station
         st.prepare(dt)
         plant = self.plant
@@ -550,7 +291,7 @@ class StationRuntime:
                     change.error = f"{type(err).__name__}: {err}; nothing changed"
                 change.done.set()
             if now - self.scenario_t0 > self.scenario_duration:
-                self._start_scenario("manual", self.wall_name or None, now)
+                self.start_scenario("manual", self.wall_name or None, now)
             rx = self.link.poll()
             dp, sample = st.step(meas.theta_rad, meas.p1_bar, meas.p2_bar, rx, now, dt)
             plant.command(dp)
@@ -574,12 +315,6 @@ class StationRuntime:
                 self._telemetry_q.put(rows)
                 late, compute = [], []
             timer.done()
-
-
-def delay_dict(link: LinkParams) -> dict[str, float]:
-    """Configured emulation in milliseconds (as the CLI and dashboard show it)."""
-    return {"m2s": link.m2s_delay_s * 1e3, "s2m": link.s2m_delay_s * 1e3, "jitter": link.jitter_s * 1e3,
-            "loss": link.loss}
 
 
 def load_plant_factory(spec: str) -> PlantFactory:
@@ -610,9 +345,9 @@ def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: z
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    print(f"teleop {side}: rig {rig!r}, {rate_hz:g} Hz, scenario {scenario}", file=sys.stderr, flush=True)
+    log.info("teleop %s: rig %r, %g Hz, scenario %s", side, rig, rate_hz, scenario)
     chosen = config.master if side == "master" else config.slave
     warning = observer_warning(chosen.controller, chosen.observer)
     if warning:
-        print(f"teleop {side}: {warning}", file=sys.stderr, flush=True)
+        log.warning("teleop %s: %s", side, warning)
     return rt.run()

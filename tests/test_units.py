@@ -98,7 +98,7 @@ def test_scenario_start_needs_a_name() -> None:
 
 
 def test_status_json_offline_has_every_documented_key() -> None:
-    from services.cli import STATUS_KEYS
+    from services.cli.status import STATUS_KEYS
 
     # a tool that listens nowhere and dials a free port: no station is there
     proc = teleop("status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6], "--connect", f"tcp/127.0.0.1:{free_port()}")

@@ -1,0 +1,97 @@
+"""What the command groups share: configuration files, JSON output, progress, tool sessions, replies."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from bilateral.config import SimConfig, parse_toml
+from bilateral.params import ConfigError
+
+
+def jsonable(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    return x
+
+
+def print_json(obj: Any) -> None:
+    print(json.dumps(jsonable(obj), indent=2, ensure_ascii=False))
+
+
+class Progress:
+    """Progress on stderr: a rewritten line on a terminal, a few plain lines otherwise."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self._last = ""
+
+    def __call__(self, label: str, i: int, n: int, frac: float) -> None:
+        if not self.enabled:
+            return
+        if self.tty:
+            sys.stderr.write(f"\r[{i + 1}/{n}] {label:<24} {frac * 100:5.1f}%")
+            if frac >= 1.0 and i + 1 == n:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        elif frac >= 1.0 and label != self._last:
+            self._last = label
+            print(f"[{i + 1}/{n}] {label} done", file=sys.stderr, flush=True)
+
+
+def load_config_file(path: str | None) -> SimConfig:
+    """The reference configuration, overridden by a TOML file if one is given."""
+    if not path:
+        return SimConfig()
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(path, f"cannot read the configuration file: {err.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(path, "the configuration file is not UTF-8 text") from None
+    return parse_toml(text, path)
+
+
+def base_config(args: argparse.Namespace) -> SimConfig:
+    return load_config_file(getattr(args, "config", None))
+
+
+
+
+def tool_session(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from services.zenoh_setup import make_config, open_session
+
+    return open_session(make_config(args, "tool"))
+
+
+def sides(arg: str | None) -> list[str]:
+    return ["master", "slave"] if arg in (None, "both") else [arg]
+
+
+def report(replies: dict[str, Any], as_json: bool, show: Any) -> int:
+    ok = all(r.ok for r in replies.values())
+    if as_json:
+        print_json({side: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error})
+                     for side, r in replies.items()})
+    else:
+        for side, r in replies.items():
+            if r.ok:
+                print(f"{side}: {show(r.data)}")
+                if r.data.get("warning"):
+                    print(f"{side}: {r.data['warning']}", file=sys.stderr)
+            else:
+                print(f"{side}: error: {r.error}", file=sys.stderr)
+    return 0 if ok else 1
+
+
+def fmt_delay(d: dict[str, Any]) -> str:
+    return (f"m2s {d['m2s']:g} ms, s2m {d['s2m']:g} ms, jitter {d['jitter']:g} ms, loss {d['loss'] * 100:g} %")

@@ -1,0 +1,40 @@
+"""`teleop dashboard`: the live web dashboard."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from services.zenoh_setup import add_zenoh_arguments
+
+
+def run(args: argparse.Namespace) -> int:
+    import signal
+
+    from services.zenoh_setup import make_config, open_session
+    from web_ui.dashboard import Dashboard
+
+    session = open_session(make_config(args, "tool"))
+    try:
+        dash = Dashboard(session, args.rig, host=args.host, port=args.port)
+        signal.signal(signal.SIGTERM, lambda *_: dash.stop_event.set())
+        signal.signal(signal.SIGINT, lambda *_: dash.stop_event.set())
+        shown = "127.0.0.1" if args.host in ("127.0.0.1", "localhost") else args.host
+        print(f"teleop dashboard: http://{shown}:{args.port} (rig {args.rig!r})", flush=True)
+        if args.host not in ("127.0.0.1", "localhost", "::1"):
+            print("teleop dashboard: warning: bound beyond loopback and the page has no authentication; "
+                  "anyone who can reach it can steer the robot", file=sys.stderr, flush=True)
+        dash.run()
+    finally:
+        session.close()
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Add this group's subcommand(s) to ``sub``."""
+    db = sub.add_parser("dashboard", help="the live web dashboard (Viser)")
+    db.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
+    db.add_argument("--port", type=int, default=8080)
+    add_zenoh_arguments(db)
+    db.set_defaults(func=run)

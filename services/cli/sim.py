@@ -1,0 +1,102 @@
+"""One lock-step simulation, metrics in degrees and N m."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from bilateral.config import apply
+from bilateral.controllers import CONTROLLERS
+from bilateral.observers import OBSERVERS
+from bilateral.scenarios import SCENARIOS
+from services.cli.common import (
+    Progress,
+    base_config,
+    print_json,
+)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bilateral.observers import observer_warning
+    from bilateral.simulator import simulate, summary
+
+    cfg = base_config(args)
+    over: dict[str, Any] = {}
+    if args.scenario:
+        over["scenario"] = args.scenario
+    side: dict[str, Any] = {}
+    if args.controller:
+        side["controller"] = args.controller
+    if args.observer:
+        side["observer"] = args.observer
+    if side:
+        over["master"] = side
+        over["slave"] = side
+    if args.duration is not None:
+        over["duration_s"] = args.duration
+    if args.delay_ms is not None:
+        over["link"] = {"m2s_delay_s": args.delay_ms / 1e3, "s2m_delay_s": args.delay_ms / 1e3}
+    if args.seed is not None:
+        over["seed"] = args.seed
+    if args.wall:
+        over["wall"] = args.wall
+    cfg = apply(cfg, over)
+    cfg.run_length_s()  # fail early on an endless scenario without --duration
+    for name, chosen in (("master", cfg.master), ("slave", cfg.slave)):
+        warning = observer_warning(chosen.controller, chosen.observer)
+        if warning:
+            print(f"teleop sim: {name}: {warning}", file=sys.stderr)
+    prog = Progress(not args.quiet)
+    t0 = time.perf_counter()
+    result = simulate(cfg, progress=lambda f: prog(cfg.scenario, 0, 1, f))
+    wall_s = time.perf_counter() - t0
+    out = summary(result, wall_s)
+    if args.out:
+        from services.report import write_runs
+
+        write_runs({f"{cfg.scenario}_{cfg.master.controller}": result}, Path(args.out))
+    if args.json:
+        print_json(out)
+        return 0
+    m = result.metrics
+    print(f"scenario {cfg.scenario}, controller {out['controller']}, observer {out['observer']}, "
+          f"delay m2s {cfg.link.m2s_delay_s * 1e3:g} ms / s2m {cfg.link.s2m_delay_s * 1e3:g} ms")
+    print(f"simulated {out['duration_s']:.2f} s in {wall_s:.2f} s ({out['realtime_factor']:.0f}x real time)")
+    print()
+    print("| tracking error | L2[e] (deg) | e_max (deg) |")
+    print("|---|---:|---:|")
+    for key, label in (("ms", "θm − θs"), ("ds", "θd − θs"), ("dm", "θd − θm")):
+        print(f"| {label} | {m[f'l2_{key}_deg']:.4f} | {m[f'emax_{key}_deg']:.4f} |")
+    print()
+    print("| observer | RMSE slave (N m) | RMSE master (N m) |")
+    print("|---|---:|---:|")
+    for n, o in m["observers"].items():  # type: ignore[union-attr]
+        sel = " (selected)" if n == cfg.master.observer else ""
+        print(f"| {n.upper()}{sel} | {o['rmse_slave_nm']:.4f} | {o['rmse_master_nm']:.4f} |")
+    print()
+    print(f"transparency error τ̂md + τ̂sd: RMS {m['transparency_rms_nm']:.4f} N m")
+    print(f"contact episodes: {m['contact_episodes']}"
+          + (" (" + ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in m["contact_intervals_s"]) + ")"  # type: ignore[union-attr]
+             if m["contact_episodes"] else ""))
+    print(f"largest |ΔP| commanded: {m['max_abs_delta_p_bar']:.3f} bar")
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Add this group's subcommand(s) to ``sub``."""
+    s = sub.add_parser("sim", help="run one lock-step simulation and print its metrics")
+    s.add_argument("--scenario", choices=SCENARIOS)
+    s.add_argument("--controller", choices=CONTROLLERS, help="both sides (default fntsmc)")
+    s.add_argument("--observer", choices=OBSERVERS, help="the one fed to the controllers (all three run)")
+    s.add_argument("--delay-ms", type=float, help="one-way delay each direction [ms]")
+    s.add_argument("--duration", type=float, help="run length [s] (default: the scenario's)")
+    s.add_argument("--wall", help="wall preset: soft, stiff, soft-literal, stiff-literal")
+    s.add_argument("--seed", type=int)
+    s.add_argument("--config", help="TOML file with any parameters")
+    s.add_argument("--out", help="write the time series (CSV) and a plot (PNG) to this folder")
+    s.add_argument("--json", action="store_true", help="print one JSON object (see README)")
+    s.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    s.set_defaults(func=run)

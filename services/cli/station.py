@@ -1,0 +1,59 @@
+"""`teleop master` and `teleop slave`: one station, real time over Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from bilateral.config import SimConfig, apply
+from bilateral.controllers import CONTROLLERS
+from bilateral.observers import OBSERVERS
+from bilateral.params import ConfigError
+from bilateral.scenarios import SCENARIOS
+from services.cli.common import (
+    base_config,
+)
+from services.zenoh_setup import add_zenoh_arguments
+
+
+def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
+    cfg = base_config(args)
+    over: dict[str, Any] = {}
+    sel = {k: v for k, v in (("controller", args.controller), ("observer", args.observer)) if v}
+    if sel:
+        over[side] = sel
+    if args.link_timeout_ms is not None:
+        over["watchdog"] = {"timeout_margin_s": args.link_timeout_ms / 1e3}
+    return apply(cfg, over)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bilateral.simulator import simulated_plant
+    from services.station import load_plant_factory, run_station
+    from services.zenoh_setup import make_config
+
+    if not 1.0 <= args.rate_hz <= 1000.0:
+        raise ConfigError("rate_hz", f"{args.rate_hz!r} is out of range (allowed [1, 1000])")
+    cfg = _station_config(args, args.command)
+    factory = load_plant_factory(args.plant) if args.plant else simulated_plant
+    return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario,
+                       args.rt_priority, factory)
+
+
+def add_parser(sub: Any) -> None:
+    """Add this group's subcommand(s) to ``sub``."""
+    for side in ("master", "slave"):
+        st = sub.add_parser(side, help=f"run the {side} station (real time, Zenoh)")
+        st.add_argument("--rate-hz", type=float, default=200.0, help="control rate (default 200 Hz, the paper's 5 ms; up to 1000)")
+        st.add_argument("--config", help="TOML file with any parameters")
+        st.add_argument("--scenario", default="manual", choices=SCENARIOS, help="scenario to start in (default manual: hold home)")
+        st.add_argument("--controller", choices=CONTROLLERS)
+        st.add_argument("--observer", choices=OBSERVERS)
+        st.add_argument("--link-timeout-ms", type=float, help="watchdog margin beyond the configured delay (default 100)")
+        st.add_argument("--plant", metavar="MODULE:FACTORY",
+                        help="the arm: a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
+                             "default: the simulated APAM rig")
+        st.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
+        add_zenoh_arguments(st)
+        st.set_defaults(func=run)

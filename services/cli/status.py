@@ -1,0 +1,88 @@
+"""`teleop status`: both stations at a glance, or as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from services.cli.common import (
+    fmt_delay,
+    print_json,
+    tool_session,
+)
+from services.zenoh_setup import add_zenoh_arguments
+
+STATUS_KEYS = (
+    "online", "rate_hz", "rate_target_hz", "deadline_misses", "ticks", "period_error_p50_ms",
+    "period_error_p99_ms", "period_error_max_ms", "compute_p50_ms", "compute_max_ms", "rtt_ms", "link",
+    "link_state", "link_trips", "delay_ms", "tracking_error_deg", "pair_error_deg", "theta_deg", "tau_hat_nm",
+    "estimates_nm", "scenario", "scenario_time_s", "scenario_remaining_s", "wall", "controller", "observer",
+    "samples_received", "sample_drops", "samples_lost_emulated", "requests_ok", "request_drops",
+)
+
+
+def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str, dict[str, Any]]:
+    """Both stations' status, ``online`` from liveliness (see README for the fields)."""
+    from protocol.client import ask, online
+
+    alive = online(session, rig)
+    out: dict[str, dict[str, Any]] = {}
+    for side in ("master", "slave"):
+        if side in alive:
+            r = ask(session, rig, side, "status", timeout_s=timeout_s)
+            if r.ok:
+                out[side] = {**r.data, "online": True}
+                continue
+            out[side] = {"online": True, "error": r.error}
+        else:
+            out[side] = {"online": False}
+        for k in STATUS_KEYS:
+            out[side].setdefault(k, None)
+        out[side]["link"] = out[side]["link"] or "lost"
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    session = tool_session(args)
+    try:
+        while True:
+            snap = status_snapshot(session, args.rig)
+            if args.json:
+                print_json(snap)
+            else:
+                for side, st in snap.items():
+                    if not st["online"]:
+                        print(f"{side:<6}  OFFLINE")
+                        continue
+                    if "error" in st:
+                        print(f"{side:<6}  online, but: {st['error']}")
+                        continue
+                    rtt = st["rtt_ms"]
+                    print(f"{side:<6}  online  {st['rate_hz']:7.1f} Hz  misses {st['deadline_misses']:<5} "
+                          f"rtt {'-' if rtt is None else f'{rtt:.1f} ms':<9} link {st['link']:<5} "
+                          f"delay {fmt_delay(st['delay_ms'])}")
+                    left = st.get("scenario_remaining_s")
+                    print(f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s"
+                          + (f", {max(left, 0.0):.1f} s left" if left is not None else "")
+                          + f"), link trips {st.get('link_trips', 0)}, {st['controller']}+"
+                          f"{st['observer']}, θ {st['theta_deg']:+.2f} deg, tracking error "
+                          f"{st['tracking_error_deg']:+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
+                          f"drops {sum(st['sample_drops'].values())}")
+            if not args.watch:
+                return 0
+            time.sleep(1.0)
+            print()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        session.close()
+
+
+def add_parser(sub: Any) -> None:
+    """Add this group's subcommand(s) to ``sub``."""
+    stt = sub.add_parser("status", help="both stations at a glance")
+    stt.add_argument("--json", action="store_true", help="one JSON object with master and slave (see README)")
+    stt.add_argument("--watch", action="store_true", help="repeat every second")
+    add_zenoh_arguments(stt)
+    stt.set_defaults(func=run)

@@ -1,0 +1,85 @@
+"""The Zenoh side of a station's link: samples to and from the wire, and the inbound path.
+
+Inbound: Zenoh callback -> bounded inbox -> (loop) decode and validate -> the same
+:class:`bilateral.link.DelayLine` the simulator uses -> the newest released sample.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from typing import Any
+
+from bilateral.config import LinkParams
+from bilateral.link import DelayLine, Received
+from bilateral.station import Sample
+from protocol.messages import ControlSample, DecodeError
+from services.loop import MonotonicClock
+
+
+def to_wire(s: Sample) -> bytes:
+    return ControlSample(s.seq, s.t_s, s.theta_rad, s.omega_rad_s, s.tau_hat_nm, s.echo_seq, s.echo_hold_s).encode()
+
+
+def from_wire(c: ControlSample) -> Sample:
+    return Sample(c.seq, c.t_s, c.theta_rad, c.omega_rad_s, c.tau_hat_nm, c.echo_seq, c.echo_hold_s)
+
+
+class ZenohLink:
+    """Inbound samples: Zenoh callback -> bounded inbox -> (loop) decode -> delay line -> newest.
+
+    The callback only stamps the arrival time and appends the raw bytes (about a microsecond
+    under the interpreter lock); decoding and validation run in the loop, at most ``PER_TICK``
+    payloads a tick, so a flood costs the loop a bounded amount of time. The inbox keeps the
+    newest ``INBOX`` payloads; anything pushed out is counted as ``overflow``, so every message
+    that ever arrived is either used or counted under a drop reason.
+    """
+
+    INBOX = 1024
+    PER_TICK = 64
+
+    def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, seed: int = 0) -> None:
+        self.direction = direction  # the inbound direction this link emulates ("m2s" at the slave)
+        self.line: DelayLine[Sample] = DelayLine(clock, seed=seed)
+        self.configure(link)
+        self._inbox: collections.deque[tuple[bytes, float]] = collections.deque(maxlen=self.INBOX)
+        self.received = 0
+        self.drops: collections.Counter[str] = collections.Counter()
+        self._overflow = 0  # written by the callback thread only
+
+    def configure(self, link: LinkParams) -> None:
+        """Apply this direction's delay, the jitter and the loss."""
+        delay = link.m2s_delay_s if self.direction == "m2s" else link.s2m_delay_s
+        self.line.configure(delay, link.jitter_s, link.loss)
+
+    def on_sample(self, zsample: Any) -> None:
+        """Zenoh callback: stamp and hand over the raw payload. Never raises."""
+        try:
+            if len(self._inbox) >= self.INBOX:
+                self._overflow += 1
+            self._inbox.append((zsample.payload.to_bytes(), time.monotonic()))
+        except Exception:
+            self._overflow += 1
+
+    def accept(self, payload: bytes, arrived_s: float) -> None:
+        """Decode and validate one payload; a good one enters the delay line. Never raises."""
+        try:
+            c = ControlSample.decode(payload)
+        except DecodeError as err:
+            self.drops[err.reason] += 1
+            return
+        except Exception:  # the loop must not die of its input
+            self.drops["undecodable"] += 1
+            return
+        self.received += 1
+        self.line.send(from_wire(c), arrived_s)
+
+    def poll(self) -> Received[Sample] | None:
+        """(Loop) take in up to ``PER_TICK`` arrivals; the newest released sample."""
+        inbox = self._inbox
+        for _ in range(min(len(inbox), self.PER_TICK)):
+            payload, arrived = inbox.popleft()
+            self.accept(payload, arrived)
+        if self._overflow:
+            self.drops["overflow"] = self._overflow
+        return self.line.latest()

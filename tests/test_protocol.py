@@ -1,0 +1,155 @@
+"""The middle, fast and without processes: codec round-trips and rejection tables, keys, gain
+assignments, the loop timer on a fake clock."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol import keys
+from protocol.gains import GAINS, parse_assignments
+from protocol.messages import (
+    MAX_SAMPLE_BYTES,
+    MESSAGES,
+    SCHEMA_VERSION,
+    ControlSample,
+    DecodeError,
+    Reply,
+    Request,
+    Telemetry,
+)
+from services.loop import LoopTimer
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+
+
+@given(seq=st.integers(0, 2**62), t=st.floats(-1e12, 1e12), theta=st.floats(-2 * math.pi, 2 * math.pi),
+       omega=st.floats(-1e3, 1e3), tau=st.floats(-1e3, 1e3), echo=st.integers(-1, 2**62), hold=st.floats(0, 3600))
+def test_control_sample_round_trips_exactly(seq, t, theta, omega, tau, echo, hold) -> None:  # type: ignore[no-untyped-def]
+    c = ControlSample(seq, t, theta, omega, tau, echo, hold)
+    payload = c.encode()
+    assert len(payload) <= MAX_SAMPLE_BYTES
+    assert ControlSample.decode(payload) == c  # floats travel as doubles: bit for bit
+
+
+GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0]
+
+
+@pytest.mark.parametrize("index,value,reason", [
+    (0, "xx", "wrong_tag"), (1, SCHEMA_VERSION + 1, "wrong_version"), (2, -1, "out_of_range"),
+    (2, True, "bad_type"), (3, float("nan"), "non_finite"), (4, 7.0, "out_of_range"), (4, "0.1", "bad_type"),
+    (5, float("inf"), "non_finite"), (6, 1e4, "out_of_range"), (7, -2, "out_of_range"), (8, -0.1, "out_of_range"),
+])
+def test_control_sample_rejections(index: int, value: object, reason: str) -> None:
+    bad = list(GOOD)
+    bad[index] = value
+    with pytest.raises(DecodeError) as err:
+        ControlSample.decode(msgpack.packb(bad))
+    assert err.value.reason == reason
+
+
+@pytest.mark.parametrize("payload,reason", [
+    (b"", "undecodable"), (b"\xc1", "undecodable"), (msgpack.packb(GOOD[:8]), "bad_length"),
+    (msgpack.packb({"t": "cs"}), "bad_type"), (msgpack.packb(GOOD) + b"\x00" * 300, "oversized"),
+])
+def test_control_sample_malformed(payload: bytes, reason: str) -> None:
+    with pytest.raises(DecodeError) as err:
+        ControlSample.decode(payload)
+    assert err.value.reason == reason
+
+
+@settings(max_examples=300)
+@given(st.binary(max_size=400))
+def test_every_decoder_survives_garbage(data: bytes) -> None:
+    for message in MESSAGES.values():
+        try:
+            message.decode(data)
+        except DecodeError:
+            pass  # the only way a decoder may refuse
+
+
+def test_telemetry_round_trip_and_channel_checks() -> None:
+    chans = {"t_s": np.arange(4, dtype=np.float32), "theta_rad": np.array([0, 0.1, np.nan, 0.3], dtype=np.float32)}
+    tm = Telemetry("slave", 3, chans, {"scenario": "manual"})
+    back = Telemetry.decode(tm.encode())
+    assert back.side == "slave" and back.seq == 3 and back.status == {"scenario": "manual"}
+    np.testing.assert_array_equal(back.channels["theta_rad"], chans["theta_rad"])  # NaN = not applicable
+    raw = msgpack.unpackb(tm.encode(), raw=False)
+    raw["ch"]["theta_rad"] = raw["ch"]["theta_rad"][:6]  # not a multiple of 4 bytes
+    with pytest.raises(DecodeError, match="bad_field"):
+        Telemetry.decode(msgpack.packb(raw))
+    raw["ch"]["theta_rad"] = np.zeros(3, dtype="<f4").tobytes()  # a different length
+    with pytest.raises(DecodeError, match="bad_length"):
+        Telemetry.decode(msgpack.packb(raw))
+
+
+def test_request_and_reply_round_trip_and_rejections() -> None:
+    req = Request("gains.set", {"values": {"lambda": 7.0}})
+    assert Request.decode(req.encode()) == req
+    rep = Reply(True, data={"x": float("nan"), "y": (1, 2)})
+    back = Reply.decode(rep.encode())
+    assert back.ok and back.data == {"x": None, "y": [1, 2]}  # NaN travels as nil
+    for obj, reason in (({"t": "rq", "v": 1, "op": "reboot"}, "unknown_op"),
+                        ({"t": "rq", "v": 1, "op": "status", "args": [1]}, "bad_field"),
+                        ({"t": "rq", "v": 1, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
+                        ({"t": "rq", "v": 1, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}}, "bad_field"),
+                        ({"t": "rq", "v": 2, "op": "status"}, "wrong_version")):
+        with pytest.raises(DecodeError) as err:
+            Request.decode(msgpack.packb(obj))
+        assert err.value.reason == reason, obj
+
+
+def test_keys() -> None:
+    assert keys.outbound("lab1", "master") == "teleop/lab1/m2s" == keys.inbound("lab1", "slave")
+    assert keys.telemetry("lab1") == "teleop/lab1/telemetry/*"
+    assert keys.control("lab1", "slave") == "teleop/lab1/ctl/slave"
+    assert keys.side_of("teleop/lab1/alive/master") == "master"
+    for bad in ("", "a/b", "a*", "x" * 65, "lab 1"):
+        with pytest.raises(ValueError):
+            keys.check_rig(bad)
+    with pytest.raises(ValueError):
+        keys.control("lab1", "observer")
+
+
+def test_gain_assignments() -> None:
+    assert parse_assignments(["lambda=8", " rho1 = 10"]) == {"lambda": 8.0, "rho1": 10.0}
+    for item, message in (("lambda", "needs a value"), ("lamda=8", "not a run-time gain"),
+                          ("lambda=fast", "is not a number")):
+        with pytest.raises(ValueError, match=message):
+            parse_assignments([item])
+    assert "lambda" in GAINS and "afob.delta" in GAINS
+
+
+class FakeClock:
+    """Simulated time; ``sleep_until`` jumps there, ``work`` spends time like a tick's compute."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t_s: float) -> None:
+        self.t = max(self.t, t_s)
+
+
+def test_loop_timer_paces_absolute_deadlines_and_skips_after_an_overrun() -> None:
+    clock = FakeClock()
+    timer = LoopTimer(clock, 0.005)  # type: ignore[arg-type]
+    starts = []
+    for k in range(10):
+        starts.append(timer.wait())
+        clock.t += 0.001 if k != 4 else 0.0123  # tick 4 overruns by more than two periods
+        timer.done()
+    periods = np.diff(starts)
+    # absolute deadlines: every start on the 5 ms grid; after the overrun the schedule skips ahead
+    # to the next deadline still in the future (no burst of catch-up ticks)
+    assert np.allclose(periods[:4], 0.005) and np.allclose(periods[5:], 0.005)
+    assert periods[4] == pytest.approx(0.015)
+    assert timer.stats.ticks == 10 and timer.stats.misses == 2  # the overrunning tick and one skipped
+    assert timer.last_compute_s == pytest.approx(0.001)
