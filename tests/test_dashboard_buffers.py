@@ -1,0 +1,56 @@
+"""The dashboard's pure data side: ring buffers on the dashboard's clock, running metrics, decimation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bilateral import metrics
+from protocol.messages import Telemetry
+from web_ui.buffers import MAX_POINTS, RunningMetrics, SideBuffer, decimate
+
+
+def batch(t0: float, n: int, seq: int) -> Telemetry:
+    t = t0 + 0.005 * np.arange(n)
+    return Telemetry("master", seq, {"t_s": t.astype(np.float32), "theta_rad": np.sin(t).astype(np.float32)}, {})
+
+
+def test_side_buffer_maps_station_time_with_the_smallest_arrival_offset_and_wraps() -> None:
+    buf = SideBuffer(seconds=1.0, max_rate_hz=100.0)  # 100 rows
+    buf.add(batch(0.0, 10, 0), arrival=1000.050)  # 5 ms late...
+    buf.add(batch(0.05, 10, 1), arrival=1000.100)  # ...and now only 5.5 ms: the smaller offset wins
+    t, data = buf.window(-math.inf)
+    assert t.size == 20 and data["theta_rad"].size == 20
+    # the newest batch is mapped with offset 1000.100 - 0.095 = 1000.005
+    assert t[-1] == pytest.approx(1000.100, abs=1e-6)
+    for k in range(2, 12):  # 120 more rows: the ring keeps the newest 100, oldest first
+        buf.add(batch(0.05 * k, 10, k), arrival=1000.005 + 0.05 * k + 0.045)
+    t, data = buf.window(-math.inf)
+    assert t.size == 100 and np.all(np.diff(t) > 0)
+    assert buf.window(t[-1] - 0.0249)[0].size == 5  # a window selects by time
+
+
+def test_running_metrics_equal_the_library_metrics_over_the_whole_run() -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(0, 10, 0.005)
+    th_d, th_m, th_s = np.sin(t), np.sin(t - 0.01), np.sin(t - 0.02) + rng.normal(0, 1e-3, t.size)
+    run = RunningMetrics()
+    for a in range(0, t.size, 37):  # windows overlap: only samples newer than seen are added
+        b = min(t.size, a + 90)
+        run.update(t[a:b], th_d[a:b], th_m[a:b], th_s[a:b])
+    want = metrics.tracking(th_d, th_m, th_s)
+    got = run.errors.value()
+    for key, value in want.items():
+        assert got[key] == pytest.approx(value, rel=1e-9), key
+    assert "| θm − θs |" in run.table()
+    run.reset("contact-soft")
+    assert run.table() == "_no data yet_"
+
+
+def test_decimate_keeps_at_most_max_points() -> None:
+    for n in (0, 1, MAX_POINTS, MAX_POINTS + 1, 24_000):
+        k = decimate(n)
+        assert len(range(0, n, k)) <= MAX_POINTS
+    assert decimate(100) == 1

@@ -1,0 +1,93 @@
+"""The dashboard's data side, pure (no Viser, no Zenoh): rolling telemetry buffers, running
+metrics, decimation. Unit-tested on their own."""
+
+from __future__ import annotations
+
+import collections
+import math
+from typing import Any
+
+import numpy as np
+
+from bilateral.metrics import RunningErrors
+from protocol.messages import Telemetry
+
+SIDES = ("master", "slave")
+MAX_POINTS = 250  # per series and refresh: enough for a 10-30 s window, ~1/4 of the bandwidth of 1000
+
+
+class SideBuffer:
+    """Rolling store of one station's telemetry rows on the dashboard's clock."""
+
+    def __init__(self, seconds: float = 130.0, max_rate_hz: float = 1000.0) -> None:
+        self.cap = int(seconds * max_rate_hz)
+        self.data: dict[str, np.ndarray] = {}
+        self.t = np.zeros(self.cap)
+        self.n = 0  # rows written in total
+        self.offsets: collections.deque[float] = collections.deque(maxlen=100)
+        self.status: dict[str, Any] = {}
+        self.last_arrival = 0.0
+
+    def add(self, tm: Telemetry, arrival: float) -> None:
+        t_s = tm.channels["t_s"].astype(np.float64)
+        if t_s.size == 0:
+            return
+        self.offsets.append(arrival - float(t_s[-1]))
+        offset = min(self.offsets)
+        if not self.data:
+            self.data = {k: np.full(self.cap, np.nan, dtype=np.float32) for k in tm.channels}
+        k = t_s.size
+        idx = (self.n + np.arange(k)) % self.cap
+        self.t[idx] = t_s + offset
+        for name, arr in tm.channels.items():
+            if name in self.data:
+                self.data[name][idx] = arr
+        self.n += k
+        self.status = tm.status
+        self.last_arrival = arrival
+
+    def window(self, t0: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Rows newer than ``t0``, oldest first."""
+        m = min(self.n, self.cap)
+        if m == 0:
+            return np.zeros(0), {}
+        start = self.n - m
+        idx = (start + np.arange(m)) % self.cap
+        t = self.t[idx]
+        keep = t >= t0
+        return t[keep], {k: v[idx][keep] for k, v in self.data.items()}
+
+
+class RunningMetrics:
+    """The paper's errors since the current scenario began: :class:`bilateral.metrics.RunningErrors`
+    fed only the samples not seen yet, rendered as a table."""
+
+    def __init__(self) -> None:
+        self.errors = RunningErrors()
+        self.reset("")
+
+    def reset(self, scenario: str) -> None:
+        self.scenario = scenario
+        self.errors.reset()
+        self.t_done = -math.inf
+
+    def update(self, t: np.ndarray, th_d: np.ndarray, th_m: np.ndarray, th_s: np.ndarray) -> None:
+        new = t > self.t_done
+        if not new.any():
+            return
+        self.errors.add(th_d[new], th_m[new], th_s[new])
+        self.t_done = float(t[new][-1])
+
+    def table(self) -> str:
+        if not self.errors.count:
+            return "_no data yet_"
+        v = self.errors.value()
+        rows = ["| error | L2[e] (deg) | e_max (deg) |", "|---|---:|---:|"]
+        for k, label in (("ms", "θm − θs"), ("ds", "θd − θs"), ("dm", "θd − θm")):
+            rows.append(f"| {label} | {v[f'l2_{k}_deg']:.4f} | {v[f'emax_{k}_deg']:.4f} |")
+        return "\n".join(rows)
+
+
+def decimate(n: int) -> int:
+    """Stride that keeps at most MAX_POINTS of ``n`` samples."""
+    return max(1, int(math.ceil(n / MAX_POINTS)))

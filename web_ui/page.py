@@ -1,0 +1,99 @@
+"""The dashboard's panel: status lines, the plot tabs, the controls. Its handles are typed
+attributes of :class:`Page`; what a control does is the dashboard's (:class:`Actions`)."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+import viser.uplot as uplot
+
+SCENARIOS = ("free-space", "contact-soft", "contact-stiff", "manual")
+WALLS = ("soft", "stiff", "soft-literal", "stiff-literal")
+SIDES = ("master", "slave")
+
+
+class Actions(Protocol):
+    """What the page's controls ask the dashboard to do (never blocking the GUI thread)."""
+
+    def both(self, op: str, args: dict[str, Any]) -> None: ...
+    def hand(self, angle_deg: float) -> None: ...
+    def apply_delay(self) -> None: ...
+    def select(self, side: str) -> None: ...
+    def apply_gains(self, side: str) -> None: ...
+    def set_window(self, seconds: float) -> None: ...
+
+
+class Page:
+    """The panel beside the 3D view."""
+
+    def __init__(self, server: Any, actions: Actions) -> None:
+        self.server = server
+        gui = server.gui
+        # The plots are what a user watches: a wide panel fixed beside the 3D view (not floating
+        # over it), the three of motion and force on the first tab so they fit one screen.
+        gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False)
+        self.online_md = gui.add_markdown("**stations:** waiting for telemetry…")
+        self.scenario_md = gui.add_markdown("**scenario:** –")
+        self.reply_md = gui.add_markdown("")
+        self.window_dd = gui.add_dropdown("window [s]", ("5", "10", "30", "60", "120"), initial_value="10")
+        self.window_dd.on_update(lambda _: actions.set_window(float(self.window_dd.value)))
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Motion"):
+            self.plots = {
+                "angles": self._plot("angles [deg]", ("θd task", "hand intent", "θm", "θs"),
+                                     ("#888888", "#2ca02c", "#1f77b4", "#d62728")),
+                "errors": self._plot("tracking errors [deg]", ("θm − θs", "θd − θs"), ("#9467bd", "#ff7f0e")),
+                "torques": self._plot("torques [N m]", ("τ̂md", "−τ̂sd", "τmd (true)", "−τsd (true)"),
+                                      ("#1f77b4", "#d62728", "#aec7e8", "#ff9896")),
+            }
+            gui.add_markdown("θd is the master's task reference (the chirp in free space). In the contact "
+                             "scenarios and in manual the operator's hand drives the master and θd stays 0: "
+                             "watch *hand intent*, the angle the hand wants.")
+        with tabs.add_tab("Actuation & network"):
+            self.plots.update({
+                "pressures": self._plot("pressures [bar]", ("ΔP master", "ΔP slave", "P1 m", "P2 m", "P1 s", "P2 s"),
+                                        ("#1f77b4", "#d62728", "#9ecae1", "#c6dbef", "#fc9272", "#fcbba1")),
+                "rtt": self._plot("round trip [ms]", ("RTT measured", "configured m2s + s2m"), ("#2ca02c", "#888888")),
+                "loop": self._plot("loop", ("master rate [Hz]", "slave rate [Hz]"), ("#1f77b4", "#d62728")),
+            })
+            self.loop_md = gui.add_markdown("")
+        with tabs.add_tab("Control"):
+            with gui.add_folder("Scenario"):
+                self.scn_dd = gui.add_dropdown("scenario", SCENARIOS, initial_value="manual")
+                self.wall_dd = gui.add_dropdown("wall preset", WALLS, initial_value="soft")
+                gui.add_button("Start scenario").on_click(lambda _: actions.both(
+                    "scenario.start", {"name": self.scn_dd.value, "wall": self.wall_dd.value}))
+                gui.add_button("Stop scenario").on_click(lambda _: actions.both("scenario.stop", {}))
+                self.stop_btn = gui.add_button("STOP: both stations to safe state", color="red")
+                self.stop_btn.on_click(lambda _: actions.both("safe", {}))
+            with gui.add_folder("Operator's hand (manual)"):
+                self.hand = gui.add_slider("intended angle [deg]", min=-20.0, max=20.0, step=0.5, initial_value=0.0)
+                self.hand.on_update(lambda _: actions.hand(self.hand.value))
+            with gui.add_folder("Network emulation"):
+                self.m2s = gui.add_number("m2s delay [ms]", 0.0, step=1.0, hint="master → slave one-way")
+                self.s2m = gui.add_number("s2m delay [ms]", 0.0, step=1.0, hint="slave → master one-way")
+                self.jitter = gui.add_number("jitter [ms]", 0.0, step=0.5)
+                self.loss = gui.add_number("loss [%]", 0.0, step=0.5)
+                gui.add_button("Apply delay").on_click(lambda _: actions.apply_delay())
+            self.side_gui: dict[str, dict[str, Any]] = {}
+            for side in SIDES:
+                with gui.add_folder(f"{side.capitalize()} gains", expand_by_default=False):
+                    law = gui.add_dropdown("controller", ("fntsmc", "tsmc", "pid"), initial_value="fntsmc")
+                    obs = gui.add_dropdown("observer", ("afob", "ndo", "rtob"), initial_value="afob")
+                    gui.add_button(f"Switch {side} laws").on_click(lambda _, s=side: actions.select(s))
+                    folder = gui.add_folder("gains")
+                    apply = gui.add_button(f"Apply {side} gains")
+                    apply.on_click(lambda _, s=side: actions.apply_gains(s))
+                    self.side_gui[side] = {"law": law, "obs": obs, "folder": folder, "fields": {}, "specs": {}}
+        with tabs.add_tab("Summary"):
+            self.summary_md = gui.add_markdown("_running L2 and e_max over the current scenario_")
+
+    def _plot(self, title: str, labels: tuple[str, ...], colors: tuple[str, ...]) -> Any:
+        series = (uplot.Series(label="t [s]"), *[uplot.Series(label=lab, stroke=c, width=1.5)
+                                                 for lab, c in zip(labels, colors)])
+        empty = tuple(np.zeros(2, dtype=np.float32) for _ in range(len(labels) + 1))
+        # padding: room above the top tick label, which uPlot otherwise clips
+        return self.server.gui.add_uplot(data=empty, series=series, title=title, aspect=2.6, padding=(14, 8, 0, 0),
+                                         scales={"x": uplot.Scale(time=False, auto=True)},
+                                         legend=uplot.Legend(show=True))
