@@ -15,9 +15,9 @@ import sys
 import time
 from typing import Any
 
-from tests.support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 from bench.loop import print_table, timing
 from protocol.client import ask
+from tests.support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
@@ -82,14 +82,16 @@ def main(quick: bool = False) -> int:
             dash = subprocess.Popen([sys.executable, "-m", "services.cli", "dashboard", "--port", str(port),
                                      *rig.tool_args()], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             try:
-                wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard")
+                wait_until(lambda port=port: http_ok(port), 30.0, 0.2, "dashboard")
                 for n, reload_every, what in ((1, 0.0, "1 browser"), (3, 0.0, "3 browsers"),
                                               (1, 2.0, "1 browser reloading every 2 s")):
                     print(f"{rate:g} Hz: {what} ...", file=sys.stderr, flush=True)
                     pages = Pages(pw, port, n)
                     pages.pump(3.0)  # connected and streaming
                     b0 = pages.bytes
-                    rows += label(timing(rig, s, rate, secs, lambda t: pages.pump(t, reload_every)), what)
+                    def pump(t: float, pages: Pages = pages, every: float = reload_every) -> None:
+                        pages.pump(t, every)
+                    rows += label(timing(rig, s, rate, secs, pump), what)
                     if extra == normal:
                         bandwidth.append((rate, what, (pages.bytes - b0) / 1e3 / secs / n))
                     pages.close()
@@ -97,9 +99,9 @@ def main(quick: bool = False) -> int:
                 pages = Pages(pw, port, 1)
                 pages.pump(2.0)
 
-                def kill_midway(t: float) -> None:
+                def kill_midway(t: float, pages: Pages = pages, pid: int = dash.pid) -> None:
                     pages.pump(t / 2)
-                    os.kill(dash.pid, signal.SIGKILL)
+                    os.kill(pid, signal.SIGKILL)
                     time.sleep(t / 2)
                 rows += label(timing(rig, s, rate, secs, kill_midway), "dashboard SIGKILLed")
                 pages.close()

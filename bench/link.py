@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from tests.support.harness import free_port
 from protocol.messages import ControlSample
+from tests.support.harness import free_port
 
 
 def _zenoh_config(listen: list[str], connect: list[str], lowlatency: bool = False) -> Any:

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from tests.support.harness import TelemetryLog, running_rig
 from protocol.client import ask
+from tests.support.harness import TelemetryLog, running_rig
 
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:
@@ -96,7 +96,9 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
 
 def main(quick: bool = False) -> int:
     print("# teleop bench loop: master and slave together on this machine\n")
-    for title, extra in (("normal scheduling", ()), ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50"))):
+    setups = (("normal scheduling", ()),
+              ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50")))
+    for title, extra in setups:
         rows = []
         for rate, secs in ((200.0, 10.0 if quick else 50.0), (1000.0, 4.0 if quick else 10.0)):
             print(f"measuring {rate:g} Hz for {secs:g} s, {title} ...", file=sys.stderr, flush=True)

@@ -97,8 +97,8 @@ def main(quick: bool = False) -> int:
                 print(f"{name} at {rate:g} Hz ...", file=sys.stderr, flush=True)
                 rows.append(_run(name, s, rate, n, secs))
     print("# teleop bench multihost: two namespaces on one machine\n")
-    print("| setup | rate (Hz) | RTT p50 (ms) | RTT p99 (ms) | one-way p50 (µs) | one-way p99 (µs) | one-way max (µs) | "
-          "samples | θm−θs L2 (deg) |")
+    print("| setup | rate (Hz) | RTT p50 (ms) | RTT p99 (ms) | one-way p50 (µs) | one-way p99 (µs) | "
+          "one-way max (µs) | samples | θm−θs L2 (deg) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['setup']} | {r['rate']:g} | {r['rtt_p50']:.2f} | {r['rtt_p99']:.2f} | {r['ow_p50']:.0f} | "

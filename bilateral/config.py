@@ -1,6 +1,6 @@
 """The whole system's configuration as one validated tree, and its TOML loader.
 
-``SimConfig()`` is the reference configuration of the design (sec. 5). A TOML file mirrors the
+``SimConfig()`` is the reference configuration (docs/design.md). A TOML file mirrors the
 tree, e.g.::
 
     scenario = "contact-stiff"
@@ -37,12 +37,14 @@ class LinkParams(Params):
     s2m_delay_s: float = param(0.0, 0, 10, unit="s", doc="slave -> master one-way delay")
     jitter_s: float = param(0.0, 0, 10, unit="s", doc="uniform +- jitter on each delay")
     loss: float = param(0.0, 0, 1, unit="", doc="probability that a sample is dropped")
-    transport_s: float = param(0.0, 0, 1, unit="s", doc="wire latency added before the emulated delay; 0 = the ideal rig, where the delay set is the delay the samples see")
+    transport_s: float = param(0.0, 0, 1, unit="s",
+                               doc="wire latency added before the emulated delay; 0 = the ideal rig "
+                                    "(the delay set is the delay the samples see)")
 
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig(Params):
-    """Everything a run needs; the defaults are the design's reference configuration."""
+    """Everything a run needs; the defaults are the reference configuration (docs/design.md)."""
 
     scenario: str = choice("free-space", SCENARIOS, doc="which experiment")
     duration_s: float = param(0.0, 0, 1e5, unit="s", doc="run length; 0 = the scenario's own")

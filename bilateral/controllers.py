@@ -52,9 +52,9 @@ class Controller(Protocol):
 def spow(x: float, a: float) -> float:
     """x^[a] = |x|^a sign(x)."""
     if x > 0.0:
-        return x**a
+        return float(x**a)
     if x < 0.0:
-        return -((-x) ** a)
+        return -float((-x) ** a)
     return 0.0
 
 
@@ -68,8 +68,10 @@ class SmcParams(Params):
     """Fast nonsingular terminal sliding-mode gains, paper Sec. IV-B."""
 
     lambda_: float = param(8.0, 0, 1e4, lo_open=True, unit="1/s^(1-alpha)", doc="surface gain, paper Sec. IV-B")
-    alpha: float = param(5 / 7, 0.5, 1, lo_open=True, hi_open=True, unit="", doc="terminal exponent p/q = 5/7; (1/2, 1) avoids the singularity (Remark 1)")
-    varsigma: float = param(1e-4, 0, 1, lo_open=True, unit="rad", doc="switch to the quadratic branch below |e| = varsigma, eq. 36")
+    alpha: float = param(5 / 7, 0.5, 1, lo_open=True, hi_open=True, unit="",
+                         doc="terminal exponent p/q = 5/7; (1/2, 1) avoids the singularity (Remark 1)")
+    varsigma: float = param(1e-4, 0, 1, lo_open=True, unit="rad",
+                            doc="switch to the quadratic branch below |e| = varsigma, eq. 36")
     nu: float = param(9 / 11, 0, 1, lo_open=True, hi_open=True, unit="", doc="reaching exponent, eq. 27")
     epsilon: float = param(0.1, 0, 100, unit="N m", doc="disturbance bound of the switching term")
     rho1: float = param(10.0, 0, 1e4, unit="1/s", doc="linear reaching gain, acceleration units (times M)")
@@ -77,7 +79,7 @@ class SmcParams(Params):
 
 
 class Fntsmc:
-    """Fast nonsingular terminal sliding-mode control (eqs. 24-36, design sec. 5).
+    """Fast nonsingular terminal sliding-mode control (paper eqs. 24-36; resolutions in docs/design.md).
 
     s = e' + Pi(e); Pi(e) = lambda e^[alpha] for |e| > varsigma, and the continuous quadratic
     branch lambda (z1 e + z2 e^2 sign e) inside. theta_r' = theta_ref' - Pi(e) and

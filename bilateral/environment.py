@@ -45,7 +45,8 @@ class Load(Protocol):
 class WallParams(Params):
     """Unilateral spring-damper wall: tau_sd = max(0, Ke pen + Be pen'), pen = theta - theta_w > 0."""
 
-    theta_w_deg: float = param(5.0, -90, 90, unit="deg", doc="wall position, design sec. 5")
+    theta_w_deg: float = param(5.0, -90, 90, unit="deg",
+                               doc="wall position: the slave meets it at about 12-13 s of a contact run")
     ke_nm_rad: float = param(5.0, 0, 1e6, unit="N m/rad", doc="wall stiffness (soft preset)")
     be_nms_rad: float = param(0.04, 0, 1e4, unit="N m s/rad", doc="wall damping (soft preset)")
 
@@ -128,8 +129,8 @@ class NoLoad:
 class OperatorParams(Params):
     """The operator's hand: a spring-damper pulling the master toward an intended angle."""
 
-    k_h_nm_rad: float = param(10.0, 0, 1e3, unit="N m/rad", doc="hand stiffness, design sec. 5")
-    b_h_nms_rad: float = param(0.2, 0, 1e2, unit="N m s/rad", doc="hand damping, design sec. 5")
+    k_h_nm_rad: float = param(10.0, 0, 1e3, unit="N m/rad", doc="hand stiffness: a relaxed grip on a 0.1 m handle")
+    b_h_nms_rad: float = param(0.2, 0, 1e2, unit="N m s/rad", doc="hand damping: keeps the hand-arm pair well damped")
 
 
 #: An intent profile: time -> (intended angle [rad], its rate [rad/s]).
@@ -140,10 +141,10 @@ Intent = Callable[[float], "tuple[float, float]"]
 class PushIntent(Params):
     """0 -> peak -> 0 with minimum-jerk ramps: the contact-and-recovery intent."""
 
-    peak_deg: float = param(16.0, -90, 90, unit="deg", doc="intended push angle, design sec. 5")
+    peak_deg: float = param(16.0, -90, 90, unit="deg", doc="intended push angle: 11 deg past the wall, a firm push")
     up_s: float = param(10.2, 0, unit="s", doc="ramp-up start; contact with the 5 deg wall near 12 s")
     down_s: float = param(16.5, 0, unit="s", doc="ramp-down start; leaves the wall near 18 s")
-    ramp_s: float = param(3.0, 0, 60, lo_open=True, unit="s", doc="ramp duration, design sec. 5")
+    ramp_s: float = param(3.0, 0, 60, lo_open=True, unit="s", doc="ramp duration: a human-paced push and release")
 
     def check(self) -> None:
         if self.down_s < self.up_s + self.ramp_s:

@@ -92,7 +92,7 @@ def _hold_window(result: SimResult) -> np.ndarray:
     if not intervals:
         return np.zeros_like(t, dtype=bool)
     start, end = intervals[0][0], intervals[-1][1]
-    return (t > start + 1.5) & (t < end - 0.5)
+    return np.asarray((t > start + 1.5) & (t < end - 0.5))
 
 
 def claims(runs: PaperRuns) -> list[Claim]:
@@ -105,7 +105,7 @@ def claims(runs: PaperRuns) -> list[Claim]:
         out.append(Claim(
             f"Table 3 ordering PID > TSMC > FNTSMC+AFOB for {INDEX_LABEL[idx].strip()}", ok,
             " > ".join(f"{v:.3f}" for v in vals) if ok else "simulated: " + ", ".join(
-                f"{CONTROLLER_LABEL[c]} {v:.3f}" for c, v in zip(("pid", "tsmc", "fntsmc"), vals))))
+                f"{CONTROLLER_LABEL[c]} {v:.3f}" for c, v in zip(("pid", "tsmc", "fntsmc"), vals, strict=True))))
     for c in ("pid", "tsmc", "fntsmc"):
         ratios = [f[c][k] / PAPER_TABLE3[c][k] for k in PAPER_TABLE3[c]]
         ok = all(0.5 <= r <= 2.0 for r in ratios)
@@ -158,7 +158,8 @@ def render_markdown(runs: PaperRuns) -> str:
     if runs.free_received:
         lines += ["", "## Free space with the slave's θ'sd from the received ω_m (option), beside the default "
                   "(θ'sd from the reference filter), degrees", ""]
-        lines += ["| index | " + " | ".join(f"{CONTROLLER_LABEL[c]} received | filter" for c in ("pid", "tsmc", "fntsmc"))
+        cols = " | ".join(f"{CONTROLLER_LABEL[c]} received | filter" for c in ("pid", "tsmc", "fntsmc"))
+        lines += ["| index | " + cols
                   + " |", "|---|" + "---:|---:|" * 3]
         for idx in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg"):
             cells = []
@@ -184,9 +185,9 @@ def render_markdown(runs: PaperRuns) -> str:
                      f"{m['emax_ms_deg']:.4f} | {m['transparency_rms_nm']:.4f} | "
                      f"{m['transparency_contact_rms_nm']:.4f} |")
     lines += ["", "## The paper's claims against this simulation", ""]
-    for c in claims(runs):
-        mark = "reproduced" if c.reproduced else "**NOT reproduced**"
-        lines.append(f"- {c.text}: {mark} ({c.evidence})")
+    for claim in claims(runs):
+        mark = "reproduced" if claim.reproduced else "**NOT reproduced**"
+        lines.append(f"- {claim.text}: {mark} ({claim.evidence})")
     lines += ["", "Notes: the paper's RMSE figures carry no unit or condition detail; ours are N m on the "
               "slave (wall) and master (operator) sides over the whole run. The slave tracks the received "
               "θm itself; zero delay is the ideal rig (the slave uses the master's sample of the same tick)."]

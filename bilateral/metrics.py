@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -48,11 +49,11 @@ def tracking(theta_d: np.ndarray, theta_m: np.ndarray, theta_s: np.ndarray) -> d
 def on_grid(t: np.ndarray, t_other: np.ndarray, values: np.ndarray) -> np.ndarray:
     """``values`` (sampled at ``t_other``) at the times ``t``: the other station's record on this
     one's grid, for records of two stations ticking on their own clocks (same-host or aligned)."""
-    return np.interp(t, t_other, values)
+    return np.asarray(np.interp(t, t_other, values), dtype=float)
 
 
 def compute(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
-            wall_theta_rad: float | None) -> dict[str, object]:
+            wall_theta_rad: float | None) -> dict[str, Any]:
     """All metrics of one run, from both stations' records on a shared grid (the simulator's).
 
     Args:
@@ -64,7 +65,7 @@ def compute(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
         The metrics mapping documented in the README (degrees, N m).
     """
     th_s = slave["theta_rad"]
-    out: dict[str, object] = dict(tracking(master["theta_d_rad"], master["theta_rad"], th_s))
+    out: dict[str, Any] = dict(tracking(master["theta_d_rad"], master["theta_rad"], th_s))
     transparency = master["tau_hat_nm"] + slave["tau_hat_nm"]
     out["transparency_rms_nm"] = l2(transparency)
     out["observers"] = {

@@ -54,7 +54,8 @@ class AfobParams(Params):
     a: float = param(10.0, 0, 1e4, lo_open=True, unit="1/s", doc="forgetting rate of eqs. 15-18")
     kappa0: float = param(0.1, 0, 1e6, lo_open=True, unit="", doc="initial adaptive gain kappa(0)")
     eta: float = param(0.0, 0, 1e3, unit="", doc="weight of Gamma_2 in eq. 22 (paper uses 0)")
-    delta: float = param(10.0, 0, 1e4, lo_open=True, unit="1/s", doc="adaptation gain of eq. 22 (the paper's lambda_i = 10)")
+    delta: float = param(10.0, 0, 1e4, lo_open=True, unit="1/s",
+                         doc="adaptation gain of eq. 22 (the paper's lambda_i = 10)")
 
 
 class Afob:
@@ -172,7 +173,8 @@ class RtobParams(Params):
     """Reaction-torque observer with a Kalman velocity, paper ref. [35]."""
 
     cutoff_rad_s: float = param(350.0, 0, 1e5, lo_open=True, unit="rad/s", doc="observer cut-off beta, paper Sec. IV-A")
-    sigma_a_rad_s2: float = param(1.0, 0, 1e5, lo_open=True, unit="rad/s^2", doc="Kalman process noise (white acceleration)")
+    sigma_a_rad_s2: float = param(1.0, 0, 1e5, lo_open=True, unit="rad/s^2",
+                                  doc="Kalman process noise (white acceleration)")
 
 
 class Rtob:

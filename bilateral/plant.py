@@ -5,7 +5,7 @@ DAQ card would give (encoder angle, two pressures). :class:`SimulatedAPAM` is th
 ships; a real driver for the paper's PCI-1711 and PCI-QUAD04 cards would be another implementation.
 
 The simulated rig is deliberately *not* the nominal model of ``model.py``. It has what the control
-laws do not know (design sec. 5): muscle coefficients from the actual pressures, a first-order
+laws do not know (docs/design.md, simulated rig): muscle coefficients from the actual pressures, a first-order
 pressure-regulator lag per muscle (faster filling than exhausting), smoothed Coulomb friction, an
 inertia mismatch, valve limits, encoder and pressure quantisation, and the pressure command held
 over the control period. Pressures follow their exact exponential (the command is held), and the
@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Protocol
 
-from .environment import HeldIntent, Load, NoLoad, Operator, OperatorParams, Wall
+from .environment import HeldIntent, Intent, Load, NoLoad, Operator, OperatorParams, Wall
 from .link import Clock
 from .model import NominalParams
 from .params import Params, param
@@ -29,17 +30,21 @@ from .scenarios import Scenario
 class RigParams(Params):
     """How the simulated rig differs from the nominal model."""
 
-    inertia_factor: float = param(1.0, 0.1, 10, unit="", doc="actual / nominal inertia (+10 % master, -10 % slave by default)")
+    inertia_factor: float = param(1.0, 0.1, 10, unit="",
+                                  doc="actual / nominal inertia (+10 % master, -10 % slave by default)")
     t_fill_s: float = param(0.027, 0, 1, lo_open=True, unit="s", doc="regulator lag while filling, VPPM step response")
     t_exhaust_s: float = param(0.033, 0, 1, lo_open=True, unit="s", doc="regulator lag while exhausting")
     coulomb_nm: float = param(0.05, 0, 10, unit="N m", doc="Coulomb friction the model leaves out")
     coulomb_v_rad_s: float = param(0.02, 0, 10, lo_open=True, unit="rad/s", doc="tanh smoothing speed of the friction")
-    encoder_counts: int = param(4096, 0, 1 << 24, integer=True, unit="counts/rev", doc="1024 pulses x4 quadrature (E40H12-1024); 0 = no quantisation")
+    encoder_counts: int = param(4096, 0, 1 << 24, integer=True, unit="counts/rev",
+                                doc="1024 pulses x4 quadrature (E40H12-1024); 0 = no quantisation")
     pressure_bits: int = param(12, 0, 24, integer=True, unit="bit", doc="PCI-1711 12-bit inputs; 0 = no quantisation")
     pressure_span_bar: float = param(10.0, 0, 100, lo_open=True, unit="bar", doc="pressure sensor span 0..10 bar")
     h_max_s: float = param(0.0025, 1e-7, 0.1, unit="s", doc="largest RK4 substep in free motion")
-    h_contact_s: float = param(0.001, 1e-7, 0.1, unit="s", doc="largest RK4 substep while a contact load may be engaged (its branch switches)")
-    contact_steps_per_period: float = param(0.2, 1e-3, 1, unit="", doc="RK4 substep x fastest load rate while a load is engaged")
+    h_contact_s: float = param(0.001, 1e-7, 0.1, unit="s",
+                               doc="largest RK4 substep while a contact load may be engaged (its branch switches)")
+    contact_steps_per_period: float = param(0.2, 1e-3, 1, unit="",
+                                            doc="RK4 substep x fastest load rate while a load is engaged")
 
 
 class Measurement:
@@ -105,6 +110,11 @@ class Plant(Protocol):
         ...
 
 
+def _shifted(intent: Intent, t0_s: float) -> Intent:
+    """``intent`` with its time starting at ``t0_s``."""
+    return lambda t: intent(t - t0_s)
+
+
 class SimWorld:
     """What surrounds a simulated arm, set per scenario: the wall on the slave, the operator's
     hand on the master. A controller never sees it; records read :meth:`intent_rad` from it."""
@@ -125,7 +135,7 @@ class SimWorld:
                 intent = self.hand = HeldIntent(0.0)
                 self.hand.value_rad = p.theta
             t0 = p.t_s  # the rig's own time base
-            load: Load = Operator(self._operator, lambda t, f=intent, t0=t0: f(t - t0))
+            load: Load = Operator(self._operator, _shifted(intent, t0))
         elif side == "slave" and scenario.wall is not None:
             load = Wall(scenario.wall)
         else:
@@ -147,7 +157,7 @@ class SimWorld:
         return self.load.intent_rad if isinstance(self.load, Operator) else math.nan
 
 
-def quantiser(step: float):  # type: ignore[no-untyped-def]
+def quantiser(step: float) -> Callable[[float], float]:
     """Round-to-nearest quantiser with the given step (identity when step is 0)."""
     if step <= 0.0:
         return lambda x: x
@@ -192,7 +202,7 @@ class SimulatedAPAM:
         span = rig.pressure_span_bar
         levels = (1 << rig.pressure_bits) - 1 if rig.pressure_bits else 0
         q_p = quantiser(span / levels if levels else 0.0)
-        self._q_p = lambda p: q_p(0.0 if p < 0.0 else span if p > span else p)
+        self._q_p: Callable[[float], float] = lambda p: q_p(0.0 if p < 0.0 else span if p > span else p)
         self.reset()
         self.world: SimWorld | None = SimWorld(self, operator)
 
@@ -295,7 +305,7 @@ class SimulatedAPAM:
         return (th + h / 6.0 * (om + 2.0 * k2x + 2.0 * k3x + k4x),
                 om + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
 
-    def _across(self, switch, ti: float, h: float, th: float, om: float,  # type: ignore[no-untyped-def]
+    def _across(self, switch: Callable[[float, float], float], ti: float, h: float, th: float, om: float,
                 s0: float, s1: float) -> tuple[float, float]:
         """Integrate a substep in which the load switches branch (e.g. touches the wall).
 

@@ -9,6 +9,7 @@ the slave has no theta_d, a real rig has no true torque.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 from .link import Received

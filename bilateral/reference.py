@@ -37,7 +37,7 @@ class IvpAPAM(SimulatedAPAM):
 
     # The base class's right-hand side sees no load: this integrator adds the contact itself, as a
     # hybrid system, so what the world puts in place is kept aside as ``contact_load``.
-    @property  # type: ignore[override]
+    @property
     def load(self) -> Load:
         return _NO_LOAD
 
@@ -63,19 +63,19 @@ class IvpAPAM(SimulatedAPAM):
         while t < t_end - 1e-15:
             pushing = self.pushing
 
-            def rhs(tt: float, xx: np.ndarray) -> list[float]:
+            def rhs(tt: float, xx: np.ndarray, pushing: bool = pushing) -> list[float]:
                 if switch is None:
                     tau_w = world.torque(tt, xx[0], xx[1])
                 elif pushing:
                     tau_w = world.ke * (xx[0] - world.theta_w) + world.be * xx[1]  # type: ignore[attr-defined]
                 else:
                     tau_w = 0.0
-                return self.rhs(tt, xx, pc1, pc2, tau_external_nm + tau_w)
+                return self.rhs(tt, list(xx), pc1, pc2, tau_external_nm + tau_w)
 
             events = []
             if switch is not None:
                 def event(tt: float, xx: np.ndarray) -> float:
-                    return switch(xx[0], xx[1])
+                    return float(switch(xx[0], xx[1]))
                 event.terminal = True  # type: ignore[attr-defined]
                 event.direction = -1.0 if pushing else 1.0  # type: ignore[attr-defined]
                 events = [event]

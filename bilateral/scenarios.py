@@ -23,12 +23,12 @@ Reference = Callable[[float], "tuple[float, float, float]"]
 
 @dataclasses.dataclass(frozen=True)
 class ChirpParams(Params):
-    """theta_d = A(t) sin phi(t), A = A0 (1 - decay t), frequency swept linearly (design sec. 5)."""
+    """theta_d = A(t) sin phi(t), A = A0 (1 - decay t), frequency swept linearly (docs/design.md, scenarios)."""
 
     amp_deg: float = param(4 * math.pi, 0, 90, unit="deg", doc="4 pi deg, paper Sec. IV-B")
     decay_per_s: float = param(0.03, 0, 1, unit="1/s", doc="amplitude shrinks as (1 - 0.03 t), paper Sec. IV-B")
     f_start_hz: float = param(0.36, 0, 100, unit="Hz", doc="chirp start frequency, paper Sec. IV-B")
-    f_end_hz: float = param(0.72, 0, 100, unit="Hz", doc="end frequency of the sweep (design sec. 5)")
+    f_end_hz: float = param(0.72, 0, 100, unit="Hz", doc="end frequency of the sweep: 0.36 -> 0.72 Hz over 30 s")
     sweep_s: float = param(30.0, 0, 1e4, lo_open=True, unit="s", doc="sweep length = run length")
 
     def __call__(self, t_s: float) -> tuple[float, float, float]:
@@ -62,7 +62,8 @@ class ScenarioParams(Params):
     push_soft: PushIntent = PushIntent(up_s=10.2, down_s=16.5)
     push_stiff: PushIntent = PushIntent(up_s=11.2, down_s=17.5)
     free_duration_s: float = param(30.0, 0, 1e5, lo_open=True, unit="s", doc="free-space run length, paper Fig. 5")
-    contact_duration_s: float = param(25.0, 0, 1e5, lo_open=True, unit="s", doc="contact run length: rest, push, hold, release, rest")
+    contact_duration_s: float = param(25.0, 0, 1e5, lo_open=True, unit="s",
+                                      doc="contact run length: rest, push, hold, release, rest")
 
 
 @dataclasses.dataclass
@@ -102,10 +103,12 @@ def make_scenario(name: str, params: ScenarioParams = ScenarioParams(), wall: Wa
     if name.startswith("contact-"):
         preset = name.removeprefix("contact-")
         push = params.push_stiff if preset.startswith("stiff") else params.push_soft
-        chosen = wall if wall is not None else wall_preset(preset) if preset in ("soft", "stiff", "soft-literal", "stiff-literal") else None
+        known = ("soft", "stiff", "soft-literal", "stiff-literal")
+        chosen = wall if wall is not None else wall_preset(preset) if preset in known else None
         if chosen is None:
             raise ConfigError("scenario", f"{name!r} is not one of: {', '.join(SCENARIOS)}")
         return Scenario(name, params.contact_duration_s, zero_reference, True, push, chosen)
     if name == "manual":
-        return Scenario(name, math.inf, zero_reference, True, HeldIntent(), wall if wall is not None else wall_preset("soft"))
+        held_wall = wall if wall is not None else wall_preset("soft")
+        return Scenario(name, math.inf, zero_reference, True, HeldIntent(), held_wall)
     raise ConfigError("scenario", f"{name!r} is not one of: {', '.join(SCENARIOS)}")

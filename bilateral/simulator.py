@@ -22,7 +22,8 @@ from .environment import Wall
 from .link import Clock, DelayLine, SimClock
 from .plant import Plant, SimulatedAPAM
 from .record import Record
-from .station import MasterStation, SlaveStation
+from .scenarios import Scenario
+from .station import MasterStation, Sample, SlaveStation
 
 #: Builds one side's plant: (side, configuration, clock, control period) -> a :class:`Plant`.
 PlantFactory = Callable[[str, SimConfig, Clock, float], Plant]
@@ -62,7 +63,9 @@ class SimResult:
         return self.master["t_s"]
 
 
-def build(config: SimConfig, plant_factory: PlantFactory | None = None):  # type: ignore[no-untyped-def]
+def build(config: SimConfig, plant_factory: PlantFactory | None = None) -> tuple[
+        Scenario, SimClock, MasterStation, SlaveStation, Plant, Plant, DelayLine[Sample], DelayLine[Sample],
+        Wall | None]:
     """The two stations, two plants and two delay lines of a run, wired and connected."""
     scn = config.resolve_scenario()
     make = plant_factory or simulated_plant
@@ -79,8 +82,8 @@ def build(config: SimConfig, plant_factory: PlantFactory | None = None):  # type
     slave = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog,
                          config.encoder_quantum("slave"))
     ln = config.link
-    m2s = DelayLine(clock, ln.m2s_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed)
-    s2m = DelayLine(clock, ln.s2m_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed + 1)
+    m2s: DelayLine[Sample] = DelayLine(clock, ln.m2s_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed)
+    s2m: DelayLine[Sample] = DelayLine(clock, ln.s2m_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed + 1)
     wall = Wall(scn.wall) if scn.wall is not None else None
     return scn, clock, master, slave, master_plant, slave_plant, m2s, s2m, wall
 

@@ -11,7 +11,7 @@ Each tick:
     itself, with its rate and acceleration from a state-variable filter) -> selected controller
     -> torque -> clamped delta P.
 
-Watchdog (design sec. 6): when the newest peer sample is older than its configured delay plus a
+Watchdog: when the newest peer sample is older than its configured delay plus a
 margin, the slave holds its last reference and the master fades the reflected torque to zero; when
 samples return the slave glides back onto the live reference and the master fades back in.
 """
@@ -72,7 +72,8 @@ class SideParams(Params):
     observer: str = choice("afob", OBSERVERS, doc="the estimate fed to the controller (and reflected)")
     gains: ControllerParams = ControllerParams()
     observers: ObserverParams = ObserverParams()
-    velocity_cutoff_rad_s: float = param(200.0, 0, 1e5, lo_open=True, unit="rad/s", doc="low-pass on the encoder difference, design sec. 5")
+    velocity_cutoff_rad_s: float = param(200.0, 0, 1e5, lo_open=True, unit="rad/s",
+                                         doc="low-pass on the encoder difference: smooths 4096-count steps, lag 5 ms")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,18 +93,20 @@ class ReferenceFilterParams(Params):
     2/40 s = 50 ms, which triples the tracking error); only theta'_sd and theta''_sd come from it.
     """
 
-    omega_rad_s: float = param(40.0, 0, 1e4, lo_open=True, unit="rad/s", doc="bandwidth of the filter giving theta'_sd, theta''_sd")
+    omega_rad_s: float = param(40.0, 0, 1e4, lo_open=True, unit="rad/s",
+                               doc="bandwidth of the filter giving theta'_sd, theta''_sd")
     velocity: str = choice("filter", ("filter", "received"),
                            doc="theta'_sd from the filter, or the master's sent omega_m (an option to compare)")
 
 
 @dataclasses.dataclass(frozen=True)
 class WatchdogParams(Params):
-    """Link supervision (design sec. 6)."""
+    """Link supervision: how old the peer's newest sample may be, and how the stations resume."""
 
     timeout_margin_s: float = param(0.1, 0.001, 60, unit="s", doc="allowed sample age beyond the configured delay")
     fade_s: float = param(0.2, 0.001, 60, unit="s", doc="master: reflected torque fades out/in over this time")
-    resume_rate_deg_s: float = param(20.0, 0.01, 1e4, unit="deg/s", doc="slave: glide speed back onto the live reference")
+    resume_rate_deg_s: float = param(20.0, 0.01, 1e4, unit="deg/s",
+                                     doc="slave: glide speed back onto the live reference")
 
 
 LINK_WAITING, LINK_OK, LINK_LOST = "waiting", "ok", "lost"
@@ -340,8 +343,8 @@ class SlaveStation(Station):
         fresh = self._link(rx, now_s)
         self.peer_tau_nm = rx.sample.tau_hat_nm if rx is not None else math.nan
         rate = 0.0
-        if fresh:
-            sample = rx.sample  # type: ignore[union-attr]
+        if fresh and rx is not None:
+            sample = rx.sample
             if not self._was_fresh:
                 self.glide.start(self.held_rad - sample.theta_rad, now_s)
             g, dg = self.glide.value(now_s)

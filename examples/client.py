@@ -44,14 +44,16 @@ def main() -> None:
         end = time.monotonic() + args.seconds
         while time.monotonic() < end:
             time.sleep(1.0)
-            print("angles [deg]: " + ", ".join(f"{side} {deg:+.3f}" for side, deg in sorted(newest.items())), flush=True)
+            shown = ", ".join(f"{side} {deg:+.3f}" for side, deg in sorted(newest.items()))
+            print("angles [deg]: " + shown, flush=True)
         if args.set:
             side, assignment = args.set
             name, value = assignment.split("=")
             request = {"t": "rq", "v": VERSION, "op": "gains.set", "args": {"values": {name: float(value)}}}
             for reply in session.get(f"teleop/{args.rig}/ctl/{side}", payload=msgpack.packb(request), timeout=2.0):
                 body = msgpack.unpackb((reply.ok or reply.err).payload.to_bytes(), raw=False)
-                print(f"{side}: " + ("ok " + str(body["data"]) if body.get("ok") else "rejected: " + body.get("error", "")))
+                ok = body.get("ok")
+                print(f"{side}: " + ("ok " + str(body["data"]) if ok else "rejected: " + body.get("error", "")))
         sub.undeclare()
 
 

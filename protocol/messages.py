@@ -51,7 +51,13 @@ def _finite(name: str, x: Any, lo: float, hi: float) -> float:
         raise DecodeError("non_finite", name)
     if not lo <= x <= hi:
         raise DecodeError("out_of_range", f"{name}={x:g} outside [{lo:g}, {hi:g}]")
-    return x
+    return float(x)
+
+
+def _packb(obj: Any) -> bytes:
+    out = msgpack.packb(obj)
+    assert isinstance(out, bytes)
+    return out
 
 
 def _int(name: str, x: Any, lo: int, hi: int) -> int:
@@ -83,7 +89,7 @@ def _check_header(obj: Any, tag: str) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class ControlSample:
-    """One tick's sample from a station to its peer (design sec. 6).
+    """One tick's sample from a station to its peer (docs/protocol.md).
 
     Encoded as a msgpack array ``["cs", version, seq, t_s, theta, omega, tau_hat, echo_seq, echo_hold]``:
     about 60 bytes, so it fits one small datagram.
@@ -99,7 +105,7 @@ class ControlSample:
     echo_hold_s: float  # how long that sample was held before this one was sent
 
     def encode(self) -> bytes:
-        return msgpack.packb([self.TAG, SCHEMA_VERSION, self.seq, self.t_s, self.theta_rad, self.omega_rad_s,
+        return _packb([self.TAG, SCHEMA_VERSION, self.seq, self.t_s, self.theta_rad, self.omega_rad_s,
                               self.tau_hat_nm, self.echo_seq, self.echo_hold_s])
 
     @classmethod
@@ -140,7 +146,7 @@ class Telemetry:
 
     def encode(self) -> bytes:
         chans = {k: np.asarray(v, dtype="<f4").tobytes() for k, v in self.channels.items()}
-        return msgpack.packb({"t": self.TAG, "v": SCHEMA_VERSION, "side": self.side, "seq": self.seq,
+        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "side": self.side, "seq": self.seq,
                               "ch": chans, "st": self.status})
 
     @classmethod
@@ -193,7 +199,7 @@ class Request:
     args: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def encode(self) -> bytes:
-        return msgpack.packb({"t": self.TAG, "v": SCHEMA_VERSION, "op": self.op, "args": self.args})
+        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "op": self.op, "args": self.args})
 
     @classmethod
     def decode(cls, payload: bytes) -> Request:
@@ -218,7 +224,7 @@ class Reply:
     error: str = ""
 
     def encode(self) -> bytes:
-        return msgpack.packb({"t": self.TAG, "v": SCHEMA_VERSION, "ok": self.ok, "data": _plain(self.data),
+        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "ok": self.ok, "data": _plain(self.data),
                               "error": self.error})
 
     @classmethod

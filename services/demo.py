@@ -166,7 +166,8 @@ def run_demo(args: argparse.Namespace) -> int:
         else:
             print(f"  showing:   {args.scenario}", flush=True)
         print(f"  watch:     teleop status --watch{tools}\n"
-              f"  change:    teleop scenario start contact-stiff{tools} | teleop delay set --m2s 80ms --s2m 80ms{tools}\n"
+              f"  change:    teleop scenario start contact-stiff{tools} | "
+              f"teleop delay set --m2s 80ms --s2m 80ms{tools}\n"
               "  stop:      Ctrl-C", flush=True)
         if args.scenario == "tour":
             tour = threading.Thread(target=_tour, args=(args, [mp, sp], stop), daemon=True)

@@ -6,8 +6,12 @@ import ast
 import subprocess
 import sys
 
+import pytest
 from support.harness import ROOT, running_rig
+
 from protocol.client import ask
+
+pytestmark = [pytest.mark.network]
 
 CLIENT = ROOT / "examples" / "client.py"
 

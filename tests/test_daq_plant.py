@@ -8,12 +8,12 @@ import sys
 
 import numpy as np
 import pytest
+from support.fake_daq import make_plant
+from support.harness import ROOT, running_rig, wait_until
 
 from bilateral.config import SimConfig
 from bilateral.simulator import Simulation, simulate, simulated_plant
 from examples.daq_plant import DaqPlant, PlaceholderDevice
-from support.fake_daq import make_plant
-from support.harness import ROOT, running_rig, wait_until
 from protocol.client import ask
 
 RAD2DEG = 180.0 / math.pi
@@ -50,6 +50,7 @@ def test_the_placeholder_says_what_to_replace() -> None:
         plant.connect()
 
 
+@pytest.mark.network
 def test_a_station_process_runs_on_the_driver_with_plant_option() -> None:
     """`teleop slave --plant module:Factory` over Zenoh, the master on the simulated rig."""
     with running_rig(slave_args=("--plant", "tests.support.fake_daq:make_plant")) as (rig, s):

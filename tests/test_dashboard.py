@@ -17,9 +17,11 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from support.harness import ROOT, free_port, http_ok, running_rig, wait_until
+
 from protocol.client import ask
+
+pytestmark = [pytest.mark.network, pytest.mark.browser]
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = ROOT / "out"
@@ -160,7 +162,8 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
         for title, b in boxes.items():
             # Viser's widest fixed panel ("large") gives the plots about 365 px (measured)
             assert b is not None and b["width"] >= 340, (title, b)
-            assert b["x"] >= 0 and b["x"] + b["width"] <= 1600 and b["y"] >= 0 and b["y"] + b["height"] <= 1000, (title, b)
+            assert 0 <= b["x"] and b["x"] + b["width"] <= 1600, (title, b)
+            assert 0 <= b["y"] and b["y"] + b["height"] <= 1000, (title, b)
         page.get_by_role("tab", name="Control").click()
         selector = page.get_by_label("scenario", exact=True).first
         wait_until(lambda: selector.input_value() == "contact-soft", 5.0, 0.2,

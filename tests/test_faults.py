@@ -17,9 +17,11 @@ import uuid
 
 import numpy as np
 import pytest
-
 from support.harness import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
+
 from protocol.client import ask
+
+pytestmark = [pytest.mark.network]
 
 RAD2DEG = 180.0 / math.pi
 
@@ -56,8 +58,9 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
     # No jump in commanded pressure. The master's delta P chatters by up to ~0.2 bar per tick in
     # steady state (the eps sign(s) term on quantised velocity). In the second after the kill and
     # in the 2 s after the new slave comes up, its steps stay within the envelope of the 2.4 s
-    # before the kill + 0.1 bar (a bump would be of the order of the 0.35 bar it holds). The new slave glides onto the master's angle (20 deg/s): its
-    # steps stay below 0.5 bar, where jumping onto the master's 4 deg would take more than 1 bar.
+    # before the kill + 0.1 bar (a bump would be of the order of the 0.35 bar it holds). The new
+    # slave glides onto the master's angle (20 deg/s): its steps stay below 0.5 bar, where jumping
+    # onto the master's 4 deg would take more than 1 bar.
     t = m["mono"][1:]
     steps = np.abs(np.diff(m["delta_p_bar"]))
     envelope = steps[(t > t_kill - 2.4) & (t < t_kill)].max()

@@ -8,11 +8,11 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from support.netns import Hosts, why_not
 
 REASON = why_not()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}")
+pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}"),
+              pytest.mark.network, pytest.mark.root]
 
 
 def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]

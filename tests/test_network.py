@@ -23,6 +23,8 @@ from protocol import keys
 from protocol.client import ask
 from protocol.messages import SCHEMA_VERSION, ControlSample, Request
 
+pytestmark = [pytest.mark.network]
+
 RAD2DEG = 180.0 / math.pi
 
 
@@ -115,7 +117,8 @@ def test_loss_drops_about_the_requested_fraction(rig) -> None:  # type: ignore[n
 def test_invalid_gain_and_delay_requests_are_rejected_naming_the_field(rig) -> None:  # type: ignore[no-untyped-def]
     r, s = rig
     proc = teleop("gains", "set", "--side", "slave", "alpha=1.5", *r.tool_args())
-    assert proc.returncode == 1 and "alpha" in proc.stderr and "(0.5, 1)" in proc.stderr and "nothing changed" in proc.stderr
+    assert proc.returncode == 1 and "alpha" in proc.stderr and "(0.5, 1)" in proc.stderr
+    assert "nothing changed" in proc.stderr
     proc = teleop("gains", "set", "--side", "slave", "lambda=-2", "rho1=12", *r.tool_args())
     assert proc.returncode == 1 and "lambda" in proc.stderr
     proc = teleop("delay", "set", "--m2s", "-5ms", *r.tool_args())  # the CLI's own check, in ms
@@ -198,7 +201,8 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
                         msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "format-disk"}),
                         msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set",
                                        "args": {"values": {"lambda": float("nan")}}}),
-                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set", "args": {"values": {"lambda": 1e9}}}),
+                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set",
+                                       "args": {"values": {"lambda": 1e9}}}),
                         Request("delay.set", {"m2s_ms": "fast"}).encode(), b"\x00" * 70_000]
         for payload in bad_requests:
             for rep in s.get(keys.control(r.name, "slave"), payload=payload, timeout=3.0):

@@ -95,11 +95,12 @@ def test_afob_eta_weights_gamma2_by_hand() -> None:
 
 
 def _inverse_model_by_hand(g: float, tau: float, thetas: list[float], omegas: list[float]) -> list[float]:
-    """The design's formula written out: tau_hat_k = a tau_hat_{k-1} + (1-a)(tau - C w - K theta - M dw/Ts)."""
+    """The shared NDO/RTOB discretisation written out:
+    tau_hat_k = a tau_hat_{k-1} + (1-a)(tau - C w - K theta - M dw/Ts)."""
     n = NominalParams()
     a = math.exp(-g * DT)
     out, est, w_prev = [], 0.0, omegas[0]
-    for th, w in zip(thetas, omegas):
+    for th, w in zip(thetas, omegas, strict=True):
         est = a * est + (1 - a) * (tau - n.c_nms * w - n.k_nm * th - n.j_kgm2 * (w - w_prev) / DT)
         w_prev = w
         out.append(est)
@@ -112,7 +113,7 @@ def test_ndo_against_the_formula_under_constant_acceleration() -> None:
     thetas = [0.5 * acc * (k * DT) ** 2 for k in range(1, 11)]
     omegas = [acc * k * DT for k in range(1, 11)]
     obs = Ndo()
-    got = [obs.step(JointSample(th, w, tau), DT) for th, w in zip(thetas, omegas)]
+    got = [obs.step(JointSample(th, w, tau), DT) for th, w in zip(thetas, omegas, strict=True)]
     n = NominalParams()
     a = math.exp(-10 * DT)  # L = 10 1/s
     # step 1: no previous velocity, acceleration taken as 0: (1-a)(1 - C 0.01 - K 2.5e-5)
@@ -130,7 +131,7 @@ def test_rtob_keeps_the_whole_inertial_term() -> None:
 
     The RTOB's velocity comes from its Kalman filter; the same filter run on the same angles gives
     the velocities the formula is worked with. The old zero-order hold of the combined input kept
-    only 0.37 of M theta'' (0.024 of 0.064 N m here); the design's form keeps all of it.
+    only 0.37 of M theta'' (0.024 of 0.064 N m here); the exact low-pass form keeps all of it.
     """
     from bilateral.filters import KalmanVelocity
 

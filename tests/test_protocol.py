@@ -97,7 +97,8 @@ def test_request_and_reply_round_trip_and_rejections() -> None:
     for obj, reason in (({"t": "rq", "v": 1, "op": "reboot"}, "unknown_op"),
                         ({"t": "rq", "v": 1, "op": "status", "args": [1]}, "bad_field"),
                         ({"t": "rq", "v": 1, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
-                        ({"t": "rq", "v": 1, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}}, "bad_field"),
+                        ({"t": "rq", "v": 1, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}},
+                         "bad_field"),
                         ({"t": "rq", "v": 2, "op": "status"}, "wrong_version")):
         with pytest.raises(DecodeError) as err:
             Request.decode(msgpack.packb(obj))

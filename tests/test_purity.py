@@ -34,3 +34,30 @@ def test_bilateral_calls_no_clock_print_or_open() -> None:
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
                 assert node.func.id not in forbidden, f"{f.name}:{node.lineno} calls {node.func.id}()"
+
+
+PROJECT = Path(__file__).resolve().parents[1]
+THIRD_PARTY = {"zenoh", "viser", "msgpack", "numpy", "scipy", "matplotlib"}
+
+
+def project_imports(package: str) -> dict[str, set[str]]:
+    """File -> the top-level modules it imports, for every file of ``package`` (recursively)."""
+    return {str(f.relative_to(PROJECT)): imported_roots(f) for f in sorted((PROJECT / package).rglob("*.py"))}
+
+
+def test_layers_import_only_downwards() -> None:
+    """bilateral <- protocol <- services; web_ui uses protocol (and the pure metrics), never services;
+    nothing installed imports bench/, tests/ or examples/, and protocol opens no Zenoh itself."""
+    rules = {
+        "protocol": {"zenoh", "viser", "bilateral", "services", "web_ui", "bench", "tests", "examples"},
+        "services": {"bench", "tests", "examples", "viser"},
+        "web_ui": {"services", "bench", "tests", "examples"},
+        "bilateral": {"protocol", "services", "web_ui", "bench", "tests", "examples"} | THIRD_PARTY - {"numpy", "scipy"},
+    }
+    bad = {f: sorted(names & forbidden) for pkg, forbidden in rules.items()
+           for f, names in project_imports(pkg).items() if names & forbidden}
+    # the dashboard process itself is started by `teleop dashboard`, which is services/cli/dashboard.py
+    # importing web_ui lazily; that is the one allowed edge from services to web_ui
+    assert bad == {}
+    services_to_web = {f for f, names in project_imports("services").items() if "web_ui" in names}
+    assert services_to_web <= {"services/cli/dashboard.py"}, services_to_web

@@ -14,14 +14,15 @@ from pathlib import Path
 
 import pytest
 import zenoh
-
 from support.harness import ROOT, TelemetryLog, free_port, wait_until
 from support.secure import make_certs, setup_dir
+
 from protocol import keys
 from protocol.client import ask, online
 from services.demo import stop_all
 
-pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates")
+pytestmark = [pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates"),
+              pytest.mark.network]
 RIG = "secure"
 
 
@@ -130,7 +131,8 @@ def test_wrong_password_is_refused_with_one_line(secure) -> None:  # type: ignor
     bad.write_text((s.tmp / "cli.json5").read_text().replace("change-me-cli", "wrong-password"))
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
-                           "--connect", f"tls/localhost:{s.port}"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+                           "--connect", f"tls/localhost:{s.port}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     line = _refused(proc)
     assert "cannot open the Zenoh session" in line and "user/password" in line and "'cli'" in line
     assert time.monotonic() - t0 < 30.0  # it gives up; it does not hang
@@ -145,7 +147,8 @@ def test_certificate_from_another_ca_is_refused(secure, tmp_path: Path) -> None:
     text = text.replace(f"{s.tmp}/certs/cli.key", f"{tmp_path}/other/cli.key")
     bad.write_text(text)
     proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
-                           "--connect", f"tls/localhost:{s.port}"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+                           "--connect", f"tls/localhost:{s.port}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     line = _refused(proc)
     assert "TLS" in line and "this process's certificate was refused" in line
 

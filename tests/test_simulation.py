@@ -32,7 +32,7 @@ def test_contact_runs_are_stable_with_one_episode(scenario: str, start: float, e
     m, ms, sl, t = r.metrics, r.master, r.slave, r.t
     assert m["contact_episodes"] == 1
     (a, b), = m["contact_intervals_s"]
-    assert abs(a - start) < 0.5 and abs(b - end) < 0.5  # timed as the design asks
+    assert abs(a - start) < 0.5 and abs(b - end) < 0.5  # timed as the reference configuration asks (docs/design.md)
     assert np.all(np.abs(ms["theta_rad"]) < math.radians(20)) and np.all(np.abs(sl["theta_rad"]) < math.radians(20))
     assert np.max(np.abs(ms["delta_p_bar"])) <= 3.0 and np.max(np.abs(sl["delta_p_bar"])) <= 3.0
     # after release the arms come home and settle

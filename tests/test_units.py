@@ -10,8 +10,8 @@ import uuid
 from pathlib import Path
 
 import pytest
-
 from support.harness import free_port
+
 from bilateral.params import ConfigError
 from services.units import delay_warnings, fix_negative_values, parse_duration_ms, parse_percent
 
@@ -87,7 +87,8 @@ def test_help_shows_percent_once() -> None:
 def test_gains_set_without_a_value_says_so() -> None:
     proc = teleop("gains", "set", "--side", "slave", "lambda", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == ["teleop: error: gains: 'lambda' needs a value: name=value, like lambda=8"]
+    assert proc.stderr.strip().splitlines() == [
+        "teleop: error: gains: 'lambda' needs a value: name=value, like lambda=8"]
 
 
 def test_scenario_start_needs_a_name() -> None:
@@ -97,11 +98,13 @@ def test_scenario_start_needs_a_name() -> None:
     assert line.startswith("teleop: error: scenario: start needs a name: one of free-space, ")
 
 
+@pytest.mark.network
 def test_status_json_offline_has_every_documented_key() -> None:
     from services.cli.status import STATUS_KEYS
 
     # a tool that listens nowhere and dials a free port: no station is there
-    proc = teleop("status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6], "--connect", f"tcp/127.0.0.1:{free_port()}")
+    proc = teleop("status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6],
+                  "--connect", f"tcp/127.0.0.1:{free_port()}")
     if proc.returncode != 0:  # Zenoh refuses to open a peer whose only endpoint is unreachable
         pytest.skip(f"no session without a peer here: {proc.stderr.strip()}")
     snap = json.loads(proc.stdout)

@@ -252,7 +252,8 @@ class Dashboard:
                                    f"{st.get('controller', '?')}+{st.get('observer', '?')})\n\n" + self.metrics.table())
 
     def _loop_history(self, now: float, st_m: dict[str, Any], st_s: dict[str, Any]) -> None:
-        self._hist.append((now, float(st_m.get("rate_hz", np.nan) or np.nan), float(st_s.get("rate_hz", np.nan) or np.nan)))
+        rates = (float(st.get("rate_hz", np.nan) or np.nan) for st in (st_m, st_s))
+        self._hist.append((now, *rates))
         h = np.array([r for r in self._hist if r[0] >= now - self.window_s], dtype=np.float64)
         if h.shape[0] >= 2:
             self._set("loop", (h[:, 0] - now), h[:, 1], h[:, 2])

@@ -91,7 +91,7 @@ class Page:
 
     def _plot(self, title: str, labels: tuple[str, ...], colors: tuple[str, ...]) -> Any:
         series = (uplot.Series(label="t [s]"), *[uplot.Series(label=lab, stroke=c, width=1.5)
-                                                 for lab, c in zip(labels, colors)])
+                                                 for lab, c in zip(labels, colors, strict=True)])
         empty = tuple(np.zeros(2, dtype=np.float32) for _ in range(len(labels) + 1))
         # padding: room above the top tick label, which uPlot otherwise clips
         return self.server.gui.add_uplot(data=empty, series=series, title=title, aspect=2.6, padding=(14, 8, 0, 0),

@@ -59,7 +59,8 @@ def version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``teleop`` parser: each group adds its own subcommand(s)."""
-    p = argparse.ArgumentParser(prog="teleop", description="Bilateral APAM teleoperation: simulate, run stations, watch.")
+    p = argparse.ArgumentParser(prog="teleop",
+                                description="Bilateral APAM teleoperation: simulate, run stations, watch.")
     p.add_argument("--version", action="version", version=f"teleop {version()}")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                    help="diagnostics on stderr (default INFO); Zenoh's own log follows RUST_LOG")

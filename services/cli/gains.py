@@ -46,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
             replies[args.side] = ask(session, args.rig, args.side, "select", sel)
         if values and (not replies or replies[args.side].ok):
             replies[args.side] = ask(session, args.rig, args.side, "gains.set", {"values": values})
-        return report(replies, args.json, lambda d: "applied " + ", ".join(f"{k}={v}" for k, v in d.get("applied", d).items()))
+        return report(replies, args.json,
+                      lambda d: "applied " + ", ".join(f"{k}={v}" for k, v in d.get("applied", d).items()))
     finally:
         session.close()
 

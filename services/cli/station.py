@@ -44,12 +44,15 @@ def add_parser(sub: Any) -> None:
     """Add this group's subcommand(s) to ``sub``."""
     for side in ("master", "slave"):
         st = sub.add_parser(side, help=f"run the {side} station (real time, Zenoh)")
-        st.add_argument("--rate-hz", type=float, default=200.0, help="control rate (default 200 Hz, the paper's 5 ms; up to 1000)")
+        st.add_argument("--rate-hz", type=float, default=200.0,
+                        help="control rate (default 200 Hz, the paper's 5 ms; up to 1000)")
         st.add_argument("--config", help="TOML file with any parameters")
-        st.add_argument("--scenario", default="manual", choices=SCENARIOS, help="scenario to start in (default manual: hold home)")
+        st.add_argument("--scenario", default="manual", choices=SCENARIOS,
+                        help="scenario to start in (default manual: hold home)")
         st.add_argument("--controller", choices=CONTROLLERS)
         st.add_argument("--observer", choices=OBSERVERS)
-        st.add_argument("--link-timeout-ms", type=float, help="watchdog margin beyond the configured delay (default 100)")
+        st.add_argument("--link-timeout-ms", type=float,
+                        help="watchdog margin beyond the configured delay (default 100)")
         st.add_argument("--plant", metavar="MODULE:FACTORY",
                         help="the arm: a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
                              "default: the simulated APAM rig")

@@ -154,7 +154,8 @@ def running_rig(*extra: str, slave_args: tuple[str, ...] = ()) -> Iterator[tuple
         wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
         from protocol.client import ask
 
-        wait_until(lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
+        wait_until(lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok"
+                               for s in ("master", "slave")),
                    15.0, 0.1, "both links ok")
         yield rig, session
     finally:

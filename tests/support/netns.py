@@ -108,7 +108,8 @@ class Hosts:
             time.sleep(0.1)
         raise TimeoutError(f"nothing listens on port {port} in {host} after {timeout} s")
 
-    def run(self, host: str, argv: list[str], timeout: float = 120.0, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    def run(self, host: str, argv: list[str], timeout: float = 120.0,
+            cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
         """Run a Python module's command line inside ``host`` to completion."""
         return subprocess.run(self.command(host, [sys.executable, *argv]), cwd=cwd, capture_output=True, text=True,
                               timeout=timeout)
