@@ -11,6 +11,7 @@ import pytest
 from support.fake_daq import make_plant
 from support.harness import ROOT, running_rig, wait_until
 
+from bilateral import metrics
 from bilateral.config import SimConfig
 from bilateral.simulator import Simulation, simulate, simulated_plant
 from examples.daq_plant import DaqPlant, PlaceholderDevice
@@ -33,7 +34,7 @@ def test_the_slave_tracks_the_master_through_the_driver() -> None:
     err = (res.master["theta_enc_rad"] - res.slave["theta_enc_rad"]) * RAD2DEG
     ref = simulate(cfg)
     err_sim = (ref.master["theta_enc_rad"] - ref.slave["theta_enc_rad"]) * RAD2DEG
-    l2, l2_sim = float(np.sqrt(np.mean(err**2))), float(np.sqrt(np.mean(err_sim**2)))
+    l2, l2_sim = metrics.l2(err), metrics.l2(err_sim)
     print(f"L2 theta_m - theta_s (encoders): driver {l2:.4f} deg, simulated rig {l2_sim:.4f} deg")
     # same arm behind the card, same station: the same tracking (within 5 %: pressures read
     # through volts are not quantised to 12 bits here, so they differ by up to a count)
