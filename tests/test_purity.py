@@ -52,7 +52,8 @@ def test_layers_import_only_downwards() -> None:
         "protocol": {"zenoh", "viser", "bilateral", "services", "web_ui", "bench", "tests", "examples"},
         "services": {"bench", "tests", "examples", "viser"},
         "web_ui": {"services", "bench", "tests", "examples"},
-        "bilateral": {"protocol", "services", "web_ui", "bench", "tests", "examples"} | THIRD_PARTY - {"numpy", "scipy"},
+        "bilateral": {"protocol", "services", "web_ui", "bench", "tests", "examples"}
+        | (THIRD_PARTY - {"numpy", "scipy"}),
     }
     bad = {f: sorted(names & forbidden) for pkg, forbidden in rules.items()
            for f, names in project_imports(pkg).items() if names & forbidden}
