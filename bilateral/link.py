@@ -106,7 +106,18 @@ class DelayLine(Generic[T]):
         """
         if not (delay_s >= 0.0 and jitter_s >= 0.0 and 0.0 <= loss <= 1.0):
             raise ValueError(f"bad delay settings: delay {delay_s!r} s, jitter {jitter_s!r} s, loss {loss!r}")
+        shorter = float(delay_s) < self.delay_s
         self.delay_s, self.jitter_s, self.loss = float(delay_s), float(jitter_s), float(loss)
+        if shorter and self._queue:
+            # samples waiting out the old, longer delay are due by the new one: re-time them (in
+            # order), or lowering the delay would starve the peer for the old delay's length
+            last = -float("inf")
+            retimed: collections.deque[tuple[float, float, T]] = collections.deque()
+            for release, arrived, sample in self._queue:
+                last = max(min(release, arrived + self.delay_s), last)
+                retimed.append((last, arrived, sample))
+            self._queue = retimed
+            self._last_release = last
 
     def send(self, sample: T, arrived_s: float | None = None) -> None:
         """A sample arrives (now, or at ``arrived_s`` on this clock)."""
@@ -142,3 +153,51 @@ class DelayLine(Generic[T]):
     def pending(self) -> int:
         """Samples still held back."""
         return len(self._queue)
+
+
+class Freshness:
+    """Judges each arriving sample by the sender's clock, not by when it happened to arrive.
+
+    Over a link that queues (TCP), a stall of the receiver or a network partition ends with the
+    backlog delivered at once, every sample "just arrived". The sender's own time stamp tells them
+    apart: ``arrival - sent`` is the clocks' offset plus the transport latency; its running minimum
+    is the offset plus the best latency (the minimum relaxes upward slowly, so a drifting clock is
+    followed). A sample whose ``arrival - sent`` exceeds that minimum by more than ``max_late_s``
+    is stale and is dropped: only fresh samples ever reach the station. Sequence numbers must grow;
+    a repeat or a small step back is dropped; a sequence back to at most half of the last one is a
+    restarted sender, and the judgement starts over.
+    """
+
+    def __init__(self, max_late_s: float, relax_per_s: float = 1e-3) -> None:
+        self.max_late_s = max_late_s
+        self.relax_per_s = relax_per_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the sender (a new peer)."""
+        self.offset_s: float | None = None
+        self.arrival_s = 0.0
+        self._t_last = 0.0
+        self.last_seq = -1
+
+    def check(self, seq: int, sent_s: float, arrived_s: float) -> str | None:
+        """None to accept the sample, else the reason it is dropped (a drop counter's name).
+
+        After an accepted sample, :attr:`arrival_s` is when it would have arrived over the best
+        path seen (sender's time + the offset estimate): its age by the sender's clock.
+        """
+        if seq <= self.last_seq:
+            if seq > self.last_seq // 2:
+                return "out_of_order"
+            self.reset()
+        self.last_seq = seq
+        offset = arrived_s - sent_s
+        if self.offset_s is None:
+            self.offset_s = offset
+        else:
+            relaxed = self.offset_s + self.relax_per_s * max(0.0, arrived_s - self._t_last)
+            self.offset_s = min(relaxed, offset)
+        self._t_last = arrived_s
+        self.arrival_s = sent_s + self.offset_s
+        return "stale" if offset - self.offset_s > self.max_late_s else None
+

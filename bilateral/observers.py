@@ -58,6 +58,33 @@ class AfobParams(Params):
                          doc="adaptation gain of eq. 22 (the paper's lambda_i = 10)")
 
 
+def afob_stability(p: AfobParams, dt: float) -> list[tuple[str, str]]:
+    """Where forward Euler at the period ``dt`` would make the AFOB diverge: (field, reason) pairs.
+
+    The filters of eqs. 11 and 15-18 are first-order lags stepped by forward Euler: monotone while
+    ``dt/m <= 1``, and ``a dt < 1`` keeps kappa^-1 positive. The estimate (eq. 22) follows
+    ``tau_hat <- tau_hat - dt delta kappa ((Upsilon1 + eta sigma*^2) tau_hat - ...)``, a first-order
+    recursion whose gain per step is ``dt delta kappa (Upsilon1 + eta sigma*^2)``. Upsilon1 and
+    kappa^-1 integrate the same sigma*^2 at the same rate a, kappa^-1 from 1/kappa0 above it, so
+    ``kappa Upsilon1 <= 1`` always; and kappa settles at a / sigma*^2, which makes the eta term
+    ``eta a``. The project requires the gain to stay at most 1 (no sign flip per step):
+    ``dt delta (1 + eta a) <= 1``. Measured in the simulated contact runs at 5 ms: eta 1.9 (gain
+    1.0) stable, eta 4 (2.05) diverges; delta 200 (1.0) stable, delta 1e4 diverges; at the paper's
+    values the gain is 0.05.
+    """
+    out: list[tuple[str, str]] = []
+    ms = f"{dt * 1e3:g} ms"
+    if dt / p.m > 1.0:
+        out.append(("m", f"{p.m:g} s is below the period {ms}: its forward-Euler filter diverges (need m >= {dt:g})"))
+    if p.a * dt >= 1.0:
+        out.append(("a", f"{p.a:g} 1/s is too fast for {ms} (need a < {1.0 / dt:g})"))
+    gain = dt * p.delta * (1.0 + p.eta * p.a)
+    if gain > 1.0:
+        out.append(("delta", f"{p.delta:g} with eta {p.eta:g} gives an adaptation gain {gain:.3g} per step at {ms} "
+                             f"(at most 1: delta <= {1.0 / (dt * (1.0 + p.eta * p.a)):.4g} here)"))
+    return out
+
+
 class Afob:
     """Adaptive force observer (eqs. 8-22), forward-Euler at the control period.
 
@@ -90,7 +117,7 @@ class Afob:
         q = (x2 - x2_f) / p.m - lam_f  # ~ sigma* tau_d on the invariant manifold (eq. 12)
         gamma1 = self.ups1 * self.tau_hat - self.ups2
         gamma2 = sig_f * sig_f * self.tau_hat - sig_f * q
-        kappa = 1.0 / self.kinv
+        kappa = 1.0 / self.kinv if self.kinv > 0.0 else math.inf  # non-finite: the bank restarts it
         self.tau_hat += dt * (-p.delta * kappa * (gamma1 + p.eta * gamma2))
         self.ups1 += dt * (-p.a * self.ups1 + sig_f * sig_f)
         self.ups2 += dt * (-p.a * self.ups2 + sig_f * q)
@@ -250,6 +277,14 @@ class ObserverBank:
         self.ndo.reset(start.get("ndo", 0.0))
         self.rtob.reset(start.get("rtob", 0.0))
         self.estimates = {n: start.get(n, 0.0) for n in OBSERVERS}
+
+    def recover(self) -> int:
+        """Restart every observer whose estimate is not finite (from 0); how many were."""
+        bad = [n for n, v in self.estimates.items() if not math.isfinite(v)]
+        for n in bad:
+            getattr(self, n).reset(0.0)
+            self.estimates[n] = 0.0
+        return len(bad)
 
     def step(self, sample: JointSample, dt: float) -> dict[str, float]:
         """Step every observer; returns name -> tau_hat [N m] (the same dict, updated)."""

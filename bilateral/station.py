@@ -25,7 +25,7 @@ from .controllers import CONTROLLERS, ControlInput, ControllerParams, make_contr
 from .filters import ImpedanceFilter, ReferenceFilter, VelocityEstimator
 from .link import Received
 from .model import NominalParams
-from .observers import OBSERVERS, JointSample, ObserverBank, ObserverParams
+from .observers import OBSERVERS, JointSample, ObserverBank, ObserverParams, afob_stability
 from .params import Params, choice, param
 from .scenarios import Reference, Scenario, zero_reference
 from .trajectories import Glide, min_jerk
@@ -107,6 +107,32 @@ class WatchdogParams(Params):
     fade_s: float = param(0.2, 0.001, 60, unit="s", doc="master: reflected torque fades out/in over this time")
     resume_rate_deg_s: float = param(20.0, 0.01, 1e4, unit="deg/s",
                                      doc="slave: glide speed back onto the live reference")
+    resume_margin_s: float = param(0.02, 0.001, 60, unit="s",
+                                   doc="after a loss, the age a sample may have to resume the link: a live "
+                                       "one, not the tail of a backlog (the loop's phase plus transport)")
+    workspace_deg: float = param(90.0, 1, 180, unit="deg",
+                                 doc="largest |angle| a peer may report (the rig's range); beyond it a sample "
+                                     "is dropped")
+    max_ref_rate_deg_s: float = param(180.0, 1, 1e4, unit="deg/s",
+                                      doc="slave: fastest the position reference may move, whatever arrives "
+                                          "(3x the free-space chirp's peak speed)")
+
+
+def side_problems(side: SideParams, nominal: NominalParams, dt: float) -> list[tuple[str, str]]:
+    """Why ``side`` cannot run at the period ``dt``: (dotted key, reason) pairs, none if it can.
+
+    Every value is inside its range by construction; this adds what the range cannot say: the
+    AFOB's stability at this period (:func:`bilateral.observers.afob_stability`), and a law or an
+    observer that cannot even be built with these values (an overflow, say).
+    """
+    out = [(f"observers.afob.{k}", why) for k, why in afob_stability(side.observers.afob, dt)]
+    try:
+        make_controller(side.controller, side.gains, nominal)
+        ObserverBank(side.observers, nominal, 2 * math.pi / 4096)
+    except (ArithmeticError, ValueError) as err:
+        out.append((f"gains.{side.controller}",
+                    f"cannot build the law with these values ({type(err).__name__}: {err})"))
+    return out
 
 
 LINK_WAITING, LINK_OK, LINK_LOST = "waiting", "ok", "lost"
@@ -142,6 +168,8 @@ class Station:
         self.fade = math.nan  # the master's reflected-force fade
         self.peer_tau_nm = math.nan  # master: reflected tau_hat_sd; slave: received tau_hat_md
         self.impedance_params: ImpedanceParams | None = None  # the master's impedance filter
+        self.observer_resets = 0  # observers restarted after a non-finite estimate
+        self._theta_max = math.radians(watchdog.workspace_deg)
 
     def reset_link(self) -> None:
         """Forget the peer (sequence numbers, RTT, link state)."""
@@ -154,6 +182,14 @@ class Station:
 
     def prepare(self, dt: float) -> None:
         """Do the one-off work (filter discretisation) before the first real-time tick."""
+
+    def on_stall(self, now_s: float) -> None:
+        """The station's own loop did not run for longer than the link timeout (its process was
+        stopped or starved): whatever the peer sent meanwhile is not fresh, so it is a link loss,
+        and the station resumes as after any loss (gliding, never jumping)."""
+        if self.link == LINK_OK:
+            self.link = LINK_LOST
+            self.link_trips += 1
 
     def start_task(self, scenario: Scenario, now_s: float) -> None:
         """A scenario starts (the master follows its theta_d; the slave has no task of its own)."""
@@ -169,12 +205,16 @@ class Station:
         changed law, gains or selected observer hand over bumplessly: the difference between the
         last torque and the new law's first output fades out over ``HANDOVER_S`` (minimum jerk).
         """
+        bank, controller = self.bank, self.controller
         if side.observers != self.side.observers:
-            start = dict(self.bank.estimates)
-            self.bank = ObserverBank(side.observers, self.nominal, self._quantum)
-            self.bank.reset(start)
+            # the new observers start where the old ones were, but never from a non-finite estimate
+            start = {n: v if math.isfinite(v) else 0.0 for n, v in self.bank.estimates.items()}
+            bank = ObserverBank(side.observers, self.nominal, self._quantum)
+            bank.reset(start)
         if side.controller != self.side.controller or side.gains != self.side.gains:
-            self.controller = make_controller(side.controller, side.gains, self.nominal)
+            controller = make_controller(side.controller, side.gains, self.nominal)
+        # everything built: only now does the station change (a failure above changed nothing)
+        self.bank, self.controller = bank, controller
         if side != self.side:
             self._handover = (None, 0.0)  # offset taken at the next tick
         self.side = side
@@ -185,6 +225,8 @@ class Station:
         js.omega_rad_s = self.omega_rad_s = self.vel.step(theta_rad, dt)
         js.tau_nm = self.tau_meas_nm = self.nominal.tau_from_pressures(p1_bar, p2_bar)
         est = self.bank.step(js, dt)
+        if not all(math.isfinite(v) for v in est.values()):
+            self.observer_resets += self.bank.recover()
         self.tau_hat_nm = est[self.side.observer]
 
     def _link(self, rx: Received[Sample] | None, now_s: float) -> bool:
@@ -198,13 +240,22 @@ class Station:
             e = s.echo_seq
             if e >= 0 and self._sent_seq[e % _RING] == e:
                 self.rtt_s = now_s - self._sent_t[e % _RING] - s.echo_hold_s
-        fresh = now_s - rx.arrived_s <= rx.budget_s + self.watchdog.timeout_margin_s
+        # resuming after a loss takes a live sample (not the tail of a backlog): a tighter margin
+        margin = self.watchdog.timeout_margin_s if self.link == LINK_OK else self.watchdog.resume_margin_s
+        fresh = now_s - rx.arrived_s <= rx.budget_s + margin
         if fresh:
             self.link = LINK_OK
         elif self.link == LINK_OK:
             self.link = LINK_LOST
             self.link_trips += 1
         return fresh
+
+    def plausible(self, s: Sample) -> bool:
+        """What the peer's rig can do: an angle inside the workspace, a torque the muscles can make.
+
+        The networked link asks this of every arriving sample and drops (and counts) the rest.
+        """
+        return abs(s.theta_rad) <= self._theta_max and abs(s.tau_hat_nm) <= 2.0 * self.nominal.tau_max_nm
 
     def _actuate(self, ref: tuple[float, float, float], dt: float) -> float:
         ci = self._ci
@@ -218,8 +269,9 @@ class Station:
             self.controller.reset()
         if self._handover is not None:
             offset, elapsed = self._handover
-            if offset is None:
-                offset = self.tau_cmd_nm - tau
+            if offset is None:  # from the torque the valves applied, not an unclamped command
+                lim = self.nominal.tau_max_nm
+                offset = min(max(self.tau_cmd_nm, -lim), lim) - tau
             w = 1.0 - min_jerk(elapsed / HANDOVER_S)[0]
             tau += offset * w
             self._handover = (offset, elapsed + dt) if w > 0.0 else None
@@ -254,6 +306,7 @@ class MasterStation(Station):
         self.tau_sd_hat_nm = 0.0
         self.theta_d = 0.0
         self._started = False
+        self._resume = False  # after a stall of this station: glide from the last reference
 
     def set_task(self, reference: Reference, impedance: bool, now_s: float) -> None:
         """Start following a new theta_d; scenario time restarts at ``now_s``.
@@ -272,6 +325,11 @@ class MasterStation(Station):
 
     def prepare(self, dt: float) -> None:
         self.filter.prepare(dt)
+
+    def on_stall(self, now_s: float) -> None:
+        super().on_stall(now_s)
+        self.fade = 0.0  # the reflected force fades back in
+        self._resume = True  # theta_d moved on during the stall: glide onto it
 
     def start_task(self, scenario: Scenario, now_s: float) -> None:
         self.set_task(scenario.reference, scenario.impedance, now_s)
@@ -304,16 +362,21 @@ class MasterStation(Station):
         fresh = self._link(rx, now_s)
         step = dt / self.watchdog.fade_s
         self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
-        self.tau_sd_hat_nm = self.peer_tau_nm = rx.sample.tau_hat_nm * self.fade if rx is not None else 0.0
+        lim = self.nominal.tau_max_nm  # never reflect more than the slave's muscles can push
+        tau_sd = min(max(rx.sample.tau_hat_nm, -lim), lim) if rx is not None else 0.0
+        self.tau_sd_hat_nm = self.peer_tau_nm = tau_sd * self.fade
         self._started = True
         th, dth, ddth = self.reference(now_s - self.t0_s)
         self.theta_d = th  # the task's theta_d (before any glide or impedance), for records
-        g, dg = self.glide.value(now_s)
-        th, dth = th + g, dth + dg
         if self.impedance:
             f = self.filter
             f.step(self.tau_hat_nm, self.tau_sd_hat_nm, dt)
             th, dth, ddth = th + f.y, dth + f.v, ddth + f.acc
+        if self._resume:
+            self._resume = False
+            self.glide.start(self.ref[0] - th, now_s)
+        g, dg = self.glide.value(now_s)
+        th, dth = th + g, dth + dg
         return self._actuate((th, dth, ddth), dt), self._sample(now_s)
 
 
@@ -329,9 +392,14 @@ class SlaveStation(Station):
         self.held_rad: float | None = None
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self._was_fresh = False
+        self._max_rate = math.radians(watchdog.max_ref_rate_deg_s)
 
     def prepare(self, dt: float) -> None:
         self.svf.prepare(dt)
+
+    def on_stall(self, now_s: float) -> None:
+        super().on_stall(now_s)
+        self._was_fresh = False  # the next fresh sample is glided onto, as after any loss
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
              rx: Received[Sample] | None, now_s: float, dt: float) -> tuple[float, Sample]:
@@ -348,7 +416,11 @@ class SlaveStation(Station):
             if not self._was_fresh:
                 self.glide.start(self.held_rad - sample.theta_rad, now_s)
             g, dg = self.glide.value(now_s)
-            self.held_rad = sample.theta_rad + g
+            target = sample.theta_rad + g
+            step = self._max_rate * dt  # whatever arrives, the reference moves no faster than this
+            if abs(target - self.held_rad) > step:
+                target = self.held_rad + math.copysign(step, target - self.held_rad)
+            self.held_rad = target
             rate = sample.omega_rad_s + dg
         self._was_fresh = fresh
         return self._actuate(self.svf.step(self.held_rad, rate, dt), dt), self._sample(now_s)

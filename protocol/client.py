@@ -8,11 +8,15 @@ A station that is not running, or not reachable, shows up as a reply error namin
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Any
 
 from protocol import keys
 from protocol.messages import DecodeError, Reply, Request
+
+#: Requests that put a rig in its safe state: sent at real-time priority, served before anything else.
+SAFETY_OPS = ("safe", "scenario.stop")
 
 
 def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None = None,
@@ -25,7 +29,12 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
     payload = Request(op, args or {}).encode()
     t0 = time.monotonic()
     try:
-        replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s)
+        zenoh = sys.modules.get("zenoh")  # the session's library, loaded by whoever opened it
+        if op in SAFETY_OPS and zenoh is not None:  # ahead of any traffic on the wire (priority lanes)
+            replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s,
+                                  priority=zenoh.Priority.REAL_TIME, express=True)
+        else:
+            replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s)
         for r in replies:
             body = r.ok if r.ok is not None else r.err
             try:
@@ -37,7 +46,8 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
     waited = time.monotonic() - t0
     if waited < 0.9 * timeout_s:  # Zenoh knew at once that nothing serves the key
         return Reply(False, error=f"{side}: no station answers on {keys.control(rig, side)} (is `teleop {side}` "
-                                  f"running with --rig {rig}, reachable, and may this identity query it?)")
+                                  f"running with --rig {rig}, reachable, may this identity query it, "
+                                  "and is it not flooded?)")
     return Reply(False, error=f"{side}: no reply within {timeout_s:g} s (is `teleop {side}` running and reachable?)")
 
 
@@ -53,4 +63,16 @@ def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:
                     pass
     except Exception:
         pass
+    return out
+
+
+def disagreements(master: dict[str, Any], slave: dict[str, Any]) -> list[str]:
+    """What two online stations should share but do not (e.g. one restarted in manual while the
+    other runs a scenario): one line per difference, empty when they agree or one is offline."""
+    if not (master.get("online") and slave.get("online")) or "error" in master or "error" in slave:
+        return []
+    out = []
+    for key, label in (("scenario", "scenario"), ("wall", "wall"), ("delay_ms", "network emulation")):
+        if master.get(key) != slave.get(key):
+            out.append(f"{label}: master {master.get(key)!r}, slave {slave.get(key)!r}")
     return out

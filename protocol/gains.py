@@ -80,12 +80,37 @@ class FieldSpec:
         return d
 
     @classmethod
-    def from_wire(cls, d: Mapping[str, Any]) -> FieldSpec:
-        lo = d.get("lo")
-        hi = d.get("hi")
-        return cls(name=str(d["name"]), group=str(d["group"]), value=float(d["value"]), default=float(d["default"]),
-                   lo=-math.inf if lo is None else float(lo), hi=math.inf if hi is None else float(hi),
-                   lo_open=bool(d["lo_open"]), hi_open=bool(d["hi_open"]), unit=str(d["unit"]), doc=str(d["doc"]))
+    def from_wire(cls, d: Any) -> FieldSpec:
+        """Decode one field of a ``gains.show`` reply, distrustfully.
+
+        Raises:
+            ValueError: Not a map, a field missing, or of the wrong type (the message says which).
+        """
+        if not isinstance(d, Mapping):
+            raise ValueError(f"gain field is {type(d).__name__}, not a map")
+        try:
+            lo, hi = d.get("lo"), d.get("hi")
+            out = cls(name=_text(d["name"]), group=_text(d["group"]), value=_number(d["value"]),
+                      default=_number(d["default"]), lo=-math.inf if lo is None else _number(lo),
+                      hi=math.inf if hi is None else _number(hi), lo_open=bool(d["lo_open"]),
+                      hi_open=bool(d["hi_open"]), unit=_text(d["unit"]), doc=_text(d["doc"]))
+        except KeyError as err:
+            raise ValueError(f"gain field without {err.args[0]!r}") from None
+        if out.name not in GAINS:
+            raise ValueError(f"{out.name!r} is not a run-time gain")
+        return out
+
+
+def _text(x: Any) -> str:
+    if not isinstance(x, str):
+        raise ValueError(f"{x!r} is not text")
+    return x
+
+
+def _number(x: Any) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        raise ValueError(f"{x!r} is not a finite number")
+    return float(x)
 
 
 def parse_assignments(items: list[str]) -> dict[str, float]:

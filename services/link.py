@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Callable
 from typing import Any
 
 from bilateral.config import LinkParams
-from bilateral.link import DelayLine, Received
+from bilateral.link import DelayLine, Freshness, Received
 from bilateral.station import Sample
 from protocol.messages import ControlSample, DecodeError
 from services.loop import MonotonicClock
@@ -32,15 +33,21 @@ class ZenohLink:
     under the interpreter lock); decoding and validation run in the loop, at most ``PER_TICK``
     payloads a tick, so a flood costs the loop a bounded amount of time. The inbox keeps the
     newest ``INBOX`` payloads; anything pushed out is counted as ``overflow``, so every message
-    that ever arrived is either used or counted under a drop reason.
+    that ever arrived is either used or counted under a drop reason. Freshness is judged by the
+    sender's clock (:class:`bilateral.link.Freshness`): a backlog delivered at once after a stall
+    or a partition is stale and dropped, so it is never replayed in fast forward; out-of-order
+    samples are dropped too.
     """
 
     INBOX = 1024
     PER_TICK = 64
 
-    def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, seed: int = 0) -> None:
+    def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, seed: int = 0,
+                 max_late_s: float = 0.1, plausible: Callable[[Sample], bool] = lambda s: True) -> None:
         self.direction = direction  # the inbound direction this link emulates ("m2s" at the slave)
         self.line: DelayLine[Sample] = DelayLine(clock, seed=seed)
+        self.freshness = Freshness(max_late_s)
+        self.plausible = plausible
         self.configure(link)
         self._inbox: collections.deque[tuple[bytes, float]] = collections.deque(maxlen=self.INBOX)
         self.received = 0
@@ -71,8 +78,17 @@ class ZenohLink:
         except Exception:  # the loop must not die of its input
             self.drops["undecodable"] += 1
             return
+        sample = from_wire(c)
+        if not self.plausible(sample):
+            self.drops["implausible"] += 1
+            return
+        stale = self.freshness.check(c.seq, c.t_s, arrived_s)
+        if stale is not None:
+            self.drops[stale] += 1
+            return
         self.received += 1
-        self.line.send(from_wire(c), arrived_s)
+        # stamped by the sender's clock: a sample that waited in a queue is as old as it is
+        self.line.send(sample, min(arrived_s, self.freshness.arrival_s))
 
     def poll(self) -> Received[Sample] | None:
         """(Loop) take in up to ``PER_TICK`` arrivals; the newest released sample."""

@@ -19,7 +19,7 @@ from bilateral.environment import WALL_PRESETS
 from bilateral.observers import observer_warning
 from bilateral.params import ConfigError, Params, with_values
 from bilateral.scenarios import SCENARIOS
-from bilateral.station import ImpedanceParams, SideParams
+from bilateral.station import ImpedanceParams, SideParams, side_problems
 from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
 from protocol.messages import Reply, Request
 
@@ -140,6 +140,9 @@ class RequestHandler:
                        if imp_changes and st.impedance_params is not None else None)
         except ConfigError as err:
             return Reply(False, error=f"{err.key.split('.')[-1].rstrip('_')}: {err.reason}; nothing changed")
+        refused = self._refuse(new_side)
+        if refused is not None:
+            return refused
 
         def apply() -> dict[str, Any]:
             st.apply_side(new_side)
@@ -157,6 +160,9 @@ class RequestHandler:
             new_side = st.side.replace(**changes)
         except ConfigError as err:
             return Reply(False, error=f"{err}; nothing changed")
+        refused = self._refuse(new_side)
+        if refused is not None:
+            return refused
 
         def apply() -> dict[str, Any]:
             st.apply_side(new_side)
@@ -166,6 +172,14 @@ class RequestHandler:
                 out["warning"] = warning
             return out
         return self.rt.post(apply)
+
+    def _refuse(self, side: SideParams) -> Reply | None:
+        """The whole change is built and checked here, before the station is touched."""
+        problems = side_problems(side, self.rt.station.nominal, self.rt.period_s)
+        if not problems:
+            return None
+        key, why = problems[0]
+        return Reply(False, error=f"{key.split('.')[-1]}: {why}; nothing changed")
 
     def delay_show(self, a: Args) -> Reply:
         return Reply(True, data=delay_dict(self.rt.link_params))
@@ -203,9 +217,9 @@ class RequestHandler:
     def scenario_start(self, a: Args) -> Reply:
         rt = self.rt
         name, wall = a.get("name"), a.get("wall")
-        if name not in SCENARIOS:
+        if not isinstance(name, str) or name not in SCENARIOS:
             return Reply(False, error=f"name: {name!r} is not one of: {', '.join(SCENARIOS)}")
-        if wall is not None and wall not in WALL_PRESETS:
+        if wall is not None and (not isinstance(wall, str) or wall not in WALL_PRESETS):
             return Reply(False, error=f"wall: {wall!r} is not one of: {', '.join(WALL_PRESETS)}")
         return rt.post(lambda: rt.start_scenario(name, wall, rt.clock.now()))
 

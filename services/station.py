@@ -39,6 +39,7 @@ from bilateral.scenarios import make_scenario
 from bilateral.simulator import PlantFactory, simulated_plant
 from bilateral.station import MasterStation, SlaveStation, Station
 from protocol import keys
+from protocol.client import SAFETY_OPS
 from protocol.messages import DecodeError, Reply, Request
 from services.link import ZenohLink, to_wire
 from services.loop import LoopTimer, MonotonicClock
@@ -47,6 +48,7 @@ from services.telemetry import TELEMETRY_HZ, publish_telemetry
 from services.zenoh_setup import open_session
 
 log = logging.getLogger("teleop.station")
+MAX_PENDING = 64  # other requests waiting; beyond this they are refused as busy
 RAD2DEG = 180.0 / math.pi
 
 
@@ -66,13 +68,14 @@ class StationRuntime:
         self.zconf = zconf
         self.clock = MonotonicClock()
         self.link_params = config.link
-        self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s", config.seed)
         self.plant: Plant = plant_factory(side, config, self.clock, self.period_s)
         q = config.encoder_quantum(side)
         if side == "master":
             self.station: Station = MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q)
         else:
             self.station = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q)
+        self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s", config.seed,
+                              max_late_s=config.watchdog.timeout_margin_s, plausible=self.station.plausible)
         self.mailbox: Change | None = None
         self._mail_lock = threading.Lock()
         self.stop_event = threading.Event()
@@ -85,7 +88,11 @@ class StationRuntime:
         self.scenario_duration = math.inf
         self.wall_name = ""
         self._telemetry_q: queue.SimpleQueue[dict[str, list[float]] | None] = queue.SimpleQueue()
-        self._queries: queue.Queue[Any] = queue.Queue(maxsize=64)  # None stops the control thread
+        # (priority, arrival, query, decoded request); safety requests first; a None query stops it
+        self._queries: queue.PriorityQueue[tuple[int, int, Any, Any]] = queue.PriorityQueue()
+        self._queue_lock = threading.Lock()
+        self._pending_normal = 0
+        self._query_n = 0
         self._initial_scenario = scenario
         self.timer: LoopTimer | None = None
         self.requests = RequestHandler(self)
@@ -106,14 +113,28 @@ class StationRuntime:
 
     # ----- control requests (control thread) -----
     def _on_query(self, query: Any) -> None:
+        """(Zenoh thread) queue a request: safety requests ahead of all others and never refused."""
+        # a decoding failure travels as (reason, text), never as the exception: its traceback would
+        # keep the query alive, and Zenoh ends a query (its final message) only when it is released
         try:
-            self._queries.put_nowait(query)
-        except queue.Full:
-            self.request_drops["busy"] += 1
-            try:
-                query.reply_err(Reply(False, error="busy: too many requests in flight").encode())
-            except Exception:
-                pass
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            req: Request | tuple[str, str] = Request.decode(payload)
+        except DecodeError as err:
+            req = (err.reason, str(err))
+        except Exception:
+            req = ("undecodable", "undecodable")
+        safety = isinstance(req, Request) and req.op in SAFETY_OPS
+        with self._queue_lock:
+            self._query_n += 1
+            if not safety and self._pending_normal >= MAX_PENDING:
+                self.request_drops["busy"] += 1
+                busy = True
+            else:
+                self._pending_normal += 0 if safety else 1
+                self._queries.put((0 if safety else 1, self._query_n, query, req))
+                busy = False
+        if busy:  # the cheapest answer under a flood: none (the asker's query ends with no reply)
+            return
 
     def post(self, apply: Callable[[], dict[str, Any]], timeout: float = 2.0) -> Reply:
         """(Control thread) hand a complete change to the loop; its reply once applied."""
@@ -129,16 +150,16 @@ class StationRuntime:
 
     def _control_thread(self) -> None:
         while True:
-            query = self._queries.get()  # blocks without holding the interpreter lock
+            prio, _, query, req = self._queries.get()  # blocks without holding the interpreter lock
             if query is None:
                 return
+            if prio == 1:
+                with self._queue_lock:
+                    self._pending_normal -= 1
             try:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                try:
-                    req = Request.decode(payload)
-                except DecodeError as err:
-                    self.request_drops[err.reason] += 1
-                    reply = Reply(False, error=f"rejected request ({err}); nothing changed")
+                if isinstance(req, tuple):
+                    self.request_drops[req[0]] += 1
+                    reply = Reply(False, error=f"rejected request ({req[1]}); nothing changed")
                 else:
                     reply = self.requests.handle(req)
                     if reply.ok:
@@ -150,7 +171,7 @@ class StationRuntime:
                 self.request_drops["error"] += 1
                 log.error("teleop %s: request failed: %r", self.side, err)
             finally:
-                del query
+                del query, req
 
     def _set_timing(self, timing: dict[str, float]) -> None:
         self.timing = timing
@@ -189,7 +210,7 @@ class StationRuntime:
             "samples_received": self.link.received, "sample_drops": dict(self.link.drops),
             "samples_lost_emulated": self.link.line.lost,
             "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
-            "fade": st.fade, "scheduling": self.scheduling,
+            "fade": st.fade, "scheduling": self.scheduling, "observer_resets": st.observer_resets,
         }
 
     def run(self) -> int:
@@ -220,10 +241,7 @@ class StationRuntime:
         finally:
             self.stop_event.set()
             self._telemetry_q.put(None)
-            try:
-                self._queries.put(None, timeout=1.0)
-            except queue.Full:
-                pass
+            self._queries.put((-1, 0, None, None))  # ahead of everything: stop the control thread
             for th in threads:
                 th.join(timeout=2.0)
             for entity in (token, qbl, sub, tpub, pub):
@@ -276,8 +294,13 @@ class StationRuntime:
         gc_every = max(1, int(round(1.0 / dt)))
         dp = 0.0
         n = 0
+        stall_s = self.config.watchdog.timeout_margin_s + dt  # longer without a tick: an outage
+        last_now = clock.now()
         while not self.stop_event.is_set():
             now = timer.wait()
+            if now - last_now > stall_s:  # this process was stopped or starved: the peer's
+                st.on_stall(now)  # samples meanwhile are not fresh, and nothing may jump
+            last_now = now
             meas = plant.read()
             truth = plant.truth()
             change = self.mailbox

@@ -54,3 +54,31 @@ def test_decimate_keeps_at_most_max_points() -> None:
         k = decimate(n)
         assert len(range(0, n, k)) <= MAX_POINTS
     assert decimate(100) == 1
+
+
+def test_a_first_batch_missing_channels_blinds_nothing_and_a_bad_batch_is_refused() -> None:
+    buf = SideBuffer(seconds=1.0, max_rate_hz=100.0)
+    t = np.arange(5, dtype=np.float32) * 0.005
+    assert buf.add(Telemetry("slave", 0, {"t_s": t}, {}), arrival=10.0)  # only the clock
+    full = {"t_s": t + 0.025, "theta_rad": np.full(5, 0.1, dtype=np.float32)}
+    assert buf.add(Telemetry("slave", 1, full, {}), arrival=10.03)
+    _, data = buf.window(-math.inf)
+    assert np.isnan(data["theta_rad"][:5]).all() and np.allclose(data["theta_rad"][5:], 0.1)
+    assert "tau_ext_nm" in data  # every record field exists (NaN until sent)
+    assert not buf.add(Telemetry("slave", 2, {"theta_rad": np.zeros(3, dtype=np.float32)}, {}), arrival=10.1)
+    bad_t = np.array([0.1, np.nan, 0.2], dtype=np.float32)
+    assert not buf.add(Telemetry("slave", 3, {"t_s": bad_t}, {}), arrival=10.1)
+    assert buf.n == 10  # the refused batches stored nothing
+
+
+def test_gain_fields_from_the_wire_are_validated() -> None:
+    from protocol.gains import FieldSpec
+
+    good = {"name": "lambda", "group": "controller.fntsmc", "value": 8.0, "default": 8.0, "lo": 0.0, "hi": None,
+            "lo_open": True, "hi_open": False, "unit": "1/s", "doc": "surface gain"}
+    assert FieldSpec.from_wire(good).hi == math.inf
+    for bad, message in (({k: v for k, v in good.items() if k != "group"}, "without 'group'"),
+                         ({**good, "value": "8"}, "not a finite number"), ({**good, "value": float("nan")}, "finite"),
+                         ({**good, "name": "rm -rf"}, "not a run-time gain"), (["lambda"], "not a map")):
+        with pytest.raises(ValueError, match=message):
+            FieldSpec.from_wire(bad)

@@ -19,6 +19,7 @@ from support.secure import make_certs, setup_dir
 
 from protocol import keys
 from protocol.client import ask, online
+from protocol.messages import Reply, Request
 from services.demo import stop_all
 
 pytestmark = [pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates"),
@@ -158,3 +159,67 @@ def test_unreachable_endpoint_fails_fast(tmp_path: Path) -> None:
     proc = s.teleop("cli", "status")  # nothing listens on that port
     line = _refused(proc)
     assert "cannot open the Zenoh session" in line and "not reachable" in line
+
+
+#: What each identity may do on each key of a rig (everything else must be refused by the router).
+MAY = {
+    "master": {("put", "m2s"), ("put", "telemetry/master"), ("serve", "ctl/master"), ("announce", "alive/master")},
+    "slave": {("put", "s2m"), ("put", "telemetry/slave"), ("serve", "ctl/slave"), ("announce", "alive/slave")},
+    "cli": set(),
+    "observer": set(),
+}
+KEYS = ("m2s", "s2m", "telemetry/master", "telemetry/slave", "ctl/master", "ctl/slave", "alive/master",
+        "alive/slave")
+
+
+def test_every_identity_may_publish_serve_and_announce_only_its_own_side(secure) -> None:  # type: ignore[no-untyped-def]
+    """Each identity tries every operation on every key, on a rig of its own; allowed receivers
+    (observer for telemetry and liveliness, the other station's identity for control samples, the
+    cli for queries) see exactly what the policy allows, nothing of an impersonation."""
+    s, cli = secure
+    verifiers = {who: session(s.tmp, who, s.port) for who in ("observer", "master", "slave")}
+    seen: dict[tuple[str, str, str], bool] = {}
+    try:
+        for who in MAY:
+            rig = f"acl-{who}"
+            got: dict[str, list[bytes]] = {k: [] for k in KEYS}
+            def note(smp: zenoh.Sample, got: dict[str, list[bytes]] = got) -> None:
+                got[str(smp.key_expr).split("/", 2)[2]].append(b"x")
+
+            subs = [verifiers["observer"].declare_subscriber(f"teleop/{rig}/telemetry/*", note),
+                    verifiers["slave"].declare_subscriber(f"teleop/{rig}/m2s", note),
+                    verifiers["master"].declare_subscriber(f"teleop/{rig}/s2m", note)]
+            rogue = session(s.tmp, who, s.port)
+            try:
+                fake = Reply(True, data={"rogue": True}).encode()
+                qbls = [rogue.declare_queryable(f"teleop/{rig}/{k}", lambda q, fake=fake: q.reply(q.key_expr, fake))
+                        for k in KEYS if k.startswith("ctl/")]
+                tokens = [rogue.liveliness().declare_token(f"teleop/{rig}/{k}") for k in KEYS if k.startswith("alive/")]
+                time.sleep(1.0)  # declarations propagate through the router (or are refused there)
+                for _ in range(10):
+                    for k in KEYS:
+                        if not k.startswith(("ctl/", "alive/")):
+                            rogue.put(f"teleop/{rig}/{k}", b"\x90")
+                    time.sleep(0.05)
+                time.sleep(0.5)
+                for k in KEYS:
+                    if k.startswith("ctl/"):
+                        replies = list(cli.get(f"teleop/{rig}/{k}", payload=Request("status").encode(), timeout=1.0))
+                        seen[(who, "serve", k)] = any(r.ok is not None for r in replies)
+                    elif k.startswith("alive/"):
+                        alive = list(verifiers["observer"].liveliness().get(f"teleop/{rig}/{k}", timeout=1.0))
+                        seen[(who, "announce", k)] = any(r.ok is not None for r in alive)
+                    else:
+                        seen[(who, "put", k)] = bool(got[k])
+                for h in (*qbls, *tokens):
+                    h.undeclare()
+            finally:
+                rogue.close()
+                for sub in subs:
+                    sub.undeclare()
+    finally:
+        for v in verifiers.values():
+            v.close()
+    allowed = {(who, op, k) for who, pairs in MAY.items() for op, k in pairs}
+    wrong = {case: did for case, did in seen.items() if did != (case in allowed)}
+    assert len(seen) == len(MAY) * len(KEYS) and wrong == {}, wrong

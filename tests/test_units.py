@@ -111,6 +111,7 @@ def test_status_json_offline_has_every_documented_key() -> None:
     for side in ("master", "slave"):
         assert set(STATUS_KEYS) <= set(snap[side]), side
         assert snap[side]["online"] is False
-        assert all(snap[side][k] is None for k in STATUS_KEYS if k not in ("online", "link"))
+        assert all(snap[side][k] is None for k in STATUS_KEYS if k not in ("online", "link", "disagreements"))
+        assert snap[side]["disagreements"] == []  # nothing to compare with
     for key in ("rate_hz", "period_error_p99_ms", "sample_drops", "link_trips", "scenario_remaining_s"):
         assert key in STATUS_KEYS

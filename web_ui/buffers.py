@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from bilateral.metrics import RunningErrors
+from bilateral.record import FIELDS
 from protocol.messages import Telemetry
 
 SIDES = ("master", "slave")
@@ -28,14 +29,20 @@ class SideBuffer:
         self.status: dict[str, Any] = {}
         self.last_arrival = 0.0
 
-    def add(self, tm: Telemetry, arrival: float) -> None:
+    def add(self, tm: Telemetry, arrival: float) -> bool:
+        """Store a batch; False (and nothing stored) for one the dashboard cannot place in time."""
+        if "t_s" not in tm.channels:
+            return False
         t_s = tm.channels["t_s"].astype(np.float64)
-        if t_s.size == 0:
-            return
+        if t_s.size == 0 or not np.all(np.isfinite(t_s)) or np.any(np.diff(t_s) < 0):
+            return False
         self.offsets.append(arrival - float(t_s[-1]))
         offset = min(self.offsets)
-        if not self.data:
-            self.data = {k: np.full(self.cap, np.nan, dtype=np.float32) for k in tm.channels}
+        # every field the page may show exists from the start (NaN until sent), and a channel a
+        # later batch brings is added then: a first batch missing channels blinds nothing
+        for name in (*FIELDS, *tm.channels):
+            if name not in self.data:
+                self.data[name] = np.full(self.cap, np.nan, dtype=np.float32)
         k = t_s.size
         idx = (self.n + np.arange(k)) % self.cap
         self.t[idx] = t_s + offset
@@ -45,6 +52,7 @@ class SideBuffer:
         self.n += k
         self.status = tm.status
         self.last_arrival = arrival
+        return True
 
     def window(self, t0: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Rows newer than ``t0``, oldest first."""

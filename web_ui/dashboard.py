@@ -28,8 +28,10 @@ from typing import Any
 import numpy as np
 import viser
 
+from bilateral.controllers import CONTROLLERS
+from bilateral.observers import OBSERVERS
 from protocol import keys
-from protocol.client import ask, online
+from protocol.client import ask, disagreements, online
 from protocol.gains import FieldSpec
 from protocol.messages import DecodeError, Telemetry
 from web_ui.buffers import SIDES, RunningMetrics, SideBuffer, decimate
@@ -47,7 +49,8 @@ class Dashboard:
         self.refresh_hz = refresh_hz
         self.buffers = {s: SideBuffer() for s in SIDES}
         self._lock = threading.Lock()
-        self.bad_telemetry = 0
+        self.bad_telemetry = 0  # telemetry batches dropped (undecodable, or not placeable in time)
+        self.bad_replies = 0  # station replies that did not validate
         self.server = viser.ViserServer(host=host, port=port, label="bilateral teleoperation", verbose=False)
         self.host, self.port = host, port
         self.window_s = 10.0
@@ -69,7 +72,9 @@ class Dashboard:
             self.bad_telemetry += 1
             return
         with self._lock:
-            self.buffers[tm.side].add(tm, arrival)
+            stored = self.buffers[tm.side].add(tm, arrival)
+        if not stored:
+            self.bad_telemetry += 1
 
     # ----- the page -----
     # ----- requests (never block the GUI thread) -----
@@ -152,8 +157,16 @@ class Dashboard:
         if not r.ok:
             return False
         g = self.page.side_gui[side]
-        specs = [FieldSpec.from_wire(f) for f in r.data["fields"]]
-        g["law"].value, g["obs"].value = r.data["controller"], r.data["observer"]
+        try:  # a station's reply is validated like any message: a bad one is counted, never fatal
+            fields, law, obs = r.data.get("fields"), r.data.get("controller"), r.data.get("observer")
+            if not isinstance(fields, list) or law not in CONTROLLERS or obs not in OBSERVERS:
+                raise ValueError("fields, controller or observer missing or unknown")
+            specs = [FieldSpec.from_wire(f) for f in fields]
+        except ValueError as err:
+            self.bad_replies += 1
+            self.page.reply_md.content = f"**{side}**: unreadable gains.show reply ({err}); retrying"
+            return False
+        g["law"].value, g["obs"].value = law, obs
         if not g["fields"]:
             groups: dict[str, Any] = {}
             with g["folder"]:
@@ -194,7 +207,9 @@ class Dashboard:
         for side in SIDES:
             up = side in self.alive and fresh[side]
             lines.append(f"{side} **{'online' if up else 'OFFLINE'}**")
-        self.page.online_md.content = "**stations:** " + " · ".join(lines)
+        differ = disagreements({**st_m, "online": "master" in self.alive}, {**st_s, "online": "slave" in self.alive})
+        self.page.online_md.content = "**stations:** " + " · ".join(lines) + "".join(
+            f"\n\n⚠ **the stations disagree** on the {d}" for d in differ)
         self._show_scenario(st_m)
         x_m = (tm - now).astype(np.float32)
         if tm.size >= 2:
@@ -262,7 +277,8 @@ class Dashboard:
             f"RTT {st_m.get('rtt_ms') or float('nan'):.1f} ms · sample drops: master "
             f"{sum((st_m.get('sample_drops') or {}).values())}, slave {sum((st_s.get('sample_drops') or {}).values())}"
             f" · link trips: master {st_m.get('link_trips', '–')}, slave {st_s.get('link_trips', '–')}"
-            + (f" · undecodable telemetry: {self.bad_telemetry}" if self.bad_telemetry else ""))
+            + (f" · bad telemetry batches: {self.bad_telemetry}" if self.bad_telemetry else "")
+            + (f" · bad replies: {self.bad_replies}" if self.bad_replies else ""))
 
     # ----- run -----
     def run(self) -> None:

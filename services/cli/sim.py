@@ -15,6 +15,7 @@ from bilateral.scenarios import SCENARIOS
 from services.cli.common import (
     Progress,
     base_config,
+    check_runnable,
     print_json,
 )
 
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         over["wall"] = args.wall
     cfg = apply(cfg, over)
     cfg.run_length_s()  # fail early on an endless scenario without --duration
+    check_runnable(cfg, cfg.dt_s)
     for name, chosen in (("master", cfg.master), ("slave", cfg.slave)):
         warning = observer_warning(chosen.controller, chosen.observer)
         if warning:

@@ -12,6 +12,7 @@ from bilateral.params import ConfigError
 from bilateral.scenarios import SCENARIOS
 from services.cli.common import (
     base_config,
+    check_runnable,
 )
 from services.zenoh_setup import add_zenoh_arguments
 
@@ -35,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     if not 1.0 <= args.rate_hz <= 1000.0:
         raise ConfigError("rate_hz", f"{args.rate_hz!r} is out of range (allowed [1, 1000])")
     cfg = _station_config(args, args.command)
+    check_runnable(cfg, 1.0 / args.rate_hz, (args.command,))
     factory = load_plant_factory(args.plant) if args.plant else simulated_plant
     return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario,
                        args.rt_priority, factory)

@@ -19,12 +19,13 @@ STATUS_KEYS = (
     "link_state", "link_trips", "delay_ms", "tracking_error_deg", "pair_error_deg", "theta_deg", "tau_hat_nm",
     "estimates_nm", "scenario", "scenario_time_s", "scenario_remaining_s", "wall", "controller", "observer",
     "samples_received", "sample_drops", "samples_lost_emulated", "requests_ok", "request_drops",
+    "observer_resets", "disagreements",
 )
 
 
 def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str, dict[str, Any]]:
     """Both stations' status, ``online`` from liveliness (see README for the fields)."""
-    from protocol.client import ask, online
+    from protocol.client import ask, disagreements, online
 
     alive = online(session, rig)
     out: dict[str, dict[str, Any]] = {}
@@ -40,6 +41,9 @@ def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str,
         for k in STATUS_KEYS:
             out[side].setdefault(k, None)
         out[side]["link"] = out[side]["link"] or "lost"
+    differ = disagreements(out["master"], out["slave"])
+    for side in out:
+        out[side]["disagreements"] = differ
     return out
 
 
@@ -69,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
                           f"{st['observer']}, θ {st['theta_deg']:+.2f} deg, tracking error "
                           f"{st['tracking_error_deg']:+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
                           f"drops {sum(st['sample_drops'].values())}")
+                for line in snap["master"]["disagreements"]:
+                    print(f"warning: the stations disagree on the {line}")
             if not args.watch:
                 return 0
             time.sleep(1.0)

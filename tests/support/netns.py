@@ -68,8 +68,8 @@ class Hosts:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-    def link(self, a: str, addr_a: str, b: str, addr_b: str, prefix: int = 24) -> None:
-        """A veth pair between hosts ``a`` and ``b`` with an address on each end."""
+    def link(self, a: str, addr_a: str, b: str, addr_b: str, prefix: int = 24) -> tuple[str, str]:
+        """A veth pair between hosts ``a`` and ``b`` with an address on each end; its two names."""
         self._links += 1
         va, vb = f"v{self._tag}{self._links}a", f"v{self._tag}{self._links}b"
         _ip("link", "add", va, "netns", self.ns[a], "type", "veth", "peer", "name", vb, "netns", self.ns[b])
@@ -77,6 +77,11 @@ class Hosts:
         _ip("-n", self.ns[b], "addr", "add", f"{addr_b}/{prefix}", "dev", vb)
         _ip("-n", self.ns[a], "link", "set", va, "up")
         _ip("-n", self.ns[b], "link", "set", vb, "up")
+        return va, vb
+
+    def set_link(self, host: str, dev: str, up: bool) -> None:
+        """Bring ``host``'s end of a link down (a partition) or up again."""
+        _ip("-n", self.ns[host], "link", "set", dev, "up" if up else "down")
 
     def route(self, host: str, dest: str, via: str) -> None:
         """A route on ``host`` to ``dest`` (CIDR) through ``via``."""

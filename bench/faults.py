@@ -1,0 +1,161 @@
+"""Faults and what they do to the arm (``teleop bench faults``): one table, beside the no-fault run.
+
+Each row runs free space on real stations, injects one fault, and reports from the slave's
+telemetry (or the stalled station's own): when the watchdog saw the outage, the largest delta P
+step and reference step in the 3 s before and after, and when the link was back. Faults: a
+SIGSTOP of either station for 0.5, 2 and 5 s; a partition of 3 and 10 s between two network
+namespaces (root only; the row says why when it cannot run); a restart of the router the
+stations reach each other through; and a flood of 20,000 garbage messages a second for 2 s.
+Prints, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from protocol import keys
+from protocol.client import ask
+from tests.support.fault_probe import measure, partition
+from tests.support.harness import ROOT, Rig, TelemetryLog, free_port, running_rig, wait_until
+from tests.support.netns import why_not
+
+
+def _free_space(rig: Any, s: Any) -> None:
+    for side in ("slave", "master"):
+        ask(s, rig.name, side, "scenario.start", {"name": "free-space"})
+
+
+def _with_log(rig: Any, s: Any, watch: str, fault: Any) -> dict[str, Any]:
+    log = TelemetryLog(s, rig.name)
+    try:
+        _free_space(rig, s)
+        time.sleep(4.0)
+        t0 = time.monotonic()
+        fault()
+        t1 = time.monotonic()
+        time.sleep(4.0)
+        series = log.series(watch)
+    finally:
+        log.close()
+    return measure(series, t0, t1)
+
+
+def baseline() -> dict[str, Any]:
+    with running_rig() as (rig, s):
+        return _with_log(rig, s, "slave", lambda: time.sleep(0.0))
+
+
+def stall(side: str, seconds: float) -> dict[str, Any]:
+    with running_rig() as (rig, s):
+        def fault() -> None:
+            os.kill(rig.procs[side].pid, signal.SIGSTOP)
+            time.sleep(seconds)
+            os.kill(rig.procs[side].pid, signal.SIGCONT)
+        return _with_log(rig, s, side, fault)
+
+
+def flood(rate_hz: float = 20_000.0, seconds: float = 2.0) -> dict[str, Any]:
+    with running_rig() as (rig, s):
+        pub = s.declare_publisher(keys.samples(rig.name, "m2s"))
+        rng = np.random.default_rng(5)
+        junk = [bytes(rng.integers(0, 256, 40, dtype=np.uint8)) for _ in range(256)]
+
+        def fault() -> None:
+            end, k = time.monotonic() + seconds, 0
+            while time.monotonic() < end:
+                for _ in range(int(rate_hz / 1000)):
+                    pub.put(junk[k % 256])
+                    k += 1
+                time.sleep(0.001)
+        try:
+            return _with_log(rig, s, "slave", fault)
+        finally:
+            pub.undeclare()
+
+
+def router_restart() -> dict[str, Any]:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+
+    def start_router() -> subprocess.Popen[str]:
+        return subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--listen", endpoint], cwd=ROOT,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+
+    router = start_router()
+    rig = Rig()
+    try:
+        time.sleep(1.0)
+        for side in ("master", "slave"):
+            rig.procs[side] = subprocess.Popen(
+                [sys.executable, "-m", "services.cli", side, "--rig", rig.name, "--mode", "client", "--connect",
+                 endpoint], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
+        s = zenoh.open(conf)
+        try:
+            wait_until(lambda: all(ask(s, rig.name, x, "status").data.get("link") == "ok"
+                                   for x in ("master", "slave")), 30.0, 0.2, "both links ok via the router")
+
+            def fault() -> None:
+                nonlocal router
+                router.kill()
+                router.wait()
+                time.sleep(1.0)
+                router = start_router()
+            # the tool's own session goes through the router too: what it misses is not telemetry
+            # lost by the stations, so the slave's figures are read after the router is back
+            return _with_log(rig, s, "slave", fault)
+        finally:
+            s.close()
+    finally:
+        rig.stop_all()
+        router.kill()
+        router.wait()
+
+
+def _row(label: str, fn: Any) -> tuple[str, dict[str, Any] | str]:
+    print(f"{label} ...", file=sys.stderr, flush=True)
+    try:
+        return label, fn()
+    except Exception as err:  # a row that cannot run says why; the others still run
+        return label, f"did not run: {err}"
+
+
+def main(quick: bool = False) -> int:
+    """Run every fault and print the table."""
+    rows = [_row("no fault (baseline)", baseline)]
+    for side in ("slave", "master"):
+        for secs in ((2.0,) if quick else (0.5, 2.0, 5.0)):
+            rows.append(_row(f"{side} stalled {secs:g} s (SIGSTOP)", lambda side=side, secs=secs: stall(side, secs)))
+    reason = why_not()
+    for secs in ((3.0,) if quick else (3.0, 10.0)):
+        rows.append((f"partition {secs:g} s (veth down)", f"did not run: {reason}") if reason else
+                    _row(f"partition {secs:g} s (veth down)", lambda secs=secs: partition(secs)))
+    rows.append(_row("router killed, restarted after 1 s", router_restart))
+    rows.append(_row("flood: 20k garbage samples/s for 2 s", flood))
+    print("# teleop bench faults: free space, figures of the slave (of the stalled station for stalls)\n")
+    print("| fault | detection (ms) | ΔP step before / after (bar) | reference step before / after (deg) | "
+          "relink (ms) |")
+    print("|---|---:|---:|---:|---:|")
+    for label, r in rows:
+        if isinstance(r, str):
+            print(f"| {label} | {r} | | | |")
+            continue
+        det = "–" if r["detect_s"] is None else f"{r['detect_s'] * 1e3:.0f}"
+        rel = "–" if r["relink_s"] is None else f"{r['relink_s'] * 1e3:.0f}"
+        print(f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "
+              f"{r['ref_step_before_deg']:.3f} / {r['ref_step_after_deg']:.3f} | {rel} |")
+    print("\n(detection: from the fault to the watchdog's first 'lost'; '–' where the link never dropped. "
+          "Relink: from the end of the fault to 'ok' again. Steps: the largest change per tick in the 3 s "
+          "before the fault and from the fault to 3 s after its end.)")
+    return 0

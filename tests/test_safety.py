@@ -1,0 +1,172 @@
+"""Faults against real processes: stalls of either station, forged samples, floods, bad gains.
+
+Each measures what moves the arm: the slave's (or master's) largest delta P step and reference
+step during and after recovery, against the steady-state envelope measured in the same run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+from support.harness import TelemetryLog, running_rig, teleop, wait_until
+
+from protocol import keys
+from protocol.client import ask
+from protocol.messages import SCHEMA_VERSION
+
+pytestmark = [pytest.mark.network]
+RAD2DEG = 180.0 / math.pi
+COUNT = 2 * math.pi / 4096
+GLIDE = math.radians(20.0) * 0.005  # the resume glide's step per 5 ms tick
+
+
+def steps_around(series: dict[str, np.ndarray], t_fault: float, t_resume: float, name: str) -> tuple[float, float]:
+    """(largest step in the 3 s before the fault, largest step in the 3 s after the resume)."""
+    t = series["mono"][1:]
+    d = np.abs(np.diff(series[name]))
+    before = d[(t > t_fault - 3.0) & (t < t_fault)].max()
+    after = d[(t > t_resume) & (t < t_resume + 3.0)].max()
+    return float(before), float(after)
+
+
+@pytest.mark.parametrize("side", ["slave", "master"])
+def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(side: str) -> None:
+    """SIGSTOP one station for 2 s in free space (the chirp moving), then SIGCONT. Its peer's
+    samples pile up meanwhile; the stalled station must see an outage, drop the backlog, and glide
+    back: no reference jump, no delta P step beyond the steady envelope + 0.2 bar."""
+    with running_rig() as (r, s):
+        log = TelemetryLog(s, r.name)
+        try:
+            for x in ("slave", "master"):
+                assert ask(s, r.name, x, "scenario.start", {"name": "free-space"}).ok
+            time.sleep(4.0)
+            trips0 = ask(s, r.name, side, "status").data["link_trips"]
+            pid = r.procs[side].pid
+            t_stop = time.monotonic()
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(2.0)
+            os.kill(pid, signal.SIGCONT)
+            t_cont = time.monotonic()
+            time.sleep(4.0)
+            st = ask(s, r.name, side, "status").data
+            series = log.series(side)
+        finally:
+            log.close()
+    assert st["link_trips"] == trips0 + 1, "the stalled station saw its outage"
+    assert st["link"] == "ok"
+    dp_before, dp_after = steps_around(series, t_stop, t_cont, "delta_p_bar")
+    ref_before, ref_after = steps_around(series, t_stop, t_cont, "ref_rad")
+    print(f"{side} stall 2 s: delta P step {dp_before:.3f} bar before, {dp_after:.3f} after; reference step "
+          f"{ref_before * RAD2DEG:.3f} deg before, {ref_after * RAD2DEG:.3f} after")
+    assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
+    # the reference moves no faster than the chirp itself did, plus the resume glide and a count
+    assert ref_after <= ref_before + GLIDE + COUNT, (ref_before * RAD2DEG, ref_after * RAD2DEG)
+
+
+def forged(seq: int, theta: float, tau: float) -> bytes:
+    return msgpack.packb(["cs", SCHEMA_VERSION, seq, time.monotonic(), theta, 0.0, tau, -1, 0.0])
+
+
+def test_physically_impossible_samples_are_dropped_and_move_nothing() -> None:
+    with running_rig() as (r, s):
+        log = TelemetryLog(s, r.name)
+        try:
+            time.sleep(1.0)
+            # a rogue peer on the slave's key: 359.9 deg, and 900 N m of "contact force"
+            for k in range(200):
+                s.put(keys.samples(r.name, "s2m"), forged(10**9 + k, math.radians(359.9), 0.0))
+                s.put(keys.samples(r.name, "s2m"), forged(10**9 + 1000 + k, 0.0, 900.0))
+                s.put(keys.samples(r.name, "m2s"), forged(10**9 + k, math.radians(200.0), 0.0))
+                time.sleep(0.002)
+            time.sleep(1.0)
+            m, sl = ask(s, r.name, "master", "status").data, ask(s, r.name, "slave", "status").data
+            ms = log.series("master")
+        finally:
+            log.close()
+    assert m["sample_drops"].get("implausible", 0) == 400 and sl["sample_drops"].get("implausible", 0) == 200
+    assert m["link"] == "ok" and sl["link"] == "ok"
+    assert np.nanmax(np.abs(ms["peer_tau_nm"])) < 1.0  # the master never reflected the forged force
+    assert abs(sl["theta_deg"]) < 1.0 and abs(m["theta_deg"]) < 1.0  # both held home
+
+
+def test_stop_always_passes_under_a_request_flood() -> None:
+    with running_rig() as (r, s):
+        for x in ("master", "slave"):
+            assert ask(s, r.name, x, "scenario.start", {"name": "free-space"}).ok
+        stop_flood = threading.Event()
+
+        def flood() -> None:
+            while not stop_flood.is_set():
+                for _ in range(20):  # queries without waiting for their replies
+                    s.get(keys.control(r.name, "slave"),
+                          payload=msgpack.packb({"t": "rq", "v": 1, "op": "gains.set",
+                                                 "args": {"values": {"rho1": 10.0}}}), timeout=2.0)
+                time.sleep(0.001)
+
+        workers = [threading.Thread(target=flood) for _ in range(2)]
+        for w in workers:
+            w.start()
+        try:
+            time.sleep(0.5)
+            replies = [ask(s, r.name, "slave", "scenario.stop", timeout_s=3.0) for _ in range(16)]
+        finally:
+            stop_flood.set()
+            for w in workers:
+                w.join()
+        status = wait_until(lambda: (rep := ask(s, r.name, "slave", "status")).ok and rep.data, 10.0, 0.2,
+                            "the flood to drain")
+        busy = status["request_drops"].get("busy", 0)
+    print(f"16 stops under the flood: {sum(x.ok for x in replies)} ok; {busy} other requests refused as busy")
+    assert all(x.ok for x in replies), [x.error for x in replies if not x.ok]
+    assert busy > 0  # the flood really was more than the station takes: others were refused
+
+
+def test_gains_that_destabilise_a_law_are_refused_and_nothing_half_applies() -> None:
+    with running_rig() as (r, s):
+        proc = teleop("gains", "set", "--side", "slave", "afob.kappa0=1e6", "afob.delta=1e4", *r.tool_args())
+        assert proc.returncode == 1 and "adaptation gain 50 per step at 5 ms" in proc.stderr
+        assert "nothing changed" in proc.stderr
+        assert teleop("gains", "set", "--side", "slave", "afob.m=1e-3", *r.tool_args()).returncode == 1
+        proc = teleop("gains", "set", "--side", "slave", "varsigma=1e-300", "afob.delta=20", *r.tool_args())
+        assert proc.returncode == 1 and "OverflowError" in proc.stderr and "nothing changed" in proc.stderr
+        fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
+        assert fields["afob.delta"] == 10.0 and fields["afob.kappa0"] == 0.1 and fields["varsigma"] == 1e-4
+        assert ask(s, r.name, "slave", "status").data["link"] == "ok"
+
+
+def test_wrong_types_and_disagreements_get_an_answer() -> None:
+    with running_rig() as (r, s):
+        for args in ({"name": ["free-space"]}, {"name": "contact-soft", "wall": ["soft"]}, {"name": {"a": 1}}):
+            rep = ask(s, r.name, "master", "scenario.start", args, timeout_s=2.0)
+            assert not rep.ok and ("name" in rep.error or "wall" in rep.error), rep.error
+        # a station restarted in manual while its peer runs a scenario: the status says so
+        assert ask(s, r.name, "master", "scenario.start", {"name": "contact-soft"}).ok
+        out = wait_until(lambda: (p := teleop("status", *r.tool_args())).returncode == 0
+                         and "disagree" in p.stdout and p.stdout, 5.0, 0.3, "the disagreement")
+        assert "warning: the stations disagree on the scenario: master 'contact-soft', slave 'manual'" in out
+
+
+@pytest.mark.root
+def test_a_three_second_partition_ends_without_a_jump() -> None:
+    """veth down for 3 s between the stations' namespaces, then up: TCP delivers its backlog at once;
+    the slave drops it (stale by the sender's clock) and glides back."""
+    from support.netns import why_not
+
+    reason = why_not()
+    if reason is not None:
+        pytest.skip(f"network namespaces: {reason}")
+    from tests.support.fault_probe import partition
+
+    out = partition(3.0)
+    print(f"partition 3 s: {out}")
+    assert out["detect_s"] is not None and out["detect_s"] <= 0.1 + 0.05  # the link timeout, two ticks
+    assert out["relink_s"] is not None and out["relink_s"] < 5.0
+    assert out["dp_step_after_bar"] <= out["dp_step_before_bar"] + 0.2
+    assert out["ref_step_after_deg"] <= out["ref_step_before_deg"] + 0.1 + 0.088  # the glide's 20 deg/s, a count

@@ -1,0 +1,116 @@
+"""Safety rules that need no process: freshness by the sender's clock, delay changes, non-finite
+recovery, hand-overs from the applied torque, stability bounds, whole-change validation."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from bilateral.link import DelayLine, Freshness, Received, SimClock
+from bilateral.model import NominalParams
+from bilateral.observers import AfobParams, afob_stability
+from bilateral.params import with_values
+from bilateral.station import MasterStation, Sample, SideParams, SlaveStation, side_problems
+
+
+def test_freshness_drops_a_backlog_by_the_senders_clock() -> None:
+    f = Freshness(max_late_s=0.1)
+    # live: sent every 5 ms, arriving 0.2 ms later on a clock 1000 s ahead
+    for k in range(100):
+        assert f.check(k, k * 0.005, 1000.0 + k * 0.005 + 2e-4) is None
+    # a 3 s partition ends: 600 queued samples arrive at once, each "just arrived" at 1003.5 s
+    verdicts = [f.check(100 + k, 0.5 + k * 0.005, 1003.5) for k in range(600)]
+    assert verdicts[:580].count("stale") == 580  # sent more than 0.1 s ago by the sender's clock
+    assert verdicts[-10:] == [None] * 10  # the newest 50 ms of them are fresh
+    assert f.check(700, 3.5, 1003.5002) is None  # live again
+
+
+def test_freshness_rejects_repeats_and_steps_back_but_follows_a_restart() -> None:
+    f = Freshness(max_late_s=0.1)
+    for k in range(500):
+        f.check(k, k * 0.005, 10.0 + k * 0.005)
+    assert f.check(499, 2.495, 12.5) == "out_of_order"  # repeat
+    assert f.check(400, 2.0, 12.5) == "out_of_order"  # small step back
+    # the sender restarted (sequence from 0, its clock elsewhere): judged afresh
+    assert f.check(0, 50.0, 12.6) is None
+    assert f.check(1, 50.005, 12.605) is None
+
+
+def test_lowering_the_delay_releases_what_waited_for_the_old_one() -> None:
+    clock = SimClock()
+    line: DelayLine[int] = DelayLine(clock, delay_s=10.0)
+    for k in range(2400):  # 12 s at 5 ms
+        clock.t_s = k * 0.005
+        line.send(k)
+        line.latest()
+    newest_before = line.latest()
+    assert newest_before is not None and newest_before.sample == 399  # what arrived 10 s ago
+    line.configure(0.0)
+    rx = line.latest()
+    assert rx is not None and rx.sample == 2399  # at once the newest: no 10 s false link loss
+    assert clock.now() - rx.arrived_s <= 0.005
+
+
+def test_afob_stability_bound_at_the_running_period() -> None:
+    assert afob_stability(AfobParams(), 0.005) == []  # the paper's values: gain 0.05
+    (key, why), = afob_stability(AfobParams(kappa0=1e6, delta=1e4), 0.005)
+    assert key == "delta" and "at most 1: delta <= 200 here" in why
+    assert afob_stability(AfobParams(m=1e-3), 0.005)[0][0] == "m"
+    assert afob_stability(AfobParams(a=200.0), 0.005)[0][0] == "a"
+    assert afob_stability(AfobParams(delta=200.0), 0.005) == []  # the bound itself: measured stable
+    assert afob_stability(AfobParams(m=1e-3), 0.001) == []  # fine at 1 kHz
+
+
+def test_a_change_that_cannot_be_built_is_refused_whole() -> None:
+    """varsigma = 1e-300 overflows when FNTSMC is built; with afob.delta = 20 in the same change,
+    nothing may be applied (today's failure: the observers were rebuilt before the law raised)."""
+    side = SideParams()
+    change = with_values(side, {"gains": {"fntsmc": {"varsigma": 1e-300}}, "observers": {"afob": {"delta": 20.0}}})
+    problems = side_problems(change, NominalParams(), 0.005)
+    assert problems and problems[0][0] == "gains.fntsmc" and "OverflowError" in problems[0][1]
+    st = SlaveStation(encoder_quantum_rad=0.0)
+    with pytest.raises(ArithmeticError):
+        st.apply_side(change)
+    assert st.side == side and st.bank.afob.p.delta == 10.0  # nothing changed
+
+
+def step(st: MasterStation | SlaveStation, k: int, rx: Received[Sample] | None = None) -> float:
+    return st.step(0.01, 3.2, 2.8, rx, k * 0.005, 0.005)[0]
+
+
+def test_a_non_finite_observer_restarts_by_itself_and_never_crosses_a_hand_over() -> None:
+    st = MasterStation(encoder_quantum_rad=0.0)
+    for k in range(20):
+        step(st, k)
+    st.bank.afob.tau_hat = math.nan  # as a diverged law leaves it
+    dp = step(st, 20)
+    assert math.isfinite(dp) and st.observer_resets == 1 and math.isfinite(st.bank.estimates["afob"])
+    st.bank.estimates["ndo"] = math.inf
+    st.apply_side(with_values(st.side, {"observers": {"ndo": {"gain": 12.0}}}))
+    assert all(math.isfinite(v) for v in st.bank.estimates.values())  # the rebuilt bank starts finite
+
+
+def test_a_hand_over_starts_from_the_applied_torque() -> None:
+    st = MasterStation(encoder_quantum_rad=0.0)
+    for k in range(20):
+        step(st, k)
+    st.tau_cmd_nm = 3e6  # an unclamped command left by a diverged law
+    st.apply_side(st.side.replace(controller="pid"))
+    step(st, 20)
+    # the hand-over offset comes from what the valves could apply (13.7 N m), not 3e6 N m
+    assert abs(st.tau_cmd_nm) <= NominalParams().tau_max_nm + 1.0
+
+
+def test_the_slave_reference_rate_is_bounded_whatever_arrives() -> None:
+    st = SlaveStation(encoder_quantum_rad=0.0)
+    refs = []
+    for k in range(40):
+        theta = 0.0 if k < 20 else 1.5  # a forged jump of 86 deg (inside the workspace)
+        rx = Received(Sample(k, k * 0.005, theta, 0.0, 0.0, -1, 0.0), k * 0.005, k * 0.005, 0.0)
+        step(st, k, rx)
+        refs.append(st.ref[0])
+    steps = [abs(b - a) for a, b in zip(refs, refs[1:], strict=False)]
+    assert max(steps) <= math.radians(180.0) * 0.005 + 1e-12  # 180 deg/s, never the jump
+    assert st.plausible(Sample(0, 0.0, math.radians(120), 0.0, 0.0, -1, 0.0)) is False  # outside 90 deg
+    assert st.plausible(Sample(0, 0.0, 0.1, 0.0, 900.0, -1, 0.0)) is False  # no muscle pushes 900 N m
