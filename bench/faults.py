@@ -155,7 +155,8 @@ def main(quick: bool = False) -> int:
         rel = "–" if r["relink_s"] is None else f"{r['relink_s'] * 1e3:.0f}"
         print(f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "
               f"{r['ref_step_before_deg']:.3f} / {r['ref_step_after_deg']:.3f} | {rel} |")
-    print("\n(detection: from the fault to the watchdog's first 'lost'; '–' where the link never dropped. "
+    print("\n(detection: from the fault to the watchdog's first 'lost' (a stalled station notices at its resume); "
+          "'–' where the link never dropped. "
           "Relink: from the end of the fault to 'ok' again. Steps: the largest change per tick in the 3 s "
           "before the fault and from the fault to 3 s after its end.)")
     return 0

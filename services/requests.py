@@ -83,6 +83,15 @@ def delay_dict(link: LinkParams) -> dict[str, float]:
             "loss": link.loss}
 
 
+#: The AFOB's stability bounds at the running period (``bilateral.observers.afob_stability``).
+STABILITY = {
+    "afob.m": "m >= the period",
+    "afob.a": "a < 1 / the period",
+    "afob.delta": "period * delta * (1 + eta * a) <= 1",
+    "afob.eta": "period * delta * (1 + eta * a) <= 1",
+}
+
+
 class RequestHandler:
     """Answers a station's control requests (see :data:`protocol.messages.OPS`)."""
 
@@ -113,9 +122,14 @@ class RequestHandler:
 
     def gains_show(self, a: Args) -> Reply:
         st = self.rt.station
-        return Reply(True, data={"side": self.rt.side, "controller": st.side.controller, "observer": st.side.observer,
-                                 "fields": [f.to_wire() for f in gain_specs(self.rt.side, st.side,
-                                                                            st.impedance_params)]})
+        fields = []
+        for f in gain_specs(self.rt.side, st.side, st.impedance_params):
+            note = STABILITY.get(f.name)
+            if note:  # what the range cannot say: the bound at this station's period
+                f = dataclasses.replace(f, doc=f"{f.doc}; stable at {self.rt.period_s * 1e3:g} ms while {note}")
+            fields.append(f.to_wire())
+        return Reply(True, data={"side": self.rt.side, "controller": st.side.controller,
+                                 "observer": st.side.observer, "fields": fields})
 
     def gains_set(self, a: Args) -> Reply:
         rt, st = self.rt, self.rt.station

@@ -46,7 +46,8 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
         try:
             for x in ("slave", "master"):
                 assert ask(s, r.name, x, "scenario.start", {"name": "free-space"}).ok
-            time.sleep(4.0)
+            # stopped 3 s into the chirp for 2 s, theta_d moves on by about 12 deg meanwhile
+            time.sleep(3.0)
             trips0 = ask(s, r.name, side, "status").data["link_trips"]
             pid = r.procs[side].pid
             t_stop = time.monotonic()
@@ -136,7 +137,10 @@ def test_gains_that_destabilise_a_law_are_refused_and_nothing_half_applies() -> 
         assert teleop("gains", "set", "--side", "slave", "afob.m=1e-3", *r.tool_args()).returncode == 1
         proc = teleop("gains", "set", "--side", "slave", "varsigma=1e-300", "afob.delta=20", *r.tool_args())
         assert proc.returncode == 1 and "OverflowError" in proc.stderr and "nothing changed" in proc.stderr
-        fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
+        shown = ask(s, r.name, "slave", "gains.show").data["fields"]
+        fields = {f["name"]: f["value"] for f in shown}
+        doc = next(f["doc"] for f in shown if f["name"] == "afob.delta")
+        assert "stable at 5 ms while period * delta * (1 + eta * a) <= 1" in doc  # the bound, in the schema
         assert fields["afob.delta"] == 10.0 and fields["afob.kappa0"] == 0.1 and fields["varsigma"] == 1e-4
         assert ask(s, r.name, "slave", "status").data["link"] == "ok"
 

@@ -77,7 +77,7 @@ def partition(seconds: float, rig: str = "part") -> dict[str, Any]:
     the slave's figures (:func:`measure`), watched from inside the slave's host. Needs root."""
     import subprocess
 
-    from tests.support.netns import Hosts
+    from tests.support.netns import ROOT, Hosts
 
     with Hosts("a", "b") as h:
         va, vb = h.link("a", "10.239.0.1", "b", "10.239.0.2")
@@ -86,7 +86,8 @@ def partition(seconds: float, rig: str = "part") -> dict[str, Any]:
         probe = subprocess.Popen(h.command("b", [sys.executable, "-m", "tests.support.fault_probe", "--rig", rig,
                                                  "--connect", "tcp/10.239.0.2:7448",
                                                  "--connect", "tcp/10.239.0.1:7447"]),
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                 cwd=ROOT)
         try:
             line = probe.stdout.readline()  # type: ignore[union-attr]
             if line.strip() != "READY":
