@@ -96,11 +96,11 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
     try:
-        deadline = time.monotonic() + 15.0
+        deadline = time.monotonic() + 30.0
         while not stop.is_set() and not all(ask(session, args.rig, s, "status", timeout_s=0.5).ok
                                             for s in ("master", "slave")):
             if time.monotonic() > deadline:
-                print("teleop demo: the stations did not answer within 15 s; no tour", file=sys.stderr, flush=True)
+                print("teleop demo: the stations did not answer within 30 s; no tour", file=sys.stderr, flush=True)
                 return
             stop.wait(0.2)
         step = 0

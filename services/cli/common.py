@@ -97,11 +97,11 @@ def fmt_delay(d: dict[str, Any]) -> str:
     return (f"m2s {d['m2s']:g} ms, s2m {d['s2m']:g} ms, jitter {d['jitter']:g} ms, loss {d['loss'] * 100:g} %")
 
 
-def check_runnable(cfg: SimConfig, period_s: float, sides: tuple[str, ...] = ("master", "slave")) -> None:
+def check_runnable(cfg: SimConfig, period_s: float, which: tuple[str, ...] = ("master", "slave")) -> None:
     """Refuse, with the usual one line, gains that would make a law unstable at ``period_s``."""
     from bilateral.station import side_problems
 
-    for name in sides:
+    for name in which:
         for key, why in side_problems(getattr(cfg, name), cfg.nominal, period_s):
             raise ConfigError(f"{name}.{key}", why)
 
