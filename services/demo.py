@@ -56,6 +56,8 @@ TOUR = ("free-space", "contact-soft", "contact-stiff")
 def port_in_use(port: int, host: str = "127.0.0.1") -> bool:
     """True when something already listens on ``host:port`` (a bind there fails)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        # as a listener binds: a port left in TIME_WAIT by a demo just stopped is free again
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((host, port))
         except OSError:

@@ -110,6 +110,7 @@ def _busy_listen_endpoint(conf: zenoh.Config) -> str:
             continue
         family = socket.AF_INET6 if ":" in m.group(2) else socket.AF_INET
         with socket.socket(family, socket.SOCK_STREAM) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # TIME_WAIT is not "in use"
             try:
                 sock.bind((m.group(2), int(m.group(3))))
             except OSError as err:

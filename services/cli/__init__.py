@@ -77,7 +77,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = fix_negative_values(list(sys.argv[1:] if argv is None else argv), VALUE_OPTIONS)
     args, extra = parser.parse_known_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(message)s", stream=sys.stderr)
+    # the project's own diagnostics at the chosen level; other libraries' (web servers...) warnings only
+    logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
+    logging.getLogger("teleop").setLevel(args.log_level)
     if extra:
         # `gains set --side slave lambda=8 rho1=10`: the name=value pairs may follow options
         if getattr(args, "command", None) == "gains" and not any(x.startswith("-") for x in extra):
