@@ -28,7 +28,11 @@ def check(out: dict) -> None:  # type: ignore[type-arg]
     for side in ("master", "slave"):
         st = out["status"][side]
         assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
-        assert sum(st["sample_drops"].values()) == 0
+        drops = dict(st["sample_drops"])
+        late = drops.pop("stale", 0)  # arrived over 100 ms later than the best path: dropped by design
+        assert sum(drops.values()) == 0, (side, st["sample_drops"])  # nothing malformed or out of order
+        # and late ones are rare: measured 0-1 in a run (route set-up across the routers)
+        assert late <= 0.01 * st["samples_received"], (side, late, st["samples_received"])
     # the same free-space chirp as on loopback: the simulator puts its L2 errors over the first
     # 10 s at 0.32-0.37 deg (theta_m - theta_s) and 0.37-0.42 deg (theta_d - theta_s), between the
     # ideal rig and one tick of latency; measured across the veth 0.31 / 0.35 deg. Allowed: that
