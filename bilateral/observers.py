@@ -58,6 +58,15 @@ class AfobParams(Params):
                          doc="adaptation gain of eq. 22 (the paper's lambda_i = 10)")
 
 
+#: The bounds :func:`afob_stability` checks, per field, in words (shown beside the gains).
+AFOB_STABILITY = {
+    "m": "m >= the period",
+    "a": "a < 1 / the period",
+    "delta": "period * delta * (1 + eta * a) <= 1",
+    "eta": "period * delta * (1 + eta * a) <= 1",
+}
+
+
 def afob_stability(p: AfobParams, dt: float) -> list[tuple[str, str]]:
     """Where forward Euler at the period ``dt`` would make the AFOB diverge: (field, reason) pairs.
 

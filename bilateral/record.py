@@ -86,9 +86,3 @@ class Record:
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows as float64 arrays."""
         return {name: np.asarray(v, dtype=float) for name, v in self.rows.items()}
-
-
-def angle_fields() -> tuple[str, ...]:
-    """The fields in radians (shown in degrees at the edges)."""
-    return tuple(n for n in FIELDS if n.endswith("_rad"))
-

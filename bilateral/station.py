@@ -225,7 +225,7 @@ class Station:
         js.omega_rad_s = self.omega_rad_s = self.vel.step(theta_rad, dt)
         js.tau_nm = self.tau_meas_nm = self.nominal.tau_from_pressures(p1_bar, p2_bar)
         est = self.bank.step(js, dt)
-        if not all(math.isfinite(v) for v in est.values()):
+        if not math.isfinite(est["afob"] + est["ndo"] + est["rtob"]):  # NaN and inf propagate
             self.observer_resets += self.bank.recover()
         self.tau_hat_nm = est[self.side.observer]
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from bilateral.config import LinkParams
 from bilateral.environment import WALL_PRESETS
-from bilateral.observers import observer_warning
+from bilateral.observers import AFOB_STABILITY, observer_warning
 from bilateral.params import ConfigError, Params, with_values
 from bilateral.scenarios import SCENARIOS
 from bilateral.station import ImpedanceParams, SideParams, side_problems
@@ -83,15 +83,6 @@ def delay_dict(link: LinkParams) -> dict[str, float]:
             "loss": link.loss}
 
 
-#: The AFOB's stability bounds at the running period (``bilateral.observers.afob_stability``).
-STABILITY = {
-    "afob.m": "m >= the period",
-    "afob.a": "a < 1 / the period",
-    "afob.delta": "period * delta * (1 + eta * a) <= 1",
-    "afob.eta": "period * delta * (1 + eta * a) <= 1",
-}
-
-
 class RequestHandler:
     """Answers a station's control requests (see :data:`protocol.messages.OPS`)."""
 
@@ -124,7 +115,7 @@ class RequestHandler:
         st = self.rt.station
         fields = []
         for f in gain_specs(self.rt.side, st.side, st.impedance_params):
-            note = STABILITY.get(f.name)
+            note = AFOB_STABILITY.get(f.name.removeprefix("afob.")) if f.name.startswith("afob.") else None
             if note:  # what the range cannot say: the bound at this station's period
                 f = dataclasses.replace(f, doc=f"{f.doc}; stable at {self.rt.period_s * 1e3:g} ms while {note}")
             fields.append(f.to_wire())

@@ -13,7 +13,6 @@ from bilateral.metrics import RunningErrors
 from bilateral.record import FIELDS
 from protocol.messages import Telemetry
 
-SIDES = ("master", "slave")
 MAX_POINTS = 250  # per series and refresh: enough for a 10-30 s window, ~1/4 of the bandwidth of 1000
 
 

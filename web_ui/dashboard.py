@@ -33,8 +33,9 @@ from bilateral.observers import OBSERVERS
 from protocol import keys
 from protocol.client import ask, disagreements, online
 from protocol.gains import FieldSpec
+from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
-from web_ui.buffers import SIDES, RunningMetrics, SideBuffer, decimate
+from web_ui.buffers import RunningMetrics, SideBuffer, decimate
 from web_ui.page import SCENARIOS, Page
 from web_ui.scene import Scene
 

@@ -8,9 +8,10 @@ from typing import Any, Protocol
 import numpy as np
 import viser.uplot as uplot
 
+from protocol.keys import SIDES
+
 SCENARIOS = ("free-space", "contact-soft", "contact-stiff", "manual")
 WALLS = ("soft", "stiff", "soft-literal", "stiff-literal")
-SIDES = ("master", "slave")
 
 
 class Actions(Protocol):
