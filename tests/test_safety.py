@@ -25,12 +25,18 @@ pytestmark = [pytest.mark.network]
 RAD2DEG = 180.0 / math.pi
 COUNT = 2 * math.pi / 4096
 GLIDE = math.radians(20.0) * 0.005  # the resume glide's step per 5 ms tick
+WINDOW = 3  # ticks
 
 
 def steps_around(series: dict[str, np.ndarray], t_fault: float, t_resume: float, name: str) -> tuple[float, float]:
-    """(largest step in the 3 s before the fault, largest step in the 3 s after the resume)."""
-    t = series["mono"][1:]
-    d = np.abs(np.diff(series[name]))
+    """(largest change over WINDOW ticks in the 3 s before the fault, the same in the 3 s after the resume).
+
+    Over a few ticks, not one: when the two loops' phases are close, one slave tick can see no new
+    master sample and the next the newest (a double step at the master's own speed). That is the
+    master's motion, not a jump; a jump after a fault shows over any window.
+    """
+    t = series["mono"][WINDOW:]
+    d = np.abs(series[name][WINDOW:] - series[name][:-WINDOW])
     before = d[(t > t_fault - 3.0) & (t < t_fault)].max()
     after = d[(t > t_resume) & (t < t_resume + 3.0)].max()
     return float(before), float(after)
@@ -64,11 +70,11 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
     assert st["link"] == "ok"
     dp_before, dp_after = steps_around(series, t_stop, t_cont, "delta_p_bar")
     ref_before, ref_after = steps_around(series, t_stop, t_cont, "ref_rad")
-    print(f"{side} stall 2 s: delta P step {dp_before:.3f} bar before, {dp_after:.3f} after; reference step "
+    print(f"{side} stall 2 s, largest change over {WINDOW} ticks: delta P {dp_before:.3f} bar before, {dp_after:.3f} after; reference "
           f"{ref_before * RAD2DEG:.3f} deg before, {ref_after * RAD2DEG:.3f} after")
     assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
     # the reference moves no faster than the chirp itself did, plus the resume glide and a count
-    assert ref_after <= ref_before + GLIDE + COUNT, (ref_before * RAD2DEG, ref_after * RAD2DEG)
+    assert ref_after <= ref_before + WINDOW * GLIDE + COUNT, (ref_before * RAD2DEG, ref_after * RAD2DEG)
 
 
 def forged(seq: int, theta: float, tau: float) -> bytes:
