@@ -21,6 +21,7 @@ import tomllib
 from collections.abc import Mapping
 from typing import Any
 
+from .coupling import CouplingParams
 from .environment import WALL_PRESETS, OperatorParams, WallParams, wall_preset
 from .model import NominalParams
 from .params import ConfigError, Params, choice, param, with_values
@@ -62,6 +63,7 @@ class SimConfig(Params):
     operator: OperatorParams = OperatorParams()
     wall_custom: WallParams | None = None
     link: LinkParams = LinkParams()
+    coupling: CouplingParams = CouplingParams()
     scenarios: ScenarioParams = ScenarioParams()
 
     def resolve_scenario(self) -> Scenario:

@@ -52,6 +52,93 @@ def on_grid(t: np.ndarray, t_other: np.ndarray, values: np.ndarray) -> np.ndarra
     return np.asarray(np.interp(t, t_other, values), dtype=float)
 
 
+VERDICTS = ("stable", "sustained", "bouncing", "divergent")
+
+
+def verdict(t: np.ndarray, tau_sd: np.ndarray, theta_s: np.ndarray, wall_theta_rad: float, down_s: float,
+            delta_p: np.ndarray, dp_max_bar: float, theta_m: np.ndarray | None = None) -> tuple[str, list[float]]:
+    """The verdict of a contact run (docs/design.md, delay couplings) and [pp first half, pp second half].
+
+    Over the hold window (first contact + 1 s until the operator's ramp-down at ``down_s``), split
+    in halves, the peak-to-peak of the true slave torque ``tau_sd``; checked in order: divergent
+    (|delta P| at its limit over 10 % of the hold, or |theta| > 30 deg), bouncing (more than one
+    contact episode between first contact and the ramp-down), sustained (pp2/pp1 >= 0.8 and
+    pp2 > max(0.05 N m, half the hold's mean torque)), else stable. ``delta_p`` may be 2-D (one row
+    per side); ``theta_m`` adds the master to the 30 deg check.
+    """
+    contact = theta_s > wall_theta_rad
+    first = np.flatnonzero(contact)
+    angles = [theta_s] if theta_m is None else [theta_s, theta_m]
+    if any(np.max(np.abs(a), initial=0.0) > math.radians(30.0) for a in angles):
+        return "divergent", [math.nan, math.nan]
+    if not first.size or t[first[0]] + 1.0 >= down_s:
+        return "stable", [0.0, 0.0]  # never pushed against the wall long enough to judge
+    t0 = t[first[0]]
+    hold = (t >= t0 + 1.0) & (t < down_s)
+    mid = 0.5 * (t0 + 1.0 + down_s)
+    h1, h2 = hold & (t < mid), hold & (t >= mid)
+    pp = [float(np.ptp(tau_sd[h])) if h.any() else 0.0 for h in (h1, h2)]
+    dp = np.atleast_2d(np.abs(delta_p))
+    if any(float(np.mean(row[hold] >= 0.999 * dp_max_bar)) > 0.1 for row in dp):
+        return "divergent", pp
+    before = (t >= t0) & (t < down_s)
+    if len(contact_intervals(contact[before], t[before])) > 1:
+        return "bouncing", pp
+    mean = float(np.mean(np.abs(tau_sd[hold])))
+    if pp[0] > 0.0 and pp[1] / pp[0] >= 0.8 and pp[1] > max(0.05, 0.5 * mean):
+        return "sustained", pp
+    return "stable", pp
+
+
+def _shift(x: np.ndarray, ticks: int) -> np.ndarray:
+    """x(t - ticks*dt) on the same grid (the first values held)."""
+    if ticks <= 0:
+        return x
+    return np.concatenate((np.full(min(ticks, x.size), x[0] if x.size else 0.0), x[:-ticks]))
+
+
+def coupling_metrics(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
+                     wall_theta_rad: float | None, dt: float, delay_s: tuple[float, float],
+                     push: tuple[float, float] | None, dp_max_bar: float) -> dict[str, Any]:
+    """The delay couplings' metrics (docs/design.md): verdict, hold p-p, channel energy, drift,
+    force-reflection error.
+
+    Args:
+        delay_s: (master -> slave, slave -> master) one-way delays.
+        push: (ramp-down start, ramp length) of the operator's push, None without one.
+    """
+    d_f, d_b = (int(round(d / dt)) for d in delay_s)
+    gen = (master["e_out_j"] + slave["e_out_j"]) - (master["e_in_j"] + slave["e_in_j"])
+    out: dict[str, Any] = {
+        "channel_energy_generated_j": max(0.0, float(np.max(gen, initial=0.0))),
+        "pc_dissipated_j": float(master["pc_j"][-1] + slave["pc_j"][-1]) if gen.size else 0.0,
+    }
+    t = slave["t_s"]
+    if wall_theta_rad is None or push is None:
+        return out
+    down_s, ramp_s = push
+    tau_sd = slave["tau_ext_nm"]
+    v, pp = verdict(t, tau_sd, slave["theta_rad"], wall_theta_rad, down_s,
+                    np.vstack((master["delta_p_bar"], slave["delta_p_bar"])), dp_max_bar, master["theta_rad"])
+    out["verdict"] = v
+    out["hold_pp_nm"] = pp
+    k = int(np.searchsorted(t, down_s + ramp_s + 2.0))
+    drift = np.abs(slave["theta_rad"] - _shift(master["theta_rad"], d_f))
+    out["drift_after_release_deg"] = float(drift[min(k, drift.size - 1)]) * RAD2DEG if drift.size else math.nan
+    contact_then = _shift((slave["theta_rad"] > wall_theta_rad).astype(float), d_b) > 0.5
+    err = master["peer_tau_nm"] - _shift(slave["tau_hat_nm"], d_b)
+    out["force_reflection_rms_nm"] = l2(err[contact_then]) if contact_then.any() else 0.0
+    first = np.flatnonzero(slave["theta_rad"] > wall_theta_rad)
+    if first.size:
+        t0 = t[first[0]] + 1.0
+        late = (t >= 0.5 * (t0 + down_s)) & (t < down_s)
+        if late.any():
+            shown = float(np.mean(master["peer_tau_nm"][late]))
+            true = float(np.mean(tau_sd[late]))
+            out["steady_force_error_pct"] = abs(shown - true) / abs(true) * 100.0 if true else math.nan
+    return out
+
+
 def compute(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
             wall_theta_rad: float | None) -> dict[str, Any]:
     """All metrics of one run, from both stations' records on a shared grid (the simulator's).

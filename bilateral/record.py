@@ -38,6 +38,13 @@ FIELDS: dict[str, str] = {
     "fade": "master: the reflected force's fade factor 0..1 (NaN on the slave)",
     "rtt_s": "measured round-trip time (NaN before the first echo)",
     "link_ok": "1 while the peer's samples are fresh, else 0",
+    "port_omega_rad_s": "the coupling's port velocity (master: its impedance filter's or sensor's; slave: "
+                        "the velocity reference omega_sd the channel hands it)",
+    "e_in_j": "cumulative energy into the channel at this station's port",
+    "e_out_j": "cumulative energy out of the channel at this station's port",
+    "w_j": "the passivity observer W (newest peer E_in - own E_out)",
+    "pc_j": "energy the passivity controller (tdpa) has dissipated at this port",
+    "model_k_nm_rad": "mmt wall stiffness (slave: fitted and sent; master: rendered), signed by side; 0 = none",
 }
 
 
@@ -73,6 +80,14 @@ class Record:
         r["fade"].append(station.fade)
         r["rtt_s"].append(station.rtt_s)
         r["link_ok"].append(1.0 if station.link == "ok" else 0.0)
+        c = station.coupling
+        e = c.energy
+        r["port_omega_rad_s"].append(c.port_omega)
+        r["e_in_j"].append(e.e_in_j)
+        r["e_out_j"].append(e.e_out_j)
+        r["w_j"].append(e.w_j)
+        r["pc_j"].append(e.pc_j)
+        r["model_k_nm_rad"].append(c.model_k)
 
     def set_last(self, name: str, value: float) -> None:
         """Fill a field the station does not know for the row just added (e.g. intent_rad)."""

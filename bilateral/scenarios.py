@@ -64,6 +64,21 @@ class ScenarioParams(Params):
     free_duration_s: float = param(30.0, 0, 1e5, lo_open=True, unit="s", doc="free-space run length, paper Fig. 5")
     contact_duration_s: float = param(25.0, 0, 1e5, lo_open=True, unit="s",
                                       doc="contact run length: rest, push, hold, release, rest")
+    hold_s: float = param(0.0, 0, 1e4, unit="s",
+                          doc="contact: the operator holds the push this long before the ramp-down, the run "
+                              "lengthening to fit; 0 = the push's own timing (a hold of 3-4 s)")
+
+    def push(self, stiff: bool) -> PushIntent:
+        """The contact push, with ``hold_s`` applied."""
+        push = self.push_stiff if stiff else self.push_soft
+        if self.hold_s > 0.0:
+            push = dataclasses.replace(push, down_s=push.up_s + push.ramp_s + self.hold_s)
+        return push
+
+    def contact_length_s(self, stiff: bool) -> float:
+        """The contact run's length: as configured, or longer by what the hold added."""
+        base = self.push_stiff if stiff else self.push_soft
+        return self.contact_duration_s + max(0.0, self.push(stiff).down_s - base.down_s)
 
 
 @dataclasses.dataclass
@@ -102,12 +117,13 @@ def make_scenario(name: str, params: ScenarioParams = ScenarioParams(), wall: Wa
         return Scenario(name, params.free_duration_s, params.chirp, False, None, None)
     if name.startswith("contact-"):
         preset = name.removeprefix("contact-")
-        push = params.push_stiff if preset.startswith("stiff") else params.push_soft
+        stiff = preset.startswith("stiff")
+        push = params.push(stiff)
         known = ("soft", "stiff", "soft-literal", "stiff-literal")
         chosen = wall if wall is not None else wall_preset(preset) if preset in known else None
         if chosen is None:
             raise ConfigError("scenario", f"{name!r} is not one of: {', '.join(SCENARIOS)}")
-        return Scenario(name, params.contact_duration_s, zero_reference, True, push, chosen)
+        return Scenario(name, params.contact_length_s(stiff), zero_reference, True, push, chosen)
     if name == "manual":
         held_wall = wall if wall is not None else wall_preset("soft")
         return Scenario(name, math.inf, zero_reference, True, HeldIntent(), held_wall)

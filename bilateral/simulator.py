@@ -18,7 +18,7 @@ import numpy as np
 
 from . import metrics
 from .config import SimConfig
-from .environment import Wall
+from .environment import PushIntent, Wall
 from .link import Clock, DelayLine, SimClock
 from .plant import Plant, SimulatedAPAM
 from .record import Record
@@ -56,6 +56,12 @@ class SimResult:
         self.slave = slave
         self.wall_theta_rad = wall_theta_rad
         self.metrics = metrics.compute(master, slave, wall_theta_rad)
+        intent = config.resolve_scenario().intent
+        push = (intent.down_s, intent.ramp_s) if isinstance(intent, PushIntent) else None
+        ln = config.link
+        self.metrics.update(metrics.coupling_metrics(master, slave, wall_theta_rad, config.dt_s,
+                                                     (ln.m2s_delay_s, ln.s2m_delay_s), push,
+                                                     config.nominal.dp_max_bar))
 
     @property
     def t(self) -> np.ndarray:
@@ -77,10 +83,10 @@ def build(config: SimConfig, plant_factory: PlantFactory | None = None) -> tuple
         if plant.world is not None:
             plant.world.start(scn, side)
     master = MasterStation(config.master, config.nominal, config.impedance, config.watchdog,
-                           config.encoder_quantum("master"))
+                           config.encoder_quantum("master"), config.coupling)
     master.set_task(scn.reference, scn.impedance, 0.0)
     slave = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog,
-                         config.encoder_quantum("slave"))
+                         config.encoder_quantum("slave"), config.coupling)
     ln = config.link
     m2s: DelayLine[Sample] = DelayLine(clock, ln.m2s_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed)
     s2m: DelayLine[Sample] = DelayLine(clock, ln.s2m_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed + 1)
@@ -186,6 +192,9 @@ def summary(result: SimResult, wall_s: float) -> dict[str, object]:
         "observer": cfg.master.observer if cfg.master.observer == cfg.slave.observer else
         {"master": cfg.master.observer, "slave": cfg.slave.observer},
         "delay_ms": {"m2s": cfg.link.m2s_delay_s * 1e3, "s2m": cfg.link.s2m_delay_s * 1e3},
+        "jitter_ms": cfg.link.jitter_s * 1e3,
+        "loss": cfg.link.loss,
+        "coupling": cfg.coupling.kind,
         "duration_s": float(len(result.t) * cfg.dt_s),
         "wall_s": wall_s,
         "realtime_factor": (len(result.t) * cfg.dt_s) / wall_s if wall_s > 0 else math.inf,

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from . import coupling as couplings
 from .controllers import CONTROLLERS, ControlInput, ControllerParams, make_controller
 from .filters import ImpedanceFilter, ReferenceFilter, VelocityEstimator
 from .link import Received
@@ -42,12 +43,21 @@ class Sample:
         tau_hat_nm: Sender's selected external-torque estimate (tau_hat_md or tau_hat_sd).
         echo_seq: Last sequence number the sender received from its peer (-1: none yet).
         echo_hold_s: How long the sender held that sample before sending this one [s].
+        coupling: The sender's coupling (:data:`bilateral.coupling.CODE`).
+        e_in_j, e_out_j: The sender's cumulative energy into / out of the channel at its port [J].
+        wave: The sender's outgoing wave (wave coupling; else 0).
+        tau_r_nm: Master: the torque the channel applies to it (what the operator is shown).
+        model_theta_rad, model_k_nm_rad: Slave (mmt): the wall model; k signed by the wall's side,
+            0 = no contact.
     """
 
-    __slots__ = ("seq", "t_s", "theta_rad", "omega_rad_s", "tau_hat_nm", "echo_seq", "echo_hold_s")
+    __slots__ = ("seq", "t_s", "theta_rad", "omega_rad_s", "tau_hat_nm", "echo_seq", "echo_hold_s",
+                 "coupling", "e_in_j", "e_out_j", "wave", "tau_r_nm", "model_theta_rad", "model_k_nm_rad")
 
     def __init__(self, seq: int, t_s: float, theta_rad: float, omega_rad_s: float,
-                 tau_hat_nm: float, echo_seq: int, echo_hold_s: float) -> None:
+                 tau_hat_nm: float, echo_seq: int, echo_hold_s: float, coupling: int = 0,
+                 e_in_j: float = 0.0, e_out_j: float = 0.0, wave: float = 0.0, tau_r_nm: float = 0.0,
+                 model_theta_rad: float = 0.0, model_k_nm_rad: float = 0.0) -> None:
         self.seq = seq
         self.t_s = t_s
         self.theta_rad = theta_rad
@@ -55,6 +65,13 @@ class Sample:
         self.tau_hat_nm = tau_hat_nm
         self.echo_seq = echo_seq
         self.echo_hold_s = echo_hold_s
+        self.coupling = coupling
+        self.e_in_j = e_in_j
+        self.e_out_j = e_out_j
+        self.wave = wave
+        self.tau_r_nm = tau_r_nm
+        self.model_theta_rad = model_theta_rad
+        self.model_k_nm_rad = model_k_nm_rad
 
     def __repr__(self) -> str:
         fields = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.__slots__)
@@ -143,11 +160,15 @@ HANDOVER_S = 0.5  # bumpless transfer when laws or gains change at run time
 
 
 class Station:
-    """What master and slave share: sensing, observers, controller, link bookkeeping."""
+    """What master and slave share: sensing, observers, controller, coupling, link bookkeeping."""
+
+    coupling: couplings.MasterCoupling | couplings.SlaveCoupling
 
     def __init__(self, side: SideParams, nominal: NominalParams, watchdog: WatchdogParams,
-                 encoder_quantum_rad: float) -> None:
+                 encoder_quantum_rad: float, coupling: couplings.CouplingParams) -> None:
         self.nominal = nominal
+        self.coupling_params = coupling
+        self.peer_coupling = -1  # the coupling code of the peer's newest sample (-1: none yet)
         self.watchdog = watchdog
         self._quantum = encoder_quantum_rad
         self.side = side
@@ -170,6 +191,7 @@ class Station:
         self.impedance_params: ImpedanceParams | None = None  # the master's impedance filter
         self.observer_resets = 0  # observers restarted after a non-finite estimate
         self._theta_max = math.radians(watchdog.workspace_deg)
+        self._window: tuple[float, float] | None = None  # bounds on the command (a coupling's)
 
     def reset_link(self) -> None:
         """Forget the peer (sequence numbers, RTT, link state)."""
@@ -219,6 +241,22 @@ class Station:
             self._handover = (None, 0.0)  # offset taken at the next tick
         self.side = side
 
+    def set_coupling(self, params: couplings.CouplingParams, now_s: float) -> None:
+        """Switch the coupling (or its parameters) at a tick boundary, without a bump: the
+        energy accounts carry over, the valve command hands over as for a new law."""
+        half = self._make_coupling(params)
+        half.energy = self.coupling.energy
+        self.coupling, self.coupling_params = half, params
+        self._handover = (None, 0.0)
+
+    def _make_coupling(self, params: couplings.CouplingParams) -> couplings.MasterCoupling | couplings.SlaveCoupling:
+        raise NotImplementedError
+
+    @property
+    def coupling_mismatch(self) -> bool:
+        """The peer's samples say it runs another coupling."""
+        return self.peer_coupling >= 0 and self.peer_coupling != couplings.CODE[self.coupling_params.kind]
+
     def _sense(self, theta_rad: float, p1_bar: float, p2_bar: float, dt: float) -> None:
         js = self._js
         js.theta_rad = self.theta_rad = theta_rad
@@ -236,6 +274,7 @@ class Station:
         s = rx.sample
         if s.seq != self.peer_seq:
             self.peer_seq = s.seq
+            self.peer_coupling = s.coupling
             self._peer_released_s = rx.released_s
             e = s.echo_seq
             if e >= 0 and self._sent_seq[e % _RING] == e:
@@ -275,6 +314,8 @@ class Station:
             w = 1.0 - min_jerk(elapsed / HANDOVER_S)[0]
             tau += offset * w
             self._handover = (offset, elapsed + dt) if w > 0.0 else None
+        if self._window is not None:
+            tau = min(max(tau, self._window[0]), self._window[1])
         self.tau_cmd_nm = tau
         self.delta_p_bar = self.nominal.delta_p_for(tau)
         return self.delta_p_bar
@@ -286,7 +327,9 @@ class Station:
         self._sent_t[seq % _RING] = now_s
         # (clamped: a sample released a hair after this tick's clock reading must not give < 0)
         hold = max(0.0, now_s - self._peer_released_s) if self.peer_seq >= 0 else 0.0
-        return Sample(seq, now_s, self.theta_rad, self.omega_rad_s, self.tau_hat_nm, self.peer_seq, hold)
+        s = Sample(seq, now_s, self.theta_rad, self.omega_rad_s, self.tau_hat_nm, self.peer_seq, hold)
+        self.coupling.fill(s)
+        return s
 
 
 class MasterStation(Station):
@@ -294,9 +337,11 @@ class MasterStation(Station):
 
     def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
                  impedance: ImpedanceParams = ImpedanceParams(), watchdog: WatchdogParams = WatchdogParams(),
-                 encoder_quantum_rad: float = 2 * math.pi / 4096) -> None:
-        super().__init__(side, nominal, watchdog, encoder_quantum_rad)
+                 encoder_quantum_rad: float = 2 * math.pi / 4096,
+                 coupling: couplings.CouplingParams = couplings.CouplingParams()) -> None:
+        super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling)
         self.impedance_params = impedance
+        self.coupling: couplings.MasterCoupling = self._make_coupling(coupling)
         self.filter = ImpedanceFilter(impedance.j_d, impedance.b_d, impedance.k_d)
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self.reference: Reference = zero_reference
@@ -307,6 +352,12 @@ class MasterStation(Station):
         self.theta_d = 0.0
         self._started = False
         self._resume = False  # after a stall of this station: glide from the last reference
+
+    def _make_coupling(self, params: couplings.CouplingParams) -> couplings.MasterCoupling:
+        half = couplings.make(params, "master", tau_max_nm=self.nominal.tau_max_nm,
+                              damping_nms_rad=self.impedance_params.b_d if self.impedance_params else 0.0)
+        assert isinstance(half, couplings.MasterCoupling)
+        return half
 
     def set_task(self, reference: Reference, impedance: bool, now_s: float) -> None:
         """Start following a new theta_d; scenario time restarts at ``now_s``.
@@ -340,6 +391,8 @@ class MasterStation(Station):
         self.impedance_params = params
         self.filter = ImpedanceFilter(params.j_d, params.b_d, params.k_d)
         self.filter.reset(y, v)
+        if isinstance(self.coupling, couplings.MmtMaster):
+            self.coupling.damping = params.b_d  # the tank's income
         if dt is not None:
             self.filter.prepare(dt)
 
@@ -359,12 +412,16 @@ class MasterStation(Station):
             (delta P command [bar], sample to send).
         """
         self._sense(theta_rad, p1_bar, p2_bar, dt)
+        new = rx is not None and rx.sample.seq != self.peer_seq
         fresh = self._link(rx, now_s)
         step = dt / self.watchdog.fade_s
         self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
-        lim = self.nominal.tau_max_nm  # never reflect more than the slave's muscles can push
-        tau_sd = min(max(rx.sample.tau_hat_nm, -lim), lim) if rx is not None else 0.0
-        self.tau_sd_hat_nm = self.peer_tau_nm = tau_sd * self.fade
+        # the channel's port: the impedance filter's output the arm tracks (its sensor's otherwise);
+        # the reflected torque never exceeds what the slave's muscles can push (the coupling clamps)
+        port = (self.ref[0], self.ref[1]) if self.impedance else (self.theta_rad, self.omega_rad_s)
+        tau_r = self.coupling.reflect(rx.sample if rx is not None else None, new and fresh, self.fade,
+                                      port[0], port[1], self.tau_hat_nm, dt)
+        self.tau_sd_hat_nm = self.peer_tau_nm = tau_r
         self._started = True
         th, dth, ddth = self.reference(now_s - self.t0_s)
         self.theta_d = th  # the task's theta_d (before any glide or impedance), for records
@@ -386,13 +443,24 @@ class SlaveStation(Station):
     def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
                  reference_filter: ReferenceFilterParams = ReferenceFilterParams(),
                  watchdog: WatchdogParams = WatchdogParams(),
-                 encoder_quantum_rad: float = 2 * math.pi / 4096) -> None:
-        super().__init__(side, nominal, watchdog, encoder_quantum_rad)
+                 encoder_quantum_rad: float = 2 * math.pi / 4096,
+                 coupling: couplings.CouplingParams = couplings.CouplingParams()) -> None:
+        super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling)
+        self.coupling: couplings.SlaveCoupling = self._make_coupling(coupling)
         self.svf = ReferenceFilter(reference_filter.omega_rad_s, reference_filter.velocity)
         self.held_rad: float | None = None
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self._was_fresh = False
         self._max_rate = math.radians(watchdog.max_ref_rate_deg_s)
+
+    def _make_coupling(self, params: couplings.CouplingParams) -> couplings.SlaveCoupling:
+        half = couplings.make(params, "slave", quantum_rad=self._quantum, joint_k_nm_rad=self.nominal.k_nm)
+        assert isinstance(half, couplings.SlaveCoupling)
+        return half
+
+    def set_coupling(self, params: couplings.CouplingParams, now_s: float) -> None:
+        super().set_coupling(params, now_s)
+        self._was_fresh = False  # the new coupling's reference is glided onto, never jumped to
 
     def prepare(self, dt: float) -> None:
         self.svf.prepare(dt)
@@ -408,19 +476,23 @@ class SlaveStation(Station):
         if self.held_rad is None:  # first tick: hold where the arm is
             self.held_rad = theta_rad
             self.svf.reset(theta_rad)
+        new = rx is not None and rx.sample.seq != self.peer_seq
         fresh = self._link(rx, now_s)
         self.peer_tau_nm = rx.sample.tau_hat_nm if rx is not None else math.nan
         rate = 0.0
+        self._window = None
         if fresh and rx is not None:
             sample = rx.sample
+            th_c, w_c = self.coupling.reference(sample, new, theta_rad, self.omega_rad_s, self.tau_hat_nm, dt)
+            self._window = self.coupling.torque_window(theta_rad, self.omega_rad_s)
             if not self._was_fresh:
-                self.glide.start(self.held_rad - sample.theta_rad, now_s)
+                self.glide.start(self.held_rad - th_c, now_s)
             g, dg = self.glide.value(now_s)
-            target = sample.theta_rad + g
+            target = th_c + g
             step = self._max_rate * dt  # whatever arrives, the reference moves no faster than this
             if abs(target - self.held_rad) > step:
                 target = self.held_rad + math.copysign(step, target - self.held_rad)
             self.held_rad = target
-            rate = sample.omega_rad_s + dg
+            rate = w_c + dg
         self._was_fresh = fresh
         return self._actuate(self.svf.step(self.held_rad, rate, dt), dt), self._sample(now_s)

@@ -22,8 +22,8 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 
-SCHEMA_VERSION = 1
-MAX_SAMPLE_BYTES = 256
+SCHEMA_VERSION = 2  # 2: the coupling fields in control samples
+MAX_SAMPLE_BYTES = 512
 MAX_REQUEST_BYTES = 64 * 1024
 MAX_TELEMETRY_BYTES = 4 * 1024 * 1024
 _SEQ_MAX = 2**62
@@ -91,8 +91,10 @@ def _check_header(obj: Any, tag: str) -> None:
 class ControlSample:
     """One tick's sample from a station to its peer (docs/protocol.md).
 
-    Encoded as a msgpack array ``["cs", version, seq, t_s, theta, omega, tau_hat, echo_seq, echo_hold]``:
-    about 60 bytes, so it fits one small datagram.
+    Encoded as a msgpack array ``["cs", version, seq, t_s, theta, omega, tau_hat, echo_seq,
+    echo_hold, coupling, e_in, e_out, wave, tau_r, model_theta, model_k]``: about 120 bytes, so it
+    fits one small datagram. Version 2 added the coupling fields (the energies, the wave, the
+    master's reflected torque and the slave's wall model); a version-1 peer is refused.
     """
 
     TAG: ClassVar[str] = "cs"
@@ -103,22 +105,34 @@ class ControlSample:
     tau_hat_nm: float  # selected external-torque estimate
     echo_seq: int  # last sequence received from the peer (-1: none)
     echo_hold_s: float  # how long that sample was held before this one was sent
+    coupling: int = 0  # the sender's coupling (bilateral.coupling.CODE)
+    e_in_j: float = 0.0  # cumulative energy into the channel at the sender's port [J]
+    e_out_j: float = 0.0  # cumulative energy out of the channel at the sender's port [J]
+    wave: float = 0.0  # outgoing wave variable (wave coupling)
+    tau_r_nm: float = 0.0  # master: the torque the channel applies to it
+    model_theta_rad: float = 0.0  # slave (mmt): wall angle of its model
+    model_k_nm_rad: float = 0.0  # slave (mmt): wall stiffness, signed by the wall's side; 0 = none
+
+    FIELDS: ClassVar[int] = 16
 
     def encode(self) -> bytes:
         return _packb([self.TAG, SCHEMA_VERSION, self.seq, self.t_s, self.theta_rad, self.omega_rad_s,
-                              self.tau_hat_nm, self.echo_seq, self.echo_hold_s])
+                       self.tau_hat_nm, self.echo_seq, self.echo_hold_s, self.coupling, self.e_in_j,
+                       self.e_out_j, self.wave, self.tau_r_nm, self.model_theta_rad, self.model_k_nm_rad])
 
     @classmethod
     def decode(cls, payload: bytes) -> ControlSample:
         obj = _unpack(payload, MAX_SAMPLE_BYTES)
         if not isinstance(obj, list):
             raise DecodeError("bad_type", "not an array")
-        if len(obj) != 9:
+        if len(obj) >= 2 and obj[0] == cls.TAG and obj[1] != SCHEMA_VERSION:
+            raise DecodeError("wrong_version", f"the peer speaks schema version {obj[1]!r}, this station "
+                                               f"{SCHEMA_VERSION}: run the same release on both stations")
+        if len(obj) != cls.FIELDS:
             raise DecodeError("bad_length", f"{len(obj)} fields")
         if obj[0] != cls.TAG:
             raise DecodeError("wrong_tag", repr(obj[0])[:20])
-        if obj[1] != SCHEMA_VERSION:
-            raise DecodeError("wrong_version", repr(obj[1])[:20])
+        big = 1e6  # energies: joules accumulated over a long session
         return cls(
             seq=_int("seq", obj[2], 0, _SEQ_MAX),
             t_s=_finite("t_s", obj[3], -1e12, 1e12),
@@ -127,6 +141,13 @@ class ControlSample:
             tau_hat_nm=_finite("tau_hat_nm", obj[6], -1e3, 1e3),
             echo_seq=_int("echo_seq", obj[7], -1, _SEQ_MAX),
             echo_hold_s=_finite("echo_hold_s", obj[8], 0.0, 3600.0),
+            coupling=_int("coupling", obj[9], 0, 15),
+            e_in_j=_finite("e_in_j", obj[10], 0.0, big),
+            e_out_j=_finite("e_out_j", obj[11], 0.0, big),
+            wave=_finite("wave", obj[12], -1e4, 1e4),
+            tau_r_nm=_finite("tau_r_nm", obj[13], -1e3, 1e3),
+            model_theta_rad=_finite("model_theta_rad", obj[14], -2 * math.pi, 2 * math.pi),
+            model_k_nm_rad=_finite("model_k_nm_rad", obj[15], -1e5, 1e5),
         )
 
 

@@ -7,6 +7,7 @@ Inbound: Zenoh callback -> bounded inbox -> (loop) decode and validate -> the sa
 from __future__ import annotations
 
 import collections
+import logging
 import time
 from collections.abc import Callable
 from typing import Any
@@ -17,13 +18,18 @@ from bilateral.station import Sample
 from protocol.messages import ControlSample, DecodeError
 from services.loop import MonotonicClock
 
+log = logging.getLogger(__name__)
+
+
+_FIELDS = Sample.__slots__
+
 
 def to_wire(s: Sample) -> bytes:
-    return ControlSample(s.seq, s.t_s, s.theta_rad, s.omega_rad_s, s.tau_hat_nm, s.echo_seq, s.echo_hold_s).encode()
+    return ControlSample(*(getattr(s, k) for k in _FIELDS)).encode()
 
 
 def from_wire(c: ControlSample) -> Sample:
-    return Sample(c.seq, c.t_s, c.theta_rad, c.omega_rad_s, c.tau_hat_nm, c.echo_seq, c.echo_hold_s)
+    return Sample(*(getattr(c, k) for k in _FIELDS))
 
 
 class ZenohLink:
@@ -53,6 +59,7 @@ class ZenohLink:
         self.received = 0
         self.drops: collections.Counter[str] = collections.Counter()
         self._overflow = 0  # written by the callback thread only
+        self.refused = ""  # why a peer's samples are refused as a whole (an old schema version)
 
     def configure(self, link: LinkParams) -> None:
         """Apply this direction's delay, the jitter and the loss."""
@@ -74,6 +81,9 @@ class ZenohLink:
             c = ControlSample.decode(payload)
         except DecodeError as err:
             self.drops[err.reason] += 1
+            if err.reason == "wrong_version" and self.drops[err.reason] == 1:
+                log.warning("samples refused: %s", err)  # once: the count is in the status
+                self.refused = str(err)
             return
         except Exception:  # the loop must not die of its input
             self.drops["undecodable"] += 1

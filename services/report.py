@@ -94,3 +94,41 @@ def write_runs(results: dict[str, SimResult], out: Path) -> list[Path]:
         print("teleop: matplotlib is not installed, so no PNG plots were written "
               "(pip install 'bilateral-teleop[plots]')", file=sys.stderr)
     return written
+
+
+def write_delay_map(rows: list[dict[str, object]], path: Path) -> bool:
+    """The stability map as a PNG heat map (one panel per wall, couplings x delays); False without
+    matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.colors import ListedColormap
+    except ImportError:
+        print("matplotlib is not installed: no PNG (pip install '.[plots]')", file=sys.stderr)
+        return False
+    from bilateral.delaymap import DELAYS_MS, VERDICT_CODES, WALLS
+
+    couplings = list(dict.fromkeys(str(r["coupling"]) for r in rows))
+    cmap = ListedColormap(["#2e7d32", "#f9a825", "#ef6c00", "#b71c1c", "#bdbdbd"])
+    fig, axes = plt.subplots(1, len(WALLS), figsize=(4.2 * len(WALLS), 0.6 * len(couplings) + 1.6), squeeze=False)
+    for ax, wall in zip(axes[0], WALLS, strict=True):
+        grid = np.full((len(couplings), len(DELAYS_MS)), 4.0)
+        for r in rows:
+            if r["scenario"] == f"contact-{wall}" and not r["loss"] and r["delay_ms"] in DELAYS_MS:
+                grid[couplings.index(str(r["coupling"])), DELAYS_MS.index(r["delay_ms"])] = \
+                    VERDICT_CODES.get(str(r["verdict"]), 4)
+        ax.imshow(grid, cmap=cmap, vmin=0, vmax=4, aspect="auto")
+        for i in range(len(couplings)):
+            for j in range(len(DELAYS_MS)):
+                ax.text(j, i, "SsBD?"[int(grid[i, j])], ha="center", va="center", color="white", fontsize=9)
+        ax.set_xticks(range(len(DELAYS_MS)), [f"{d}" for d in DELAYS_MS])
+        ax.set_yticks(range(len(couplings)), couplings)
+        ax.set_xlabel("one-way delay [ms]")
+        ax.set_title(f"contact-{wall}, {rows[0].get('hold_s', 27):g} s hold")
+    fig.suptitle("verdict: S stable, s sustained, B bouncing, D divergent")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True

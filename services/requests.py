@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from bilateral.config import LinkParams
+from bilateral.coupling import COUPLINGS, CouplingParams
 from bilateral.environment import WALL_PRESETS
 from bilateral.observers import AFOB_STABILITY, observer_warning
 from bilateral.params import ConfigError, Params, with_values
@@ -99,6 +100,8 @@ class RequestHandler:
             "scenario.stop": self.scenario_stop,
             "safe": self.scenario_stop,  # the safe state: scenario stopped, holding home
             "hand": self.hand,
+            "coupling.show": self.coupling_show,
+            "coupling.set": self.coupling_set,
         }
 
     def handle(self, req: Request) -> Reply:
@@ -250,3 +253,37 @@ class RequestHandler:
                 raise ConfigError("hand", str(err)) from None
             return {"angle_deg": v}
         return rt.post(apply)
+
+    def coupling_show(self, a: Args) -> Reply:
+        st = self.rt.station
+        return Reply(True, data=coupling_dict(st.coupling_params, st.coupling.energy.as_dict(), st.coupling_mismatch))
+
+    def coupling_set(self, a: Args) -> Reply:
+        """``{"kind": name, "params": {"wave.b_nms_rad": 2.0, ...}}``: the whole new set is checked first."""
+        st, rt = self.rt.station, self.rt
+        kind, params = a.get("kind", st.coupling_params.kind), a.get("params", {})
+        if not isinstance(kind, str) or kind not in COUPLINGS:
+            return Reply(False, error=f"kind: {kind!r} is not one of: {', '.join(COUPLINGS)}; nothing changed")
+        if not isinstance(params, dict) or set(a) - {"kind", "params"}:
+            return Reply(False, error="coupling.set takes kind and params: {dotted.name: number}")
+        changes: dict[str, Any] = {"kind": kind}
+        for key, v in params.items():
+            if not isinstance(key, str):
+                return Reply(False, error=f"{key!r}: not a parameter name; nothing changed")
+            merge(changes, nested(key, v))
+        try:
+            new = with_values(st.coupling_params, changes, "coupling")
+        except ConfigError as err:
+            return Reply(False, error=f"{err}; nothing changed")
+
+        def apply() -> dict[str, Any]:
+            st.set_coupling(new, rt.clock.now())
+            rt.config = dataclasses.replace(rt.config, coupling=new)
+            return coupling_dict(new, st.coupling.energy.as_dict(), st.coupling_mismatch)
+        return rt.post(apply)
+
+
+def coupling_dict(params: CouplingParams, energy: dict[str, float], mismatch: bool) -> dict[str, Any]:
+    """A station's coupling as ``coupling show`` and the status give it."""
+    return {"coupling": params.kind, "params": dataclasses.asdict(getattr(params, params.kind))
+            if params.kind != "direct" else {}, "energy": energy, "peer_mismatch": mismatch}

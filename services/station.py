@@ -30,6 +30,7 @@ from typing import Any
 import zenoh
 
 from bilateral.config import SimConfig
+from bilateral.coupling import COUPLINGS
 from bilateral.environment import WALL_PRESETS, wall_preset
 from bilateral.observers import observer_warning
 from bilateral.params import ConfigError
@@ -71,9 +72,11 @@ class StationRuntime:
         self.plant: Plant = plant_factory(side, config, self.clock, self.period_s)
         q = config.encoder_quantum(side)
         if side == "master":
-            self.station: Station = MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q)
+            self.station: Station = MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q,
+                                                  config.coupling)
         else:
-            self.station = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q)
+            self.station = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q,
+                                          config.coupling)
         self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s", config.seed,
                               max_late_s=config.watchdog.timeout_margin_s, plausible=self.station.plausible)
         self.mailbox: Change | None = None
@@ -211,6 +214,9 @@ class StationRuntime:
             "samples_lost_emulated": self.link.line.lost,
             "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
             "fade": st.fade, "scheduling": self.scheduling, "observer_resets": st.observer_resets,
+            "coupling": st.coupling_params.kind, "energy": st.coupling.energy.as_dict(),
+            "peer_coupling": COUPLINGS[st.peer_coupling] if 0 <= st.peer_coupling < len(COUPLINGS) else None,
+            "coupling_mismatch": st.coupling_mismatch, "refused": self.link.refused,
         }
 
     def run(self) -> int:

@@ -70,7 +70,8 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
     assert st["link"] == "ok"
     dp_before, dp_after = steps_around(series, t_stop, t_cont, "delta_p_bar")
     ref_before, ref_after = steps_around(series, t_stop, t_cont, "ref_rad")
-    print(f"{side} stall 2 s, largest change over {WINDOW} ticks: delta P {dp_before:.3f} bar before, {dp_after:.3f} after; reference "
+    print(f"{side} stall 2 s, largest change over {WINDOW} ticks: delta P {dp_before:.3f} bar before, "
+          f"{dp_after:.3f} after; reference "
           f"{ref_before * RAD2DEG:.3f} deg before, {ref_after * RAD2DEG:.3f} after")
     assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
     # the reference moves no faster than the chirp itself did, plus the resume glide and a count

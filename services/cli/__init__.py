@@ -27,6 +27,7 @@ from collections.abc import Sequence
 from bilateral.params import ConfigError
 from services.cli import (
     bench,
+    coupling,
     dashboard,
     delay,
     demo,
@@ -40,7 +41,7 @@ from services.cli import (
 )
 
 #: The command groups, in the order ``teleop --help`` lists them.
-GROUPS = (sim, experiment, station, router, delay, gains, scenario, status, dashboard, demo, bench)
+GROUPS = (sim, experiment, station, router, delay, coupling, gains, scenario, status, dashboard, demo, bench)
 
 #: Options whose value may start with "-" (a negative number with a unit, reported as negative).
 VALUE_OPTIONS = ("--m2s", "--s2m", "--jitter", "--loss")

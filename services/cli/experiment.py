@@ -12,15 +12,60 @@ from bilateral.params import ConfigError
 from services.cli.common import (
     Progress,
     base_config,
+    jsonable,
     print_json,
 )
+
+
+def run_delay(args: argparse.Namespace) -> int:
+    """The stability map: every cell on its own process (both cores), progress per finished cell."""
+    import concurrent.futures as cf
+    import json
+    import multiprocessing as mp
+    import os
+
+    from bilateral import delaymap
+
+    base = base_config(args)
+    todo = delaymap.cells(quick=args.quick)
+    jobs = args.jobs or max(1, min(len(os.sched_getaffinity(0)), len(todo)))
+    prog = Progress(not args.quiet)
+    t0 = time.perf_counter()
+    rows: dict[int, dict[str, Any]] = {}
+    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(delaymap.cell, (c, base)): i for i, c in enumerate(todo)}
+        for n, fut in enumerate(cf.as_completed(futures)):
+            i = futures[fut]
+            rows[i] = fut.result()
+            prog(todo[i].label, n, len(todo), 1.0)
+    wall_s = time.perf_counter() - t0
+    ordered = [rows[i] for i in range(len(todo))]
+    summary = {"runs": ordered, "wall_s": wall_s, "runs_per_s": len(todo) / wall_s, "jobs": jobs,
+               "quick": args.quick, "hold_s": todo[0].hold_s}
+    if args.out:
+        from services.report import write_delay_map
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "delay_map.json").write_text(json.dumps(jsonable(summary), indent=1), encoding="utf-8")
+        png = write_delay_map(ordered, out / "delay_map.png")
+        print(f"wrote delay_map.json{' and delay_map.png' if png else ''} to {out}", file=sys.stderr)
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"# Delay stability map ({todo[0].hold_s:g} s hold; verdict rule: docs/design.md)\n")
+        print(delaymap.render_markdown(ordered))
+        print(f"\n({len(todo)} runs in {wall_s:.1f} s on {jobs} processes: {len(todo) / wall_s:.2f} runs/s)")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     from bilateral import experiment
 
+    if args.which == "delay":
+        return run_delay(args)
     if args.which != "paper":
-        raise ConfigError("experiment", f"{args.which!r} is not one of: paper")
+        raise ConfigError("experiment", f"{args.which!r} is not one of: paper, delay")
     base = base_config(args)
     t0 = time.perf_counter()
     runs = experiment.run_paper(base, progress=Progress(not args.quiet))
@@ -45,8 +90,11 @@ def run(args: argparse.Namespace) -> int:
 
 def add_parser(sub: Any) -> None:
     """Add this group's subcommand(s) to ``sub``."""
-    e = sub.add_parser("experiment", help="the paper's comparisons beside its published values")
-    e.add_argument("which", choices=["paper"])
+    e = sub.add_parser("experiment", help="the paper's comparisons (paper), or the delay couplings' stability map "
+                                          "(delay)")
+    e.add_argument("which", choices=["paper", "delay"])
+    e.add_argument("--quick", action="store_true", help="delay: 5 s holds instead of 27 s (a faster, weaker map)")
+    e.add_argument("--jobs", type=int, help="delay: processes (default: the cores available)")
     e.add_argument("--config", help="TOML file over the reference configuration")
     e.add_argument("--out", help="write each run's time series (CSV) and plots (PNG) here")
     e.add_argument("--json", action="store_true")

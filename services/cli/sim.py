@@ -18,11 +18,13 @@ from services.cli.common import (
     check_runnable,
     print_json,
 )
+from services.cli.coupling import add_coupling_options, coupling_overrides
 
 
 def run(args: argparse.Namespace) -> int:
     from bilateral.observers import observer_warning
     from bilateral.simulator import simulate, summary
+    from services.units import parse_duration_ms, parse_percent
 
     cfg = base_config(args)
     over: dict[str, Any] = {}
@@ -38,8 +40,18 @@ def run(args: argparse.Namespace) -> int:
         over["slave"] = side
     if args.duration is not None:
         over["duration_s"] = args.duration
+    link: dict[str, Any] = {}
     if args.delay_ms is not None:
-        over["link"] = {"m2s_delay_s": args.delay_ms / 1e3, "s2m_delay_s": args.delay_ms / 1e3}
+        link.update(m2s_delay_s=args.delay_ms / 1e3, s2m_delay_s=args.delay_ms / 1e3)
+    if args.jitter is not None:
+        link["jitter_s"] = parse_duration_ms("jitter", args.jitter) / 1e3
+    if args.loss is not None:
+        link["loss"] = parse_percent("loss", args.loss)
+    if link:
+        over["link"] = link
+    if args.hold_s is not None:
+        over["scenarios"] = {"hold_s": args.hold_s}
+    over.update(coupling_overrides(args))
     if args.seed is not None:
         over["seed"] = args.seed
     if args.wall:
@@ -65,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     m = result.metrics
     print(f"scenario {cfg.scenario}, controller {out['controller']}, observer {out['observer']}, "
-          f"delay m2s {cfg.link.m2s_delay_s * 1e3:g} ms / s2m {cfg.link.s2m_delay_s * 1e3:g} ms")
+          f"coupling {cfg.coupling.kind}, delay m2s {cfg.link.m2s_delay_s * 1e3:g} ms / s2m "
+          f"{cfg.link.s2m_delay_s * 1e3:g} ms, jitter {cfg.link.jitter_s * 1e3:g} ms, loss {cfg.link.loss * 100:g} %")
     print(f"simulated {out['duration_s']:.2f} s in {wall_s:.2f} s ({out['realtime_factor']:.0f}x real time)")
     print()
     print("| tracking error | L2[e] (deg) | e_max (deg) |")
@@ -84,6 +97,13 @@ def run(args: argparse.Namespace) -> int:
           + (" (" + ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in m["contact_intervals_s"]) + ")"  # type: ignore[union-attr]
              if m["contact_episodes"] else ""))
     print(f"largest |ΔP| commanded: {m['max_abs_delta_p_bar']:.3f} bar")
+    print(f"coupling {cfg.coupling.kind}: channel energy generated {m['channel_energy_generated_j']:.4f} J, "
+          f"PC dissipated {m['pc_dissipated_j']:.4f} J")
+    if "verdict" in m:
+        pp = m["hold_pp_nm"]
+        print(f"verdict: {m['verdict']} (hold peak-to-peak {pp[0]:.3f} -> {pp[1]:.3f} N m; drift 2 s after "
+              f"release {m['drift_after_release_deg']:.3f} deg; force-reflection error "
+              f"{m['force_reflection_rms_nm']:.3f} N m RMS)")
     return 0
 
 
@@ -94,9 +114,15 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--controller", choices=CONTROLLERS, help="both sides (default fntsmc)")
     s.add_argument("--observer", choices=OBSERVERS, help="the one fed to the controllers (all three run)")
     s.add_argument("--delay-ms", type=float, help="one-way delay each direction [ms]")
+    s.add_argument("--jitter", metavar="DURATION", help="uniform +- jitter on each delay, with its unit: 20ms "
+                   "(seeded by --seed: the same run twice gives the same result)")
+    s.add_argument("--loss", metavar="PERCENT", help="sample loss each direction: 10%% (seeded)")
+    s.add_argument("--hold-s", type=float, metavar="S",
+                   help="contact: the operator keeps pushing S seconds before the ramp-down (the run lengthens)")
     s.add_argument("--duration", type=float, help="run length [s] (default: the scenario's)")
     s.add_argument("--wall", help="wall preset: soft, stiff, soft-literal, stiff-literal")
     s.add_argument("--seed", type=int)
+    add_coupling_options(s)
     s.add_argument("--config", help="TOML file with any parameters")
     s.add_argument("--out", help="write the time series (CSV) and a plot (PNG) to this folder")
     s.add_argument("--json", action="store_true", help="print one JSON object (see README)")

@@ -14,6 +14,7 @@ from services.cli.common import (
     base_config,
     check_runnable,
 )
+from services.cli.coupling import add_coupling_options, coupling_overrides
 from services.zenoh_setup import add_zenoh_arguments
 
 
@@ -25,6 +26,7 @@ def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
         over[side] = sel
     if args.link_timeout_ms is not None:
         over["watchdog"] = {"timeout_margin_s": args.link_timeout_ms / 1e3}
+    over.update(coupling_overrides(args))
     return apply(cfg, over)
 
 
@@ -60,5 +62,6 @@ def add_parser(sub: Any) -> None:
                              "default: the simulated APAM rig")
         st.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
+        add_coupling_options(st)
         add_zenoh_arguments(st)
         st.set_defaults(func=run)

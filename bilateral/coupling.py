@@ -1,0 +1,502 @@
+"""How the two stations are coupled across the delayed link (docs/design.md, delay couplings).
+
+One interface, four couplings, each in a master half and a slave half that the station code steps
+every tick (the same in the lock-step simulator and over Zenoh):
+
+* ``direct``: the paper's. The master reflects the received tau_hat_sd; the slave tracks the
+  received theta_m.
+* ``tdpa``: two-port time-domain passivity (Ryu & Preusche 2007, Artigas et al. 2010). Each side
+  books the power at its port into cumulative input and output energy and sends its input; a
+  passivity observer W = E_in(peer, delayed) - E_out(own) triggers a passivity controller when
+  W < 0 (master: series damper on the reflected torque; slave: parallel conductance on the
+  velocity reference). The slave's position reference is theta_m(t - D) plus the integral of what
+  the PC changed, pulled back by a drift compensator paid only from surplus energy.
+* ``wave``: wave variables (Niemeyer & Slotine) with impedance b, a first-order filter on
+  received waves, a missing wave counted as zero, and a drift correction that may only dissipate.
+* ``mmt``: model-mediated teleoperation. The slave fits a wall model (angle, stiffness) from its
+  own estimate tau_hat_sd and theta_s and sends it; the master renders that model locally against
+  its impedance filter (no delay in the operator's loop); model updates are phased in from an
+  energy tank fed by the filter's own damping, so an update never injects energy. An
+  unidentifiable stiffness (penetration of a few encoder counts) counts as the stiffest wall the
+  master renders. In contact the slave pushes no harder than the force the operator is shown.
+
+Ports, in the load convention of the observers (tau > 0 resists +theta): power entering the
+channel at the master is ``tau_r * omega_m`` (tau_r: the torque the channel applies to the master,
+omega_m: the master's port velocity); power leaving it at the slave is ``tau_s * omega_sd``
+(tau_s = tau_hat_sd, omega_sd: the velocity reference the channel hands the slave). The master's
+port velocity is its impedance filter's (the arm tracks the filter; the 4096-count encoder's
+velocity is too noisy to carry b * omega), the sensor's where no filter runs.
+
+Energies are in joules (N m rad) and travel in every sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING
+
+from .params import Params, choice, param
+
+if TYPE_CHECKING:
+    from .station import Sample
+
+COUPLINGS = ("direct", "tdpa", "wave", "mmt")
+#: coupling name -> the code its samples carry (a peer running another coupling is detected)
+CODE = {name: i for i, name in enumerate(COUPLINGS)}
+
+
+@dataclasses.dataclass(frozen=True)
+class TdpaParams(Params):
+    """Time-domain passivity: which ports are observed, how hard the controllers may act."""
+
+    ports: str = choice("channel", ("channel", "ends"),
+                        doc="observe the channel's ports, or the operator's hand and the contact")
+    alpha_max_nms_rad: float = param(5.0, 0, 1e3, unit="N m s/rad",
+                                     doc="master PC: largest series damping (omega -> 0 saturates it; the "
+                                         "leftover is carried to the next tick, never a spike)")
+    beta_max_rad_nms: float = param(5.0, 0, 1e3, unit="rad/(N m s)",
+                                    doc="slave PC: largest parallel conductance (tau_s -> 0 saturates it)")
+    drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
+                                    doc="drift compensator: pulls the slave's reference back to theta_m(t - D), "
+                                        "paid only from surplus energy")
+
+
+@dataclasses.dataclass(frozen=True)
+class WaveParams(Params):
+    """Wave variables: impedance, filter on received waves, drift correction."""
+
+    b_nms_rad: float = param(5.0, 2.0, 100.0, unit="N m s/rad",
+                             doc="wave impedance; below 2 the local loop tau_sd -> omega_sd -> observer "
+                                 "diverges from 250 ms (design), so the range stops there")
+    filter_hz: float = param(5.0, 0.1, 100.0, unit="Hz", doc="first-order low-pass on received waves")
+    drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
+                                    doc="drift correction toward theta_m(t - D), applied only where it dissipates")
+
+
+@dataclasses.dataclass(frozen=True)
+class MmtParams(Params):
+    """Model-mediated teleoperation: the slave's wall fit, the master's rendering."""
+
+    forgetting: float = param(0.999, 0.9, 1.0, unit="", doc="RLS forgetting factor per tick (0.999: ~1 s memory)")
+    contact_on_nm: float = param(0.1, 0.01, 10, unit="N m", doc="|tau_hat_sd| above which the slave is in contact")
+    contact_off_nm: float = param(0.05, 0.0, 10, unit="N m", doc="|tau_hat_sd| below which contact ends (hysteresis)")
+    k_max_nm_rad: float = param(60.0, 1, 1e4, unit="N m/rad",
+                                doc="stiffest wall the master renders; an unidentifiable stiffness counts as this")
+    excursion_counts: int = param(4, 1, 1000, integer=True, unit="",
+                                  doc="penetration (encoder counts) below which K_e is unidentifiable: rigid")
+    model_rate_per_s: float = param(4.0, 0.01, 1e3, unit="1/s",
+                                    doc="master: fraction of a model change phased in per second (rate limit)")
+    tank_max_j: float = param(0.05, 0, 10, unit="J", doc="master: energy tank that pays for stiffening updates")
+    force_margin_nm: float = param(0.05, 0, 10, unit="N m",
+                                   doc="slave in contact: push at most the force shown to the operator + this")
+
+    def check(self) -> None:
+        if self.contact_off_nm >= self.contact_on_nm:
+            from .params import ConfigError
+            raise ConfigError("contact_off_nm", f"{self.contact_off_nm!r} must be below contact_on_nm "
+                              f"({self.contact_on_nm!r}) for the hysteresis")
+
+
+@dataclasses.dataclass(frozen=True)
+class CouplingParams(Params):
+    """Which coupling joins the stations, and each one's parameters."""
+
+    kind: str = choice("direct", COUPLINGS, doc="direct (the paper's), tdpa, wave or mmt")
+    tdpa: TdpaParams = TdpaParams()
+    wave: WaveParams = WaveParams()
+    mmt: MmtParams = MmtParams()
+
+
+class Energy:
+    """One side's cumulative port energies and passivity bookkeeping [J]."""
+
+    __slots__ = ("e_in_j", "e_out_j", "w_j", "pc_j", "peer_in_j")
+
+    def __init__(self) -> None:
+        self.e_in_j = self.e_out_j = self.w_j = self.pc_j = self.peer_in_j = 0.0
+
+    def flow(self, p_in_w: float, dt: float) -> None:
+        """Book ``p_in_w`` (power entering the channel at this port) for one tick."""
+        if p_in_w > 0.0:
+            self.e_in_j += p_in_w * dt
+        else:
+            self.e_out_j -= p_in_w * dt
+
+    def observe(self, peer_in_j: float | None) -> float:
+        """The passivity observer W = E_in(peer, newest received) - E_out(own) (+ what the PC
+        dissipated where the observed port is not the one the PC acts on)."""
+        if peer_in_j is not None and math.isfinite(peer_in_j) and peer_in_j >= self.peer_in_j:
+            self.peer_in_j = peer_in_j  # energies only grow: an older or bad number changes nothing
+        return self.peer_in_j - self.e_out_j
+
+    def as_dict(self) -> dict[str, float]:
+        return {"e_in_j": self.e_in_j, "e_out_j": self.e_out_j, "w_j": self.w_j, "pc_dissipated_j": self.pc_j}
+
+
+class MasterCoupling:
+    """The master's half: the torque the channel applies to the master (tau_r, load convention).
+
+    Args of :meth:`reflect`: the newest slave sample (None: none yet), whether it is new this
+    tick, the watchdog's fade (0..1), the master's port angle and velocity, its own estimate
+    tau_hat_md, the control period.
+    """
+
+    name = "direct"
+
+    def __init__(self, params: CouplingParams, nominal_tau_max: float) -> None:
+        self.params = params
+        self.energy = Energy()
+        self.lim = nominal_tau_max
+        self.wave = 0.0  # what this side sends in the sample's wave field
+        self.tau_r = 0.0
+        self.port_omega = 0.0
+        self.model_k = 0.0  # the rendered wall model's stiffness (mmt)
+
+    def reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
+                tau_md: float, dt: float) -> float:
+        """tau_r this tick (``theta``, ``omega``: the master's port)."""
+        self.port_omega = omega
+        return self._reflect(s, new, fade, theta, omega, tau_md, dt)
+
+    def received_tau(self, s: Sample | None) -> float:
+        if s is None:
+            return 0.0
+        return min(max(s.tau_hat_nm, -self.lim), self.lim)
+
+    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
+                 tau_md: float, dt: float) -> float:
+        self.tau_r = tau = self.received_tau(s) * fade
+        self.energy.flow(tau * omega, dt)
+        self.energy.w_j = self.energy.observe(s.e_in_j if s is not None else None)
+        return tau
+
+    def fill(self, sample: Sample) -> None:
+        e = self.energy
+        sample.coupling, sample.e_in_j, sample.e_out_j, sample.wave = CODE[self.name], e.e_in_j, e.e_out_j, self.wave
+        sample.tau_r_nm = self.tau_r
+
+
+class SlaveCoupling:
+    """The slave's half: the (position, velocity) reference the channel hands the slave.
+
+    :meth:`reference` is called only while the link is fresh (``s`` is the newest master sample);
+    ``torque_window`` bounds the slave's command (mmt in contact), None: unbounded.
+    """
+
+    name = "direct"
+
+    def __init__(self, params: CouplingParams, quantum_rad: float) -> None:
+        self.params = params
+        self.energy = Energy()
+        self.wave = 0.0
+        self.omega_sd = 0.0
+        self.model = (0.0, 0.0)  # (theta_w, signed K): no contact model
+        self.quantum = quantum_rad
+
+    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
+                   dt: float) -> tuple[float, float]:
+        self.omega_sd = s.omega_rad_s
+        self.energy.flow(-tau_s * s.omega_rad_s, dt)
+        self.energy.w_j = self.energy.observe(s.e_in_j)
+        return s.theta_rad, s.omega_rad_s
+
+    def reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
+                  dt: float) -> tuple[float, float]:
+        """(theta, omega) reference from the newest master sample ``s`` (``new``: first seen this
+        tick); ``theta``, ``omega`` are the slave's own, ``tau_s`` its tau_hat_sd."""
+        return self._reference(s, new, theta, omega, tau_s, dt)
+
+    @property
+    def port_omega(self) -> float:
+        return self.omega_sd
+
+    @property
+    def model_k(self) -> float:
+        return self.model[1]
+
+    def torque_window(self, theta: float, omega: float) -> tuple[float, float] | None:
+        return None
+
+    def fill(self, sample: Sample) -> None:
+        e = self.energy
+        sample.coupling, sample.e_in_j, sample.e_out_j, sample.wave = CODE[self.name], e.e_in_j, e.e_out_j, self.wave
+        sample.model_theta_rad, sample.model_k_nm_rad = self.model
+
+
+class _Drift:
+    """theta_ref = theta_m(t - D) + offset; the offset integrates what the coupling changed in the
+    velocity reference and decays at ``gain`` only as far as the surplus energy pays for it."""
+
+    __slots__ = ("gain", "offset")
+
+    def __init__(self, gain: float) -> None:
+        self.gain = gain
+        self.offset = 0.0
+
+    def velocity(self, tau_s: float, surplus_j: float, dt: float) -> float:
+        """The correction velocity this tick, bounded so its extra outflow tau_s*v*dt <= surplus."""
+        v = -self.gain * self.offset
+        cost = tau_s * v * dt  # energy it would take out of the channel at the slave port
+        if cost > 0.0:
+            v *= max(0.0, surplus_j) / cost if cost > surplus_j else 1.0
+        return v
+
+
+class TdpaMaster(MasterCoupling):
+    name = "tdpa"
+
+    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
+                 tau_md: float, dt: float) -> float:
+        p, e = self.params.tdpa, self.energy
+        tau = self.received_tau(s) * fade
+        w = e.observe(s.e_in_j if s is not None else None)
+        ends = p.ports == "ends"
+        w += e.pc_j if ends else 0.0  # the PC's dissipation is not seen at the hand
+        p_in = -tau_md * omega if ends else tau * omega  # the operator's power, or the channel's
+        out = -p_in * dt if p_in < 0.0 else 0.0
+        if w - out < 0.0 and omega != 0.0:
+            need = out - w
+            alpha = min(need / (dt * omega * omega), p.alpha_max_nms_rad)
+            tau += alpha * omega
+            e.pc_j += alpha * omega * omega * dt
+            if not ends:
+                p_in = tau * omega
+        e.flow(p_in, dt)
+        e.w_j = e.observe(None) + (e.pc_j if ends else 0.0)
+        self.tau_r = tau
+        return tau
+
+
+class TdpaSlave(SlaveCoupling):
+    name = "tdpa"
+
+    def __init__(self, params: CouplingParams, quantum_rad: float) -> None:
+        super().__init__(params, quantum_rad)
+        self.drift = _Drift(params.tdpa.drift_gain_per_s)
+
+    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
+                   dt: float) -> tuple[float, float]:
+        p, e, d = self.params.tdpa, self.energy, self.drift
+        ends = p.ports == "ends"
+        w = e.observe(s.e_in_j) + (e.pc_j if ends else 0.0)
+        w_s = s.omega_rad_s
+        base = tau_s * w_s * dt  # outflow at this port before any correction
+        v = d.velocity(tau_s, w - max(0.0, base), dt)
+        w_sd = w_s + v
+        p_out = tau_s * (omega if ends else w_sd)
+        out = p_out * dt if p_out > 0.0 else 0.0
+        if w - out < 0.0 and tau_s != 0.0:
+            beta = min((out - w) / (dt * tau_s * tau_s), p.beta_max_rad_nms)
+            w_sd -= beta * tau_s
+            e.pc_j += beta * tau_s * tau_s * dt
+            if not ends:
+                p_out = tau_s * w_sd
+        e.flow(-p_out, dt)
+        e.w_j = e.observe(None) + (e.pc_j if ends else 0.0)
+        d.offset += (w_sd - w_s) * dt
+        self.omega_sd = w_sd
+        return s.theta_rad + d.offset, w_sd
+
+
+class WaveMaster(MasterCoupling):
+    """tau_r = b omega_m - sqrt(2b) v_m; sends u_m = sqrt(2b) omega_m - v_m."""
+
+    name = "wave"
+
+    def __init__(self, params: CouplingParams, nominal_tau_max: float) -> None:
+        super().__init__(params, nominal_tau_max)
+        self.v = 0.0  # filtered received wave
+
+    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
+                 tau_md: float, dt: float) -> float:
+        p = self.params.wave
+        b, r = p.b_nms_rad, math.sqrt(2.0 * p.b_nms_rad)
+        v_in = s.wave if (s is not None and new and s.coupling == CODE["wave"]) else 0.0  # missing: zero
+        v_in *= fade
+        self.v += (1.0 - math.exp(-2.0 * math.pi * p.filter_hz * dt)) * (v_in - self.v)
+        tau = b * omega - r * self.v
+        self.wave = r * omega - self.v
+        self.energy.flow(tau * omega, dt)
+        self.energy.w_j = self.energy.observe(s.e_in_j if s is not None else None)
+        self.tau_r = tau
+        return tau
+
+
+class WaveSlave(SlaveCoupling):
+    """omega_sd = (sqrt(2b) u_s - tau_s) / b; sends v_s = u_s - sqrt(2/b) tau_s."""
+
+    name = "wave"
+
+    def __init__(self, params: CouplingParams, quantum_rad: float) -> None:
+        super().__init__(params, quantum_rad)
+        self.u = 0.0
+        self.drift = _Drift(params.wave.drift_gain_per_s)
+
+    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
+                   dt: float) -> tuple[float, float]:
+        p, e = self.params.wave, self.energy
+        b = p.b_nms_rad
+        u_in = s.wave if (new and s.coupling == CODE["wave"]) else 0.0
+        self.u += (1.0 - math.exp(-2.0 * math.pi * p.filter_hz * dt)) * (u_in - self.u)
+        w_wave = (math.sqrt(2.0 * b) * self.u - tau_s) / b
+        self.wave = self.u - math.sqrt(2.0 / b) * tau_s
+        # the waves carry the channel's energy both ways: a drift correction spending the surplus
+        # the observer sees would spend it twice, so here it may only dissipate
+        w_sd = w_wave + self.drift.velocity(tau_s, 0.0, dt)
+        e.flow(-tau_s * w_sd, dt)
+        e.w_j = e.observe(s.e_in_j)
+        self.drift.offset += (w_sd - s.omega_rad_s) * dt
+        self.omega_sd = w_sd
+        return s.theta_rad + self.drift.offset, w_sd
+
+
+def _spring(k: float, theta_w: float, theta: float) -> tuple[float, float]:
+    """(load torque, stored energy) of the wall model at ``theta``: signed k gives the wall's side
+    (k > 0 resists +theta beyond theta_w, k < 0 resists -theta); outside contact both are 0."""
+    x = theta - theta_w
+    if k == 0.0 or (x <= 0.0 if k > 0.0 else x >= 0.0):
+        return 0.0, 0.0
+    ka = abs(k)
+    return ka * x, 0.5 * ka * x * x
+
+
+class MmtMaster(MasterCoupling):
+    """Renders the slave's wall model against the master's port angle; passive model updates."""
+
+    name = "mmt"
+
+    def __init__(self, params: CouplingParams, nominal_tau_max: float, damping_nms_rad: float = 0.0) -> None:
+        super().__init__(params, nominal_tau_max)
+        self.k = 0.0  # the rendered model (signed k: the wall's side)
+        self.theta_w = 0.0
+        self.tank_j = 0.0
+        self.damping = damping_nms_rad  # the impedance filter's own B_d: the tank's income
+
+    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
+                 tau_md: float, dt: float) -> float:
+        p, e = self.params.mmt, self.energy
+        self.tank_j = min(p.tank_max_j, self.tank_j + self.damping * omega * omega * dt)
+        k_t, th_t = (s.model_k_nm_rad, s.model_theta_rad) if s is not None and s.coupling == CODE["mmt"] \
+            else (0.0, self.theta_w)
+        k_t *= fade  # a lost link fades the model out like the direct force
+        if not (math.isfinite(k_t) and math.isfinite(th_t)):
+            k_t, th_t = 0.0, self.theta_w
+        if k_t != 0.0 and (self.k == 0.0 or (k_t > 0.0) != (self.k > 0.0)):
+            # a new wall (or one on the other side): it starts soft, no deeper than the port is now
+            self.theta_w = max(th_t, theta) if k_t > 0.0 else min(th_t, theta)
+            self.k = math.copysign(1e-9, k_t)
+        a = min(1.0, p.model_rate_per_s * dt)
+        k_new = self.k + a * (k_t - self.k) if k_t != 0.0 else 0.0
+        th_new = self.theta_w + a * (th_t - self.theta_w)
+        _, e_old = _spring(self.k, self.theta_w, theta)
+        _, e_new = _spring(k_new, th_new, theta)
+        gain = e_new - e_old
+        if gain > 0.0:  # stiffer or deeper: paid from the tank, or phased in as far as it pays
+            f = min(1.0, self.tank_j / gain)
+            k_new = self.k + f * (k_new - self.k)
+            th_new = self.theta_w + f * (th_new - self.theta_w)
+            _, e_f = _spring(k_new, th_new, theta)
+            self.tank_j = max(0.0, self.tank_j - max(0.0, e_f - e_old))
+        self.k, self.theta_w = k_new, th_new
+        self.model_k = self.k
+        tau, _ = _spring(self.k, self.theta_w, theta)
+        e.flow(tau * omega, dt)
+        e.w_j = e.observe(s.e_in_j if s is not None else None)
+        self.tau_r = tau
+        return tau
+
+
+class MmtSlave(SlaveCoupling):
+    """Fits tau_hat_sd = K (theta_s - theta_w) by RLS in contact; pushes no harder than shown."""
+
+    name = "mmt"
+
+    def __init__(self, params: CouplingParams, quantum_rad: float, joint_k_nm_rad: float = 0.0) -> None:
+        super().__init__(params, quantum_rad)
+        self.contact = 0.0  # 0: none; +1/-1: the wall's side
+        self.joint_k = joint_k_nm_rad
+        self._reset_fit()
+        self.tau_shown = 0.0
+
+    def _reset_fit(self) -> None:
+        self.p11, self.p12, self.p22 = 1e4, 0.0, 1e4
+        self.a = self.c = 0.0  # tau = a theta + c
+        self.th_lo = math.inf
+        self.th_hi = -math.inf
+        self.th_onset = 0.0
+
+    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
+                   dt: float) -> tuple[float, float]:
+        p = self.params.mmt
+        self.tau_shown = s.tau_r_nm if s.coupling == CODE["mmt"] and math.isfinite(s.tau_r_nm) else 0.0
+        if not self.contact and abs(tau_s) > p.contact_on_nm:
+            self.contact = math.copysign(1.0, tau_s)
+            self._reset_fit()
+            self.th_onset = theta
+        elif self.contact and (abs(tau_s) < p.contact_off_nm or tau_s * self.contact < 0.0):
+            self.contact = 0.0
+        if self.contact:
+            self._fit(theta, tau_s, p.forgetting)
+            self.model = self._model()
+        else:
+            self.model = (0.0, 0.0)
+        self.omega_sd = s.omega_rad_s
+        self.energy.flow(-tau_s * s.omega_rad_s, dt)
+        self.energy.w_j = self.energy.observe(s.e_in_j)
+        return s.theta_rad, s.omega_rad_s
+
+    def _fit(self, theta: float, tau: float, lam: float) -> None:
+        self.th_lo, self.th_hi = min(self.th_lo, theta), max(self.th_hi, theta)
+        x = theta - self.th_onset  # centred: a well-conditioned regressor [x, 1]
+        p11, p12, p22 = self.p11, self.p12, self.p22
+        g1, g2 = p11 * x + p12, p12 * x + p22
+        den = lam + x * g1 + g2
+        k1, k2 = g1 / den, g2 / den
+        err = tau - (self.a * x + self.c)
+        self.a += k1 * err
+        self.c += k2 * err
+        self.p11, self.p12, self.p22 = ((p11 - k1 * g1) / lam, (p12 - k1 * g2) / lam, (p22 - k2 * g2) / lam)
+
+    def _model(self) -> tuple[float, float]:
+        p, side = self.params.mmt, self.contact
+        k_max = p.k_max_nm_rad
+        rigid = (self.th_hi - self.th_lo) < p.excursion_counts * self.quantum or self.a * side <= 0.0
+        k = k_max if rigid else min(abs(self.a), k_max)
+        # the wall where the fitted line crosses zero torque; rigid: where the arm stopped
+        if rigid:
+            theta_w = (self.th_hi if side > 0 else self.th_lo) - self.c / k
+        else:
+            theta_w = self.th_onset - self.c / self.a
+        return theta_w, side * k
+
+    def torque_window(self, theta: float, omega: float) -> tuple[float, float] | None:
+        if not self.contact:
+            return None
+        p = self.params.mmt
+        # at least enough to stay in contact (the hysteresis would otherwise chatter)
+        push = max(abs(self.tau_shown), p.contact_on_nm) + p.force_margin_nm
+        lim = self.joint_k * theta + self.contact * push
+        return (-math.inf, lim) if self.contact > 0 else (lim, math.inf)
+
+
+def make(params: CouplingParams, side: str, **kw: float) -> MasterCoupling | SlaveCoupling:
+    """The ``side`` half of the coupling ``params.kind`` (keyword extras: see each half)."""
+    kind = params.kind
+    if side == "master":
+        lim = kw.get("tau_max_nm", math.inf)
+        if kind == "tdpa":
+            return TdpaMaster(params, lim)
+        if kind == "wave":
+            return WaveMaster(params, lim)
+        if kind == "mmt":
+            return MmtMaster(params, lim, kw.get("damping_nms_rad", 0.0))
+        return MasterCoupling(params, lim)
+    q = kw.get("quantum_rad", 0.0)
+    if kind == "tdpa":
+        return TdpaSlave(params, q)
+    if kind == "wave":
+        return WaveSlave(params, q)
+    if kind == "mmt":
+        return MmtSlave(params, q, kw.get("joint_k_nm_rad", 0.0))
+    return SlaveCoupling(params, q)

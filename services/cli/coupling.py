@@ -1,0 +1,119 @@
+"""`teleop coupling`: show the coupling between the stations, or switch both stations together."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from bilateral.coupling import COUPLINGS
+from services.cli.common import print_json, tool_session
+from services.zenoh_setup import add_zenoh_arguments
+
+#: command-line option -> (the coupling's dotted parameter, type)
+OPTIONS: dict[str, tuple[str, type]] = {
+    "b": ("wave.b_nms_rad", float),
+    "wave-filter-hz": ("wave.filter_hz", float),
+    "wave-drift-gain": ("wave.drift_gain_per_s", float),
+    "ports": ("tdpa.ports", str),
+    "alpha-max": ("tdpa.alpha_max_nms_rad", float),
+    "beta-max": ("tdpa.beta_max_rad_nms", float),
+    "tdpa-drift-gain": ("tdpa.drift_gain_per_s", float),
+    "forgetting": ("mmt.forgetting", float),
+    "k-max": ("mmt.k_max_nm_rad", float),
+    "force-margin": ("mmt.force_margin_nm", float),
+}
+
+
+def add_coupling_options(p: argparse.ArgumentParser, with_kind: bool = True) -> None:
+    """``--coupling C`` and the coupling parameters (wave's --b and the rest)."""
+    if with_kind:
+        p.add_argument("--coupling", choices=COUPLINGS,
+                       help="how the stations are coupled across the delay (default direct, the paper's)")
+    g = p.add_argument_group("coupling parameters (ranges: teleop coupling show)")
+    for opt, (path, kind) in OPTIONS.items():
+        g.add_argument(f"--{opt}", type=kind, dest=f"cp_{opt.replace('-', '_')}", metavar="X" if kind is float else "S",
+                       help=path)
+
+
+def coupling_params(args: argparse.Namespace) -> dict[str, Any]:
+    """The dotted parameters given on the command line."""
+    out = {}
+    for opt, (path, _) in OPTIONS.items():
+        v = getattr(args, f"cp_{opt.replace('-', '_')}", None)
+        if v is not None:
+            out[path] = v
+    return out
+
+
+def coupling_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """``{"coupling": {...}}`` for :func:`bilateral.config.apply`, empty if nothing was given."""
+    from services.requests import merge, nested
+
+    over: dict[str, Any] = {}
+    if getattr(args, "coupling", None):
+        over["kind"] = args.coupling
+    for path, v in coupling_params(args).items():
+        merge(over, nested(path, v))
+    return {"coupling": over} if over else {}
+
+
+def fmt(d: dict[str, Any]) -> str:
+    e = d.get("energy", {})
+    params = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in d.get("params", {}).items())
+    text = f"{d['coupling']}" + (f" ({params})" if params else "")
+    text += (f"; energy in {e.get('e_in_j', 0.0):.4f} J, out {e.get('e_out_j', 0.0):.4f} J, "
+             f"W {e.get('w_j', 0.0):.4f} J, PC dissipated {e.get('pc_dissipated_j', 0.0):.4f} J")
+    if d.get("peer_mismatch"):
+        text += "; the peer's samples say it runs another coupling"
+    return text
+
+
+def run(args: argparse.Namespace) -> int:
+    from protocol.client import ask
+
+    if args.action == "set" and not args.kind:
+        print("teleop coupling set: name the coupling: " + ", ".join(COUPLINGS), file=sys.stderr)
+        return 2
+    session = tool_session(args)
+    try:
+        before = {s: ask(session, args.rig, s, "coupling.show") for s in ("master", "slave")}
+        if args.action == "show" or not all(r.ok for r in before.values()):
+            replies = before
+        else:
+            req = {"kind": args.kind, "params": coupling_params(args)}
+            replies = {s: ask(session, args.rig, s, "coupling.set", req) for s in ("master", "slave")}
+            if any(r.ok for r in replies.values()) and not all(r.ok for r in replies.values()):
+                # never leave the stations on two couplings: put back the one that switched
+                for s, r in replies.items():
+                    if r.ok:
+                        old = before[s].data
+                        back = {"kind": old["coupling"],
+                                "params": {f"{old['coupling']}.{k}": v for k, v in old["params"].items()}}
+                        ask(session, args.rig, s, "coupling.set", back)
+                        print(f"{s}: switched back to {old['coupling']} (the other station refused)", file=sys.stderr)
+        ok = all(r.ok for r in replies.values())
+        if args.json:
+            print_json({s: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error})
+                        for s, r in replies.items()})
+        else:
+            for s, r in replies.items():
+                print(f"{s}: {fmt(r.data)}" if r.ok else f"{s}: error: {r.error}", file=sys.stdout if r.ok else sys.stderr)
+            kinds = {r.data["coupling"] for r in replies.values() if r.ok}
+            if ok and len(kinds) > 1:
+                print("the stations run different couplings: teleop coupling set <name> switches both", file=sys.stderr)
+                ok = False
+        return 0 if ok else 1
+    finally:
+        session.close()
+
+
+def add_parser(sub: Any) -> None:
+    """Add this group's subcommand(s) to ``sub``."""
+    c = sub.add_parser("coupling", help="show the coupling, or switch both stations to another one")
+    c.add_argument("action", choices=["show", "set"])
+    c.add_argument("kind", nargs="?", choices=COUPLINGS, help="set: the coupling to switch to")
+    add_coupling_options(c, with_kind=False)
+    c.add_argument("--json", action="store_true")
+    add_zenoh_arguments(c)
+    c.set_defaults(func=run)
