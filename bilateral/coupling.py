@@ -52,11 +52,11 @@ class TdpaParams(Params):
 
     ports: str = choice("channel", ("channel", "ends"),
                         doc="observe the channel's ports, or the operator's hand and the contact")
-    alpha_max_nms_rad: float = param(5.0, 0, 1e3, unit="N m s/rad",
-                                     doc="master PC: largest series damping (omega -> 0 saturates it; the "
-                                         "leftover is carried to the next tick, never a spike)")
-    beta_max_rad_nms: float = param(5.0, 0, 1e3, unit="rad/(N m s)",
-                                    doc="slave PC: largest parallel conductance (tau_s -> 0 saturates it)")
+    pc_limit: float = param(1.0, 0, 1, lo_open=True, unit="",
+                            doc="largest part of the port's force (master) or velocity (slave) a PC may take out "
+                                "in one tick: 1 = down to zero, so W never goes negative; below 1 the leftover "
+                                "is carried to the next tick. The PC's action is bounded by the signal itself: "
+                                "it shrinks toward zero, never spikes (omega -> 0 included)")
     drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
                                     doc="drift compensator: pulls the slave's reference back to theta_m(t - D), "
                                         "paid only from surplus energy")
@@ -143,6 +143,8 @@ class MasterCoupling:
     """
 
     name = "direct"
+    #: the port velocity is the impedance filter's (True) or the sensor's the samples carry (False)
+    filter_port = True
 
     def __init__(self, params: CouplingParams, nominal_tau_max: float) -> None:
         self.params = params
@@ -244,20 +246,25 @@ class _Drift:
 
 
 class TdpaMaster(MasterCoupling):
+    """Passivity observer W_M = E_in,S(k - d_b) - E_out,M(k); when the reflection would take W_M
+    below zero, a series damper tau_r <- tau_r + alpha omega takes out just the excess."""
+
     name = "tdpa"
+    filter_port = False  # the slave's omega_sd starts from the omega_m this side sends: the same signal
 
     def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
                  tau_md: float, dt: float) -> float:
         p, e = self.params.tdpa, self.energy
         tau = self.received_tau(s) * fade
-        w = e.observe(s.e_in_j if s is not None else None)
         ends = p.ports == "ends"
-        w += e.pc_j if ends else 0.0  # the PC's dissipation is not seen at the hand
+        w = e.observe(s.e_in_j if s is not None else None) + (e.pc_j if ends else 0.0)
         p_in = -tau_md * omega if ends else tau * omega  # the operator's power, or the channel's
         out = -p_in * dt if p_in < 0.0 else 0.0
-        if w - out < 0.0 and omega != 0.0:
+        if w - out < 0.0 and omega != 0.0 and tau != 0.0:
+            # the damper alpha = need / (dt omega^2), but its torque alpha*omega never beyond
+            # pc_limit * |tau_r|: the reflection shrinks toward zero, it never spikes
             need = out - w
-            alpha = min(need / (dt * omega * omega), p.alpha_max_nms_rad)
+            alpha = min(need / (dt * omega * omega), p.pc_limit * abs(tau / omega))
             tau += alpha * omega
             e.pc_j += alpha * omega * omega * dt
             if not ends:
@@ -269,6 +276,9 @@ class TdpaMaster(MasterCoupling):
 
 
 class TdpaSlave(SlaveCoupling):
+    """Passivity observer W_S = E_in,M(k - d_f) - E_out,S(k); a parallel conductance
+    omega_sd <- omega_sd - beta tau_s takes out the excess; the drift compensator spends surplus."""
+
     name = "tdpa"
 
     def __init__(self, params: CouplingParams, quantum_rad: float) -> None:
@@ -282,12 +292,11 @@ class TdpaSlave(SlaveCoupling):
         w = e.observe(s.e_in_j) + (e.pc_j if ends else 0.0)
         w_s = s.omega_rad_s
         base = tau_s * w_s * dt  # outflow at this port before any correction
-        v = d.velocity(tau_s, w - max(0.0, base), dt)
-        w_sd = w_s + v
+        w_sd = w_s + d.velocity(tau_s, w - max(0.0, base), dt)
         p_out = tau_s * (omega if ends else w_sd)
         out = p_out * dt if p_out > 0.0 else 0.0
-        if w - out < 0.0 and tau_s != 0.0:
-            beta = min((out - w) / (dt * tau_s * tau_s), p.beta_max_rad_nms)
+        if w - out < 0.0 and tau_s != 0.0 and w_sd != 0.0:
+            beta = min((out - w) / (dt * tau_s * tau_s), p.pc_limit * abs(w_sd / tau_s))
             w_sd -= beta * tau_s
             e.pc_j += beta * tau_s * tau_s * dt
             if not ends:

@@ -10,6 +10,7 @@ the cells over processes.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 from .config import SimConfig, apply
@@ -79,7 +80,8 @@ VERDICT_CODES = {"stable": 0, "sustained": 1, "bouncing": 2, "divergent": 3}
 
 def render_markdown(rows: list[dict[str, Any]]) -> str:
     """The verdict table (coupling x wall rows, delay columns), the impaired runs and the price."""
-    lines = ["| coupling | wall | " + " | ".join(f"{d} ms" for d in DELAYS_MS) + " | 1000 ms, 10 % loss, 20 ms jitter |",
+    head = " | ".join(f"{d} ms" for d in DELAYS_MS)
+    lines = [f"| coupling | wall | {head} | 1000 ms, 10 % loss, 20 ms jitter |",
              "|---|---|" + "---|" * (len(DELAYS_MS) + 1)]
     by = {(r["coupling"], r["scenario"], r["delay_ms"], r["loss"]): r for r in rows}
     couplings = list(dict.fromkeys(r["coupling"] for r in rows))
@@ -98,18 +100,18 @@ def render_markdown(rows: list[dict[str, Any]]) -> str:
             continue
         pp = r.get("hold_pp_nm") or [float("nan")] * 2
         fe = r.get("steady_force_error_pct")
-        lines.append(f"| {Cell(**{k: r[k] for k in ('coupling', 'scenario', 'delay_ms', 'loss', 'jitter_ms', 'hold_s')}).label} "
-                     f"| {r.get('verdict')} | {pp[0]:.3f} / {pp[1]:.3f} | {r['contact_episodes']} "
+        label = Cell(**{k: r[k] for k in ("coupling", "scenario", "delay_ms", "loss", "jitter_ms", "hold_s")}).label
+        lines.append(f"| {label} | {r.get('verdict')} | {pp[0]:.3f} / {pp[1]:.3f} | {r['contact_episodes']} "
                      f"| {r['drift_after_release_deg']:.2f} | {fe if fe is None else f'{fe:.1f}'} "
                      f"| {r['channel_energy_generated_j'] * 1e3:.1f} | {r['pc_dissipated_j'] * 1e3:.1f} |")
+    cols = " | ".join(f"L2 {d} ms | force {d} ms" for d in PRICE_DELAYS_MS)
     lines += ["", "Transparency price: free-space L2(θm−θs) [deg] and force-reflection error on the stiff wall "
-              "[N m RMS]", "", "| coupling | " + " | ".join(f"L2 {d} ms | force {d} ms" for d in PRICE_DELAYS_MS) + " |",
-              "|---|" + "---:|" * (2 * len(PRICE_DELAYS_MS))]
+              "[N m RMS]", "", f"| coupling | {cols} |", "|---|" + "---:|" * (2 * len(PRICE_DELAYS_MS))]
     for c in couplings:
         vals = []
         for d in PRICE_DELAYS_MS:
             fs = by.get((c, "free-space", d, 0.0), {})
             ct = by.get((c, "contact-stiff", d, 0.0), {})
-            vals += [f"{fs.get('l2_ms_deg', float('nan')):.3f}", f"{ct.get('force_reflection_rms_nm', float('nan')):.3f}"]
+            vals += [f"{fs.get('l2_ms_deg', math.nan):.3f}", f"{ct.get('force_reflection_rms_nm', math.nan):.3f}"]
         lines.append(f"| {c} | " + " | ".join(vals) + " |")
     return "\n".join(lines)

@@ -418,7 +418,8 @@ class MasterStation(Station):
         self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
         # the channel's port: the impedance filter's output the arm tracks (its sensor's otherwise);
         # the reflected torque never exceeds what the slave's muscles can push (the coupling clamps)
-        port = (self.ref[0], self.ref[1]) if self.impedance else (self.theta_rad, self.omega_rad_s)
+        filtered = self.impedance and self.coupling.filter_port
+        port = (self.ref[0], self.ref[1]) if filtered else (self.theta_rad, self.omega_rad_s)
         tau_r = self.coupling.reflect(rx.sample if rx is not None else None, new and fresh, self.fade,
                                       port[0], port[1], self.tau_hat_nm, dt)
         self.tau_sd_hat_nm = self.peer_tau_nm = tau_r

@@ -51,6 +51,31 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
     return Reply(False, error=f"{side}: no reply within {timeout_s:g} s (is `teleop {side}` running and reachable?)")
 
 
+def switch_coupling(session: Any, rig: str, kind: str, params: dict[str, Any] | None = None,
+                    notes: list[str] | None = None) -> dict[str, Reply]:
+    """Switch both stations to the coupling ``kind`` (with dotted ``params``), or neither.
+
+    Each station switches at its next tick boundary. If one refuses, the one that switched is put
+    back on its previous coupling (a line in ``notes`` says so): the stations never stay on two
+    different couplings because of this call.
+    """
+    before = {s: ask(session, rig, s, "coupling.show") for s in keys.SIDES}
+    if not all(r.ok for r in before.values()):
+        return before
+    req = {"kind": kind, "params": dict(params or {})}
+    replies = {s: ask(session, rig, s, "coupling.set", req) for s in keys.SIDES}
+    if any(r.ok for r in replies.values()) and not all(r.ok for r in replies.values()):
+        for s, r in replies.items():
+            if r.ok:
+                old = before[s].data
+                back = {"kind": old["coupling"], "params": {f"{old['coupling']}.{k}": v
+                                                            for k, v in old["params"].items()}}
+                ask(session, rig, s, "coupling.set", back)
+                if notes is not None:
+                    notes.append(f"{s}: switched back to {old['coupling']} (the other station refused)")
+    return replies
+
+
 def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:
     """The sides whose liveliness token is visible."""
     out: set[str] = set()
@@ -72,7 +97,8 @@ def disagreements(master: dict[str, Any], slave: dict[str, Any]) -> list[str]:
     if not (master.get("online") and slave.get("online")) or "error" in master or "error" in slave:
         return []
     out = []
-    for key, label in (("scenario", "scenario"), ("wall", "wall"), ("delay_ms", "network emulation")):
+    for key, label in (("scenario", "scenario"), ("wall", "wall"), ("delay_ms", "network emulation"),
+                       ("coupling", "coupling")):
         if master.get(key) != slave.get(key):
             out.append(f"{label}: master {master.get(key)!r}, slave {slave.get(key)!r}")
     return out

@@ -97,6 +97,7 @@ class ZenohLink:
             self.drops[stale] += 1
             return
         self.received += 1
+        self.refused = ""  # a peer speaking this version again (or a forged message earlier)
         # stamped by the sender's clock: a sample that waited in a queue is as old as it is
         self.line.send(sample, min(arrived_s, self.freshness.arrival_s))
 

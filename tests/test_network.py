@@ -165,18 +165,21 @@ def test_a_rig_with_no_station_says_so_at_once(rig) -> None:  # type: ignore[no-
     assert "--rig nobody-here" in rep.error
 
 
+TAIL = [0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # schema 2's coupling fields
+
+
 def hostile_payloads() -> list[bytes]:
     rng = np.random.default_rng(1)
     good = ControlSample(5, 1.0, 0.1, 0.0, 0.0, -1, 0.0).encode()
     out = [bytes(rng.integers(0, 256, n, dtype=np.uint8)) for n in (0, 1, 7, 60, 300)]
-    out += [good[:-3], good[:5], good + b"\x00" * 400]  # truncated, oversized
-    out.append(msgpack.packb(["cs", SCHEMA_VERSION + 1, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0]))  # wrong version
-    out.append(msgpack.packb(["xx", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0]))  # wrong tag
-    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, float("nan"), 0.0, 0.0, -1, 0.0]))
-    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, 0.1, float("inf"), 0.0, -1, 0.0]))
-    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, 50.0, 0.0, 0.0, -1, 0.0]))  # 50 rad: out of range
-    out.append(msgpack.packb(["cs", SCHEMA_VERSION, -4, 1.0, 0.1, 0.0, 0.0, -1, 0.0]))  # negative seq
-    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, "0.1", 0.0, 0.0, -1, 0.0]))  # wrong type
+    out += [good[:-3], good[:5], good + b"\x00" * 600]  # truncated, oversized
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION + 1, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, *TAIL]))  # wrong version
+    out.append(msgpack.packb(["xx", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, *TAIL]))  # wrong tag
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, float("nan"), 0.0, 0.0, -1, 0.0, *TAIL]))
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, 0.1, float("inf"), 0.0, -1, 0.0, *TAIL]))
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, 50.0, 0.0, 0.0, -1, 0.0, *TAIL]))  # 50 rad: out of range
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, -4, 1.0, 0.1, 0.0, 0.0, -1, 0.0, *TAIL]))  # negative seq
+    out.append(msgpack.packb(["cs", SCHEMA_VERSION, 5, 1.0, "0.1", 0.0, 0.0, -1, 0.0, *TAIL]))  # wrong type
     out.append(msgpack.packb({"t": "cs"}))
     return out
 

@@ -31,19 +31,21 @@ finite = st.floats(allow_nan=False, allow_infinity=False)
 @given(seq=st.integers(0, 2**62), t=st.floats(-1e12, 1e12), theta=st.floats(-2 * math.pi, 2 * math.pi),
        omega=st.floats(-1e3, 1e3), tau=st.floats(-1e3, 1e3), echo=st.integers(-1, 2**62), hold=st.floats(0, 3600))
 def test_control_sample_round_trips_exactly(seq, t, theta, omega, tau, echo, hold) -> None:  # type: ignore[no-untyped-def]
-    c = ControlSample(seq, t, theta, omega, tau, echo, hold)
+    c = ControlSample(seq, t, theta, omega, tau, echo, hold, 3, abs(t) % 1e6, abs(omega), -tau, tau, theta, -omega)
     payload = c.encode()
     assert len(payload) <= MAX_SAMPLE_BYTES
     assert ControlSample.decode(payload) == c  # floats travel as doubles: bit for bit
 
 
-GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0]
+GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, 1, 0.01, 0.002, 0.3, -0.2, 0.087, 28.0]
 
 
 @pytest.mark.parametrize("index,value,reason", [
     (0, "xx", "wrong_tag"), (1, SCHEMA_VERSION + 1, "wrong_version"), (2, -1, "out_of_range"),
     (2, True, "bad_type"), (3, float("nan"), "non_finite"), (4, 7.0, "out_of_range"), (4, "0.1", "bad_type"),
     (5, float("inf"), "non_finite"), (6, 1e4, "out_of_range"), (7, -2, "out_of_range"), (8, -0.1, "out_of_range"),
+    (9, 16, "out_of_range"), (9, 1.0, "bad_type"), (10, -0.1, "out_of_range"), (11, float("nan"), "non_finite"),
+    (12, 1e5, "out_of_range"), (13, 1e4, "out_of_range"), (14, 7.0, "out_of_range"), (15, float("inf"), "non_finite"),
 ])
 def test_control_sample_rejections(index: int, value: object, reason: str) -> None:
     bad = list(GOOD)
@@ -53,9 +55,19 @@ def test_control_sample_rejections(index: int, value: object, reason: str) -> No
     assert err.value.reason == reason
 
 
+def test_a_version_1_peer_is_refused_with_a_clear_reason() -> None:
+    """Schema 1 had 9 fields and no energies: refused as a whole, saying what to do."""
+    old = msgpack.packb(["cs", 1, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0])
+    with pytest.raises(DecodeError) as err:
+        ControlSample.decode(old)
+    assert err.value.reason == "wrong_version"
+    assert "version 1" in str(err.value) and f"this station {SCHEMA_VERSION}" in str(err.value)
+    assert "same release on both stations" in str(err.value)
+
+
 @pytest.mark.parametrize("payload,reason", [
     (b"", "undecodable"), (b"\xc1", "undecodable"), (msgpack.packb(GOOD[:8]), "bad_length"),
-    (msgpack.packb({"t": "cs"}), "bad_type"), (msgpack.packb(GOOD) + b"\x00" * 300, "oversized"),
+    (msgpack.packb({"t": "cs"}), "bad_type"), (msgpack.packb(GOOD) + b"\x00" * 600, "oversized"),
 ])
 def test_control_sample_malformed(payload: bytes, reason: str) -> None:
     with pytest.raises(DecodeError) as err:
@@ -94,12 +106,12 @@ def test_request_and_reply_round_trip_and_rejections() -> None:
     rep = Reply(True, data={"x": float("nan"), "y": (1, 2)})
     back = Reply.decode(rep.encode())
     assert back.ok and back.data == {"x": None, "y": [1, 2]}  # NaN travels as nil
-    for obj, reason in (({"t": "rq", "v": 1, "op": "reboot"}, "unknown_op"),
-                        ({"t": "rq", "v": 1, "op": "status", "args": [1]}, "bad_field"),
-                        ({"t": "rq", "v": 1, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
-                        ({"t": "rq", "v": 1, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}},
+    for obj, reason in (({"t": "rq", "v": SCHEMA_VERSION, "op": "reboot"}, "unknown_op"),
+                        ({"t": "rq", "v": SCHEMA_VERSION, "op": "status", "args": [1]}, "bad_field"),
+                        ({"t": "rq", "v": SCHEMA_VERSION, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
+                        ({"t": "rq", "v": SCHEMA_VERSION, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}},
                          "bad_field"),
-                        ({"t": "rq", "v": 2, "op": "status"}, "wrong_version")):
+                        ({"t": "rq", "v": SCHEMA_VERSION + 1, "op": "status"}, "wrong_version")):
         with pytest.raises(DecodeError) as err:
             Request.decode(msgpack.packb(obj))
         assert err.value.reason == reason, obj

@@ -79,7 +79,8 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
 
 
 def forged(seq: int, theta: float, tau: float) -> bytes:
-    return msgpack.packb(["cs", SCHEMA_VERSION, seq, time.monotonic(), theta, 0.0, tau, -1, 0.0])
+    return msgpack.packb(["cs", SCHEMA_VERSION, seq, time.monotonic(), theta, 0.0, tau, -1, 0.0,
+                          0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def test_physically_impossible_samples_are_dropped_and_move_nothing() -> None:

@@ -31,7 +31,7 @@ import viser
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from protocol import keys
-from protocol.client import ask, disagreements, online
+from protocol.client import ask, disagreements, online, switch_coupling
 from protocol.gains import FieldSpec
 from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
@@ -134,6 +134,17 @@ class Dashboard:
                 self.page.jitter.value, self.page.loss.value = shown["jitter"], shown["loss"] * 100.0
         self._enqueue(job)
 
+    def apply_coupling(self) -> None:
+        kind = str(self.page.coupling_dd.value)
+        params = {"wave.b_nms_rad": float(self.page.wave_b.value)} if kind == "wave" else {}
+
+        def job() -> None:
+            notes: list[str] = []
+            self._show(switch_coupling(self.session, self.rig, kind, params, notes), f"coupling {kind}")
+            if notes:
+                self.page.reply_md.content += " · " + " · ".join(notes)
+        self._enqueue(job)
+
     def select(self, side: str) -> None:
         g = self.page.side_gui[side]
         args = {"controller": g["law"].value, "observer": g["obs"].value}
@@ -212,6 +223,7 @@ class Dashboard:
         self.page.online_md.content = "**stations:** " + " · ".join(lines) + "".join(
             f"\n\n⚠ **the stations disagree** on the {d}" for d in differ)
         self._show_scenario(st_m)
+        self._show_coupling(st_m, st_s)
         x_m = (tm - now).astype(np.float32)
         if tm.size >= 2:
             k = decimate(tm.size)
@@ -233,11 +245,31 @@ class Dashboard:
             cfg = st_m.get("delay_ms", {})
             conf = np.full(x_m[::k].shape, cfg.get("m2s", np.nan) + cfg.get("s2m", np.nan), dtype=np.float32)
             self._set("rtt", x_m[::k], m["rtt_s"][::k] * 1e3, conf)
+            e_w = np.interp(tm, ts, s["w_j"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
+            e_pc = np.interp(tm, ts, s["pc_j"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
+            self._set("energy", x_m[::k], m["w_j"][::k] * 1e3, e_w[::k] * 1e3, m["pc_j"][::k] * 1e3,
+                      e_pc[::k] * 1e3)
             self.metrics_update(st_m, tm, th_d, th_m, th_s_on_m)
             self.scene.move(float(th_m[-1]), float(s["theta_rad"][-1]) if ts.size else 0.0,
                             float(m["tau_hat_nm"][-1]), float(s["tau_hat_nm"][-1]) if ts.size else 0.0,
                             float(m["tau_ext_nm"][-1]), float(s["tau_ext_nm"][-1]) if ts.size else 0.0)
         self._loop_history(now, st_m, st_s)
+
+    def _show_coupling(self, st_m: dict[str, Any], st_s: dict[str, Any]) -> None:
+        kinds = {side: st.get("coupling") for side, st in (("master", st_m), ("slave", st_s)) if st}
+        if not kinds:
+            return
+        text = "**coupling:** " + " · ".join(f"{side} {k}" for side, k in kinds.items())
+        if len(set(kinds.values())) > 1 or st_m.get("coupling_mismatch") or st_s.get("coupling_mismatch"):
+            text += " · ⚠ **the stations run different couplings**"
+        for side, st in (("master", st_m), ("slave", st_s)):
+            if st.get("refused"):
+                text += f"\n\n⚠ {side}: {st['refused']}"
+        self.page.coupling_md.content = text
+        k = st_m.get("coupling")
+        if k and k != getattr(self, "_shown_coupling", None):
+            self._shown_coupling = k
+            self.page.coupling_dd.value = k
 
     def _show_scenario(self, st: dict[str, Any]) -> None:
         """The running scenario (whoever started it) and its remaining time; the selector follows it."""

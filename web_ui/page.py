@@ -8,6 +8,7 @@ from typing import Any, Protocol
 import numpy as np
 import viser.uplot as uplot
 
+from bilateral.coupling import COUPLINGS
 from protocol.keys import SIDES
 
 SCENARIOS = ("free-space", "contact-soft", "contact-stiff", "manual")
@@ -23,6 +24,7 @@ class Actions(Protocol):
     def select(self, side: str) -> None: ...
     def apply_gains(self, side: str) -> None: ...
     def set_window(self, seconds: float) -> None: ...
+    def apply_coupling(self) -> None: ...
 
 
 class Page:
@@ -57,7 +59,11 @@ class Page:
                                         ("#1f77b4", "#d62728", "#9ecae1", "#c6dbef", "#fc9272", "#fcbba1")),
                 "rtt": self._plot("round trip [ms]", ("RTT measured", "configured m2s + s2m"), ("#2ca02c", "#888888")),
                 "loop": self._plot("loop", ("master rate [Hz]", "slave rate [Hz]"), ("#1f77b4", "#d62728")),
+                "energy": self._plot("coupling energy [mJ]", ("W master", "W slave", "PC dissipated master",
+                                                              "PC dissipated slave"),
+                                     ("#1f77b4", "#d62728", "#9ecae1", "#fc9272")),
             })
+            self.coupling_md = gui.add_markdown("**coupling:** –")
             self.loop_md = gui.add_markdown("")
         with tabs.add_tab("Control"):
             with gui.add_folder("Scenario"):
@@ -77,6 +83,11 @@ class Page:
                 self.jitter = gui.add_number("jitter [ms]", 0.0, step=0.5)
                 self.loss = gui.add_number("loss [%]", 0.0, step=0.5)
                 gui.add_button("Apply delay").on_click(lambda _: actions.apply_delay())
+            with gui.add_folder("Coupling (both stations switch together)"):
+                self.coupling_dd = gui.add_dropdown("coupling", COUPLINGS, initial_value="direct")
+                self.wave_b = gui.add_number("wave impedance b [N m s/rad]", 5.0, min=2.0, max=100.0, step=0.5,
+                                             hint="wave only; below 2 the wave loop can diverge")
+                gui.add_button("Switch coupling").on_click(lambda _: actions.apply_coupling())
             self.side_gui: dict[str, dict[str, Any]] = {}
             for side in SIDES:
                 with gui.add_folder(f"{side.capitalize()} gains", expand_by_default=False):

@@ -16,8 +16,7 @@ OPTIONS: dict[str, tuple[str, type]] = {
     "wave-filter-hz": ("wave.filter_hz", float),
     "wave-drift-gain": ("wave.drift_gain_per_s", float),
     "ports": ("tdpa.ports", str),
-    "alpha-max": ("tdpa.alpha_max_nms_rad", float),
-    "beta-max": ("tdpa.beta_max_rad_nms", float),
+    "pc-limit": ("tdpa.pc_limit", float),
     "tdpa-drift-gain": ("tdpa.drift_gain_per_s", float),
     "forgetting": ("mmt.forgetting", float),
     "k-max": ("mmt.k_max_nm_rad", float),
@@ -70,35 +69,30 @@ def fmt(d: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from protocol.client import ask
+    from protocol.client import ask, switch_coupling
 
     if args.action == "set" and not args.kind:
         print("teleop coupling set: name the coupling: " + ", ".join(COUPLINGS), file=sys.stderr)
         return 2
     session = tool_session(args)
     try:
-        before = {s: ask(session, args.rig, s, "coupling.show") for s in ("master", "slave")}
-        if args.action == "show" or not all(r.ok for r in before.values()):
-            replies = before
+        if args.action == "show":
+            replies = {s: ask(session, args.rig, s, "coupling.show") for s in ("master", "slave")}
         else:
-            req = {"kind": args.kind, "params": coupling_params(args)}
-            replies = {s: ask(session, args.rig, s, "coupling.set", req) for s in ("master", "slave")}
-            if any(r.ok for r in replies.values()) and not all(r.ok for r in replies.values()):
-                # never leave the stations on two couplings: put back the one that switched
-                for s, r in replies.items():
-                    if r.ok:
-                        old = before[s].data
-                        back = {"kind": old["coupling"],
-                                "params": {f"{old['coupling']}.{k}": v for k, v in old["params"].items()}}
-                        ask(session, args.rig, s, "coupling.set", back)
-                        print(f"{s}: switched back to {old['coupling']} (the other station refused)", file=sys.stderr)
+            notes: list[str] = []
+            replies = switch_coupling(session, args.rig, args.kind, coupling_params(args), notes)
+            for line in notes:
+                print(line, file=sys.stderr)
         ok = all(r.ok for r in replies.values())
         if args.json:
             print_json({s: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error})
                         for s, r in replies.items()})
         else:
             for s, r in replies.items():
-                print(f"{s}: {fmt(r.data)}" if r.ok else f"{s}: error: {r.error}", file=sys.stdout if r.ok else sys.stderr)
+                if r.ok:
+                    print(f"{s}: {fmt(r.data)}")
+                else:
+                    print(f"{s}: error: {r.error}", file=sys.stderr)
             kinds = {r.data["coupling"] for r in replies.values() if r.ok}
             if ok and len(kinds) > 1:
                 print("the stations run different couplings: teleop coupling set <name> switches both", file=sys.stderr)

@@ -32,6 +32,30 @@ def _delay_request(args: argparse.Namespace) -> dict[str, Any]:
     return req
 
 
+#: above this one-way delay `delay set` moves stations still on the direct coupling to DELAY_COUPLING
+DELAY_COUPLING_ABOVE_MS = 100.0
+DELAY_COUPLING = "mmt"
+
+
+def _coupling_for_delay(session: Any, rig: str, replies: dict[str, Any]) -> None:
+    """Above 100 ms the direct coupling bounces off a stiff wall; mmt holds contact to 2 s (the
+    stability map, `teleop experiment delay`). Stations on ``direct`` switch, with a line saying so;
+    a coupling the user chose is left alone."""
+    from protocol.client import ask, switch_coupling
+
+    shown = [r.data for r in replies.values() if r.ok]
+    if not shown or max(max(d["m2s"], d["s2m"]) for d in shown) <= DELAY_COUPLING_ABOVE_MS:
+        return
+    now = {s: ask(session, rig, s, "coupling.show") for s in ("master", "slave")}
+    if not all(r.ok and r.data["coupling"] == "direct" for r in now.values()):
+        return
+    switched = switch_coupling(session, rig, DELAY_COUPLING)
+    if all(r.ok for r in switched.values()):
+        print(f"delay above {DELAY_COUPLING_ABOVE_MS:g} ms: both stations switched from the direct coupling to "
+              f"{DELAY_COUPLING} (it holds a stiff contact under delay; `teleop experiment delay` has the map). "
+              "Go back with `teleop coupling set direct`, or pass --keep-coupling.", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     from protocol.client import ask
 
@@ -42,7 +66,10 @@ def run(args: argparse.Namespace) -> int:
             replies = {s: ask(session, args.rig, s, "delay.show") for s in sides(args.side)}
         else:
             replies = {s: ask(session, args.rig, s, "delay.set", req) for s in sides(args.side)}
-        return report(replies, args.json, fmt_delay)
+        code = report(replies, args.json, fmt_delay)
+        if req is not None and code == 0 and not args.keep_coupling:
+            _coupling_for_delay(session, args.rig, replies)
+        return code
     finally:
         session.close()
 
@@ -56,6 +83,9 @@ def add_parser(sub: Any) -> None:
     d.add_argument("--jitter", metavar="DURATION", help="uniform +- jitter, both directions: 5ms")
     d.add_argument("--loss", metavar="PERCENT", help="sample loss, both directions, as a percentage: 1%%")
     d.add_argument("--side", choices=["master", "slave", "both"], default="both")
+    d.add_argument("--keep-coupling", action="store_true",
+                   help=f"above {DELAY_COUPLING_ABOVE_MS:g} ms stay on the direct coupling (default: switch to "
+                        f"{DELAY_COUPLING})")
     d.add_argument("--json", action="store_true")
     add_zenoh_arguments(d)
     d.set_defaults(func=run)
