@@ -57,7 +57,11 @@ class TdpaParams(Params):
                                 "in one tick: 1 = down to zero, so W never goes negative; below 1 the leftover "
                                 "is carried to the next tick. The PC's action is bounded by the signal itself: "
                                 "it shrinks toward zero, never spikes (omega -> 0 included)")
-    drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
+    force_deadband_nm: float = param(0.08, 0, 10, unit="N m",
+                                     doc="|tau_hat_sd| below this is no contact: the port carries no force (the "
+                                         "observer's free-space error times the velocity is not energy, and "
+                                         "spending it on PC action costs free-space tracking)")
+    drift_gain_per_s: float = param(10.0, 0, 100, unit="1/s",
                                     doc="drift compensator: pulls the slave's reference back to theta_m(t - D), "
                                         "paid only from surplus energy")
 
@@ -69,7 +73,8 @@ class WaveParams(Params):
     b_nms_rad: float = param(5.0, 2.0, 100.0, unit="N m s/rad",
                              doc="wave impedance; below 2 the local loop tau_sd -> omega_sd -> observer "
                                  "diverges from 250 ms (design), so the range stops there")
-    filter_hz: float = param(5.0, 0.1, 100.0, unit="Hz", doc="first-order low-pass on received waves")
+    filter_hz: float = param(5.0, 0.0, 100.0, unit="Hz",
+                             doc="first-order low-pass on received waves (passive: it only absorbs); 0 = off")
     drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
                                     doc="drift correction toward theta_m(t - D), applied only where it dissipates")
 
@@ -256,6 +261,8 @@ class TdpaMaster(MasterCoupling):
                  tau_md: float, dt: float) -> float:
         p, e = self.params.tdpa, self.energy
         tau = self.received_tau(s) * fade
+        if abs(tau) < p.force_deadband_nm:
+            tau = 0.0
         ends = p.ports == "ends"
         w = e.observe(s.e_in_j if s is not None else None) + (e.pc_j if ends else 0.0)
         p_in = -tau_md * omega if ends else tau * omega  # the operator's power, or the channel's
@@ -288,6 +295,8 @@ class TdpaSlave(SlaveCoupling):
     def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
                    dt: float) -> tuple[float, float]:
         p, e, d = self.params.tdpa, self.energy, self.drift
+        if abs(tau_s) < p.force_deadband_nm:
+            tau_s = 0.0
         ends = p.ports == "ends"
         w = e.observe(s.e_in_j) + (e.pc_j if ends else 0.0)
         w_s = s.omega_rad_s
@@ -308,6 +317,11 @@ class TdpaSlave(SlaveCoupling):
         return s.theta_rad + d.offset, w_sd
 
 
+def _smoothing(cutoff_hz: float, dt: float) -> float:
+    """The first-order filter's step factor (1: no filter)."""
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt) if cutoff_hz > 0.0 else 1.0
+
+
 class WaveMaster(MasterCoupling):
     """tau_r = b omega_m - sqrt(2b) v_m; sends u_m = sqrt(2b) omega_m - v_m."""
 
@@ -323,7 +337,7 @@ class WaveMaster(MasterCoupling):
         b, r = p.b_nms_rad, math.sqrt(2.0 * p.b_nms_rad)
         v_in = s.wave if (s is not None and new and s.coupling == CODE["wave"]) else 0.0  # missing: zero
         v_in *= fade
-        self.v += (1.0 - math.exp(-2.0 * math.pi * p.filter_hz * dt)) * (v_in - self.v)
+        self.v += _smoothing(p.filter_hz, dt) * (v_in - self.v)
         tau = b * omega - r * self.v
         self.wave = r * omega - self.v
         self.energy.flow(tau * omega, dt)
@@ -347,7 +361,7 @@ class WaveSlave(SlaveCoupling):
         p, e = self.params.wave, self.energy
         b = p.b_nms_rad
         u_in = s.wave if (new and s.coupling == CODE["wave"]) else 0.0
-        self.u += (1.0 - math.exp(-2.0 * math.pi * p.filter_hz * dt)) * (u_in - self.u)
+        self.u += _smoothing(p.filter_hz, dt) * (u_in - self.u)
         w_wave = (math.sqrt(2.0 * b) * self.u - tau_s) / b
         self.wave = self.u - math.sqrt(2.0 / b) * tau_s
         # the waves carry the channel's energy both ways: a drift correction spending the surplus

@@ -71,19 +71,21 @@ def verdict(t: np.ndarray, tau_sd: np.ndarray, theta_s: np.ndarray, wall_theta_r
     angles = [theta_s] if theta_m is None else [theta_s, theta_m]
     if any(np.max(np.abs(a), initial=0.0) > math.radians(30.0) for a in angles):
         return "divergent", [math.nan, math.nan]
-    if not first.size or t[first[0]] + 1.0 >= down_s:
-        return "stable", [0.0, 0.0]  # never pushed against the wall long enough to judge
+    if not first.size:
+        return "stable", [0.0, 0.0]  # never touched the wall
     t0 = t[first[0]]
     hold = (t >= t0 + 1.0) & (t < down_s)
     mid = 0.5 * (t0 + 1.0 + down_s)
     h1, h2 = hold & (t < mid), hold & (t >= mid)
     pp = [float(np.ptp(tau_sd[h])) if h.any() else 0.0 for h in (h1, h2)]
     dp = np.atleast_2d(np.abs(delta_p))
-    if any(float(np.mean(row[hold] >= 0.999 * dp_max_bar)) > 0.1 for row in dp):
+    if hold.any() and any(float(np.mean(row[hold] >= 0.999 * dp_max_bar)) > 0.1 for row in dp):
         return "divergent", pp
     before = (t >= t0) & (t < down_s)
     if len(contact_intervals(contact[before], t[before])) > 1:
         return "bouncing", pp
+    if not hold.any():
+        return "stable", pp  # the push ended within a second of contact: nothing to judge beyond the above
     mean = float(np.mean(np.abs(tau_sd[hold])))
     if pp[0] > 0.0 and pp[1] / pp[0] >= 0.8 and pp[1] > max(0.05, 0.5 * mean):
         return "sustained", pp

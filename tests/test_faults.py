@@ -88,7 +88,8 @@ def test_demo_tours_on_its_own_ports_and_stops_cleanly() -> None:
         printed = "".join(proc.stdout.readline() for _ in range(4))  # type: ignore[union-attr]
         assert "tour" in printed and f"teleop scenario start contact-stiff --rig {rig}" in printed
         st = wait_until(lambda: (d := json.loads(teleop("status", "--json", *tools).stdout))
-                        and d["master"]["scenario"] == "free-space" and d, 30.0, 0.5, "the tour's free space")
+                        and d["master"]["scenario"] == d["slave"].get("scenario") == "free-space" and d,
+                        30.0, 0.5, "the tour's free space on both stations")  # the tour asks one, then the other
         assert st["master"]["online"] and st["slave"]["online"] and st["slave"]["scenario"] == "free-space"
         assert st["master"]["scenario_remaining_s"] > 20.0  # 30 s scenario, just started
         proc.send_signal(signal.SIGTERM)

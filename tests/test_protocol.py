@@ -106,12 +106,13 @@ def test_request_and_reply_round_trip_and_rejections() -> None:
     rep = Reply(True, data={"x": float("nan"), "y": (1, 2)})
     back = Reply.decode(rep.encode())
     assert back.ok and back.data == {"x": None, "y": [1, 2]}  # NaN travels as nil
-    for obj, reason in (({"t": "rq", "v": SCHEMA_VERSION, "op": "reboot"}, "unknown_op"),
-                        ({"t": "rq", "v": SCHEMA_VERSION, "op": "status", "args": [1]}, "bad_field"),
-                        ({"t": "rq", "v": SCHEMA_VERSION, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
-                        ({"t": "rq", "v": SCHEMA_VERSION, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}},
+    v = SCHEMA_VERSION
+    for obj, reason in (({"t": "rq", "v": v, "op": "reboot"}, "unknown_op"),
+                        ({"t": "rq", "v": v, "op": "status", "args": [1]}, "bad_field"),
+                        ({"t": "rq", "v": v, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
+                        ({"t": "rq", "v": v, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}},
                          "bad_field"),
-                        ({"t": "rq", "v": SCHEMA_VERSION + 1, "op": "status"}, "wrong_version")):
+                        ({"t": "rq", "v": v + 1, "op": "status"}, "wrong_version")):
         with pytest.raises(DecodeError) as err:
             Request.decode(msgpack.packb(obj))
         assert err.value.reason == reason, obj
