@@ -60,7 +60,8 @@ def contact_run(tmp_path: Path, coupling: str | None) -> tuple[str, int, dict[st
     th, tt = slave["theta_rad"][pre], t[pre]
     episodes = len(contact_intervals(th[first[0]:] > wall, tt[first[0]:])) if first.size else 0
     print(f"networked contact-stiff, {HOLD_S:g} s hold, 1000 ms one-way, 10 % loss, coupling "
-          f"{st['slave']['coupling']}: verdict {v}, {episodes} contact episode(s), hold p-p {pp[0]:.3f} -> {pp[1]:.3f} N m, "
+          f"{st['slave']['coupling']}: verdict {v}, {episodes} contact episode(s), "
+          f"hold p-p {pp[0]:.3f} -> {pp[1]:.3f} N m, "
           f"energy master {st['master']['energy']}, slave {st['slave']['energy']}")
     return v, episodes, slave, master, st, d.stderr
 
