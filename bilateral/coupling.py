@@ -77,6 +77,9 @@ class WaveParams(Params):
                              doc="first-order low-pass on received waves (passive: it only absorbs); 0 = off")
     drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
                                     doc="drift correction toward theta_m(t - D), applied only where it dissipates")
+    max_offset_deg: float = param(3.0, 0.1, 20.0, unit="deg",
+                                  doc="the slave's reference stays within this of theta_m(t - D): unbounded, the "
+                                      "wave's drift let the slave swing past 30 deg (divergent) from 500 ms")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,13 +236,22 @@ class SlaveCoupling:
 
 class _Drift:
     """theta_ref = theta_m(t - D) + offset; the offset integrates what the coupling changed in the
-    velocity reference and decays at ``gain`` only as far as the surplus energy pays for it."""
+    velocity reference and decays at ``gain`` only as far as the surplus energy pays for it; it
+    never exceeds ``limit`` (the slave stays within that of the master, whatever the energies say)."""
 
-    __slots__ = ("gain", "offset")
+    __slots__ = ("gain", "offset", "limit")
 
-    def __init__(self, gain: float) -> None:
+    def __init__(self, gain: float, limit_rad: float = math.inf) -> None:
         self.gain = gain
         self.offset = 0.0
+        self.limit = limit_rad
+
+    def advance(self, w_sd: float, w_s: float, dt: float) -> float:
+        """Integrate the change ``w_sd - w_s``; the velocity actually handed over (after the limit)."""
+        new = min(max(self.offset + (w_sd - w_s) * dt, -self.limit), self.limit)
+        w_eff = w_s + (new - self.offset) / dt
+        self.offset = new
+        return w_eff
 
     def velocity(self, tau_s: float, surplus_j: float, dt: float) -> float:
         """The correction velocity this tick, bounded so its extra outflow tau_s*v*dt <= surplus."""
@@ -354,7 +366,7 @@ class WaveSlave(SlaveCoupling):
     def __init__(self, params: CouplingParams, quantum_rad: float) -> None:
         super().__init__(params, quantum_rad)
         self.u = 0.0
-        self.drift = _Drift(params.wave.drift_gain_per_s)
+        self.drift = _Drift(params.wave.drift_gain_per_s, math.radians(params.wave.max_offset_deg))
 
     def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
                    dt: float) -> tuple[float, float]:
@@ -362,14 +374,19 @@ class WaveSlave(SlaveCoupling):
         b = p.b_nms_rad
         u_in = s.wave if (new and s.coupling == CODE["wave"]) else 0.0
         self.u += _smoothing(p.filter_hz, dt) * (u_in - self.u)
-        w_wave = (math.sqrt(2.0 * b) * self.u - tau_s) / b
-        self.wave = self.u - math.sqrt(2.0 / b) * tau_s
+        r = math.sqrt(2.0 * b)
+        w_wave = (r * self.u - tau_s) / b
         # the waves carry the channel's energy both ways: a drift correction spending the surplus
-        # the observer sees would spend it twice, so here it may only dissipate
-        w_sd = w_wave + self.drift.velocity(tau_s, 0.0, dt)
-        e.flow(-tau_s * w_sd, dt)
+        # the observer sees would spend it twice, so here it may only dissipate; and the slave's
+        # reference never strays beyond max_offset_deg from theta_m(t - D)
+        w_sd = self.drift.advance(w_wave + self.drift.velocity(tau_s, 0.0, dt), s.omega_rad_s, dt)
+        # the port's torque consistent with the velocity handed over (tau_s itself where nothing
+        # corrected it): the wave sent back carries what the correction and the limit did, so the
+        # channel stays exactly lossless and only the slave's termination acts
+        tau_port = r * self.u - b * w_sd
+        self.wave = self.u - math.sqrt(2.0 / b) * tau_port
+        e.flow(-tau_port * w_sd, dt)
         e.w_j = e.observe(s.e_in_j)
-        self.drift.offset += (w_sd - s.omega_rad_s) * dt
         self.omega_sd = w_sd
         return s.theta_rad + self.drift.offset, w_sd
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from bilateral.params import ConfigError
 
-BENCHMARKS = ("sim", "loop", "link", "dashboard", "multihost", "faults")
+BENCHMARKS = ("sim", "loop", "link", "dashboard", "multihost", "faults", "couplings")
 
 
 def run(args: argparse.Namespace) -> int:

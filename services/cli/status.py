@@ -19,7 +19,7 @@ STATUS_KEYS = (
     "link_state", "link_trips", "delay_ms", "tracking_error_deg", "pair_error_deg", "theta_deg", "tau_hat_nm",
     "estimates_nm", "scenario", "scenario_time_s", "scenario_remaining_s", "wall", "controller", "observer",
     "samples_received", "sample_drops", "samples_lost_emulated", "requests_ok", "request_drops",
-    "observer_resets", "disagreements",
+    "observer_resets", "disagreements", "coupling", "energy", "peer_coupling", "coupling_mismatch", "refused",
 )
 
 
@@ -73,6 +73,11 @@ def run(args: argparse.Namespace) -> int:
                           f"{st['observer']}, θ {st['theta_deg']:+.2f} deg, tracking error "
                           f"{st['tracking_error_deg']:+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
                           f"drops {sum(st['sample_drops'].values())}")
+                    e = st.get("energy") or {}
+                    print(f"        coupling {st.get('coupling')}"
+                          + (" (the peer runs another!)" if st.get("coupling_mismatch") else "")
+                          + f": W {e.get('w_j', 0.0):.4f} J, PC dissipated {e.get('pc_dissipated_j', 0.0):.4f} J"
+                          + (f"; {st['refused']}" if st.get("refused") else ""))
                 for line in snap["master"]["disagreements"]:
                     print(f"warning: the stations disagree on the {line}")
             if not args.watch:
