@@ -239,19 +239,24 @@ class _Drift:
     velocity reference and decays at ``gain`` only as far as the surplus energy pays for it; it
     never exceeds ``limit`` (the slave stays within that of the master, whatever the energies say)."""
 
-    __slots__ = ("gain", "offset", "limit")
+    __slots__ = ("gain", "offset", "limit", "clamped")
 
     def __init__(self, gain: float, limit_rad: float = math.inf) -> None:
         self.gain = gain
         self.offset = 0.0
         self.limit = limit_rad
+        self.clamped = False
 
     def advance(self, w_sd: float, w_s: float, dt: float) -> float:
-        """Integrate the change ``w_sd - w_s``; the velocity actually handed over (after the limit)."""
-        new = min(max(self.offset + (w_sd - w_s) * dt, -self.limit), self.limit)
-        w_eff = w_s + (new - self.offset) / dt
+        """Integrate the change ``w_sd - w_s``; the velocity actually handed over: ``w_sd`` itself,
+        or, where the limit holds, what it lets through (``clamped`` says which)."""
+        want = self.offset + (w_sd - w_s) * dt
+        new = min(max(want, -self.limit), self.limit)
+        self.clamped = new != want
+        if self.clamped:
+            w_sd = w_s + (new - self.offset) / dt
         self.offset = new
-        return w_eff
+        return w_sd
 
     def velocity(self, tau_s: float, surplus_j: float, dt: float) -> float:
         """The correction velocity this tick, bounded so its extra outflow tau_s*v*dt <= surplus."""
@@ -380,10 +385,10 @@ class WaveSlave(SlaveCoupling):
         # the observer sees would spend it twice, so here it may only dissipate; and the slave's
         # reference never strays beyond max_offset_deg from theta_m(t - D)
         w_sd = self.drift.advance(w_wave + self.drift.velocity(tau_s, 0.0, dt), s.omega_rad_s, dt)
-        # the port's torque consistent with the velocity handed over (tau_s itself where nothing
-        # corrected it): the wave sent back carries what the correction and the limit did, so the
-        # channel stays exactly lossless and only the slave's termination acts
-        tau_port = r * self.u - b * w_sd
+        # where the limit holds the reference, the port's torque is the one consistent with the
+        # velocity handed over: the wave sent back carries what the limit did, so the channel stays
+        # lossless and only the slave's termination acts (the dissipating correction is not sent)
+        tau_port = r * self.u - b * w_sd if self.drift.clamped else tau_s
         self.wave = self.u - math.sqrt(2.0 / b) * tau_port
         e.flow(-tau_port * w_sd, dt)
         e.w_j = e.observe(s.e_in_j)
