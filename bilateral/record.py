@@ -101,3 +101,54 @@ class Record:
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows as float64 arrays."""
         return {name: np.asarray(v, dtype=float) for name, v in self.rows.items()}
+
+
+#: The fields of a control sample, in wire order.
+SAMPLE_FIELDS = Sample.__slots__
+
+
+class TickLog:
+    """What replay needs of each tick, beside the :class:`Record` row: the station's inputs (its
+    clock, the measurement), the newest received sample whenever it changes (with its arrival,
+    release and budget stamps), the sample sent, and the journal's operations done before the step.
+
+    Appended by the same code in the simulator and the stations; :meth:`take` hands over a batch.
+    """
+
+    def __init__(self) -> None:
+        self.journal: list[tuple[str, dict[str, object]]] = []  # filled by bilateral.journal.perform
+        self._clear()
+        self._last: tuple[object, float] | None = None
+
+    def _clear(self) -> None:
+        self.inputs: list[tuple[int, float, float, float, float, float]] = []
+        self.sent: list[tuple[int, Sample]] = []
+        self.received: list[tuple[int, tuple[float, ...], float, float, float]] = []
+        self.ops: list[tuple[int, str, dict[str, object]]] = []
+
+    def ops_before(self, tick: int) -> None:
+        """The journal's entries so far happened before ``tick``'s step."""
+        if self.journal:
+            self.ops.extend((tick, op, args) for op, args in self.journal)
+            self.journal.clear()
+
+    def add(self, tick: int, now_s: float, dt: float, meas: Measurement, rx: Received[Sample] | None,
+            sent: Sample) -> None:
+        """This tick's inputs and output (call after the step)."""
+        self.inputs.append((tick, now_s, dt, meas.theta_rad, meas.p1_bar, meas.p2_bar))
+        self.sent.append((tick, sent))
+        if rx is not None:
+            key = (rx.sample, rx.budget_s)
+            if self._last is None or self._last[0] is not rx.sample or self._last[1] != rx.budget_s:
+                s = rx.sample
+                self.received.append((tick, tuple(getattr(s, k) for k in SAMPLE_FIELDS),
+                                      rx.arrived_s, rx.released_s, rx.budget_s))
+                self._last = key
+
+    def take(self) -> tuple[list[tuple[int, float, float, float, float, float]], list[tuple[int, Sample]],
+                            list[tuple[int, tuple[float, ...], float, float, float]],
+                            list[tuple[int, str, dict[str, object]]]]:
+        """(inputs, sent, received, ops) so far; starts empty."""
+        out = (self.inputs, self.sent, self.received, self.ops)
+        self._clear()
+        return out

@@ -13,15 +13,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from . import metrics
 from .config import SimConfig
 from .environment import PushIntent, Wall
+from .journal import perform
 from .link import Clock, DelayLine, SimClock
+from .params import as_dict
 from .plant import Plant, SimulatedAPAM
-from .record import Record
+from .record import Record, TickLog
 from .scenarios import Scenario
 from .station import MasterStation, Sample, SlaveStation
 
@@ -84,7 +87,6 @@ def build(config: SimConfig, plant_factory: PlantFactory | None = None) -> tuple
             plant.world.start(scn, side)
     master = MasterStation(config.master, config.nominal, config.impedance, config.watchdog,
                            config.encoder_quantum("master"), config.coupling)
-    master.set_task(scn.reference, scn.impedance, 0.0)
     slave = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog,
                          config.encoder_quantum("slave"), config.coupling)
     ln = config.link
@@ -105,7 +107,7 @@ class Simulation:
         k: Ticks done so far; ``n`` the run's length in ticks.
     """
 
-    def __init__(self, config: SimConfig, plant_factory: PlantFactory | None = None) -> None:
+    def __init__(self, config: SimConfig, plant_factory: PlantFactory | None = None, keep_log: bool = False) -> None:
         (self.scenario, self.clock, self.master, self.slave, self.master_plant, self.slave_plant,
          self.m2s, self.s2m, self.wall) = build(config, plant_factory)
         self.config = config
@@ -113,12 +115,24 @@ class Simulation:
         self.n = int(round(config.run_length_s() / self.dt))
         self.k = 0
         self.records = {"master": Record(), "slave": Record()}
+        #: what replay needs of every tick (:class:`bilateral.record.TickLog`), when ``keep_log``
+        self.logs = {"master": TickLog(), "slave": TickLog()} if keep_log else {}
+        wall = None if self.scenario.wall is None else as_dict(self.scenario.wall)
+        for side in ("master", "slave"):
+            self.perform(side, "start_task", {"name": self.scenario.name, "wall": wall, "now_s": 0.0})
+
+    def perform(self, side: str, op: str, args: dict[str, Any]) -> None:
+        """Do a journaled operation to one station before the next tick (see :mod:`bilateral.journal`)."""
+        station = self.master if side == "master" else self.slave
+        perform(station, op, args, self.config.scenarios, self.logs[side].journal if self.logs else None)
 
     def step(self) -> None:
         """One control tick of both stations and both plants, recorded."""
         dt, t = self.dt, self.k * self.dt
         master, slave, transport = self.master, self.slave, self.config.link.transport_s
         self.clock.t_s = t
+        for log in self.logs.values():
+            log.ops_before(self.k)
         mm, ms = self.master_plant.read(), self.slave_plant.read()
         truth_m, truth_s = self.master_plant.truth(), self.slave_plant.truth()
         rx_m = self.s2m.latest()
@@ -129,11 +143,13 @@ class Simulation:
         self.s2m.send(sample_s, t + transport)
         self.master_plant.command(dpm)
         self.slave_plant.command(dps)
-        for side, station, plant, meas, truth, rx in (
-                ("master", master, self.master_plant, mm, truth_m, rx_m),
-                ("slave", slave, self.slave_plant, ms, truth_s, rx_s)):
+        for side, station, plant, meas, truth, rx, sent in (
+                ("master", master, self.master_plant, mm, truth_m, rx_m, sample_m),
+                ("slave", slave, self.slave_plant, ms, truth_s, rx_s, sample_s)):
             rec = self.records[side]
             rec.add(t, station, meas, truth, rx)
+            if self.logs:
+                self.logs[side].add(self.k, t, dt, meas, rx, sent)
             if plant.world is not None:
                 rec.set_last("intent_rad", plant.world.intent_rad())
         self.k += 1

@@ -8,12 +8,17 @@ A station that is not running, or not reachable, shows up as a reply error namin
 
 from __future__ import annotations
 
+import os
+import socket
 import sys
 import time
 from typing import Any
 
 from protocol import keys
 from protocol.messages import DecodeError, Reply, Request
+
+#: Who sends this process's requests (the query's attachment; stations record it beside each request).
+IDENTITY = f"{os.path.basename(sys.argv[0]) or 'python'} pid {os.getpid()} on {socket.gethostname()}"
 
 #: Requests that put a rig in its safe state: sent at real-time priority, served before anything else.
 SAFETY_OPS = ("safe", "scenario.stop")
@@ -28,13 +33,14 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
     """
     payload = Request(op, args or {}).encode()
     t0 = time.monotonic()
+    who = IDENTITY.encode()
     try:
         zenoh = sys.modules.get("zenoh")  # the session's library, loaded by whoever opened it
         if op in SAFETY_OPS and zenoh is not None:  # ahead of any traffic on the wire (priority lanes)
             replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s,
-                                  priority=zenoh.Priority.REAL_TIME, express=True)
+                                  priority=zenoh.Priority.REAL_TIME, express=True, attachment=who)
         else:
-            replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s)
+            replies = session.get(keys.control(rig, side), payload=payload, timeout=timeout_s, attachment=who)
         for r in replies:
             body = r.ok if r.ok is not None else r.err
             try:

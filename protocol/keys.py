@@ -62,6 +62,11 @@ def control(rig: str, side: str) -> str:
     return f"teleop/{check_rig(rig)}/ctl/{_side(side)}"
 
 
+def events(rig: str, side: str = "*") -> str:
+    """Key a station publishes its events on (scenario, link, requests handled, drops), JSON."""
+    return f"teleop/{check_rig(rig)}/events/{side if side == '*' else _side(side)}"
+
+
 def alive(rig: str, side: str = "*") -> str:
     """Liveliness token key of a station (or ``*`` for both)."""
     return f"teleop/{check_rig(rig)}/alive/{side if side == '*' else _side(side)}"

@@ -31,7 +31,7 @@ _SEQ_MAX = 2**62
 #: Requests a station answers. ``args`` per op are documented in the README.
 OPS = (
     "status", "gains.show", "gains.set", "delay.show", "delay.set", "scenario.start", "scenario.stop",
-    "select", "hand", "safe", "coupling.show", "coupling.set",
+    "select", "hand", "safe", "coupling.show", "coupling.set", "config.show",
 )
 
 

@@ -18,7 +18,7 @@ from bilateral.config import LinkParams
 from bilateral.coupling import COUPLINGS, CouplingParams
 from bilateral.environment import WALL_PRESETS
 from bilateral.observers import AFOB_STABILITY, observer_warning
-from bilateral.params import ConfigError, Params, with_values
+from bilateral.params import ConfigError, Params, as_dict, with_values
 from bilateral.scenarios import SCENARIOS
 from bilateral.station import ImpedanceParams, SideParams, side_problems
 from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
@@ -101,6 +101,7 @@ class RequestHandler:
             "safe": self.scenario_stop,  # the safe state: scenario stopped, holding home
             "hand": self.hand,
             "coupling.show": self.coupling_show,
+            "config.show": self.config_show,
             "coupling.set": self.coupling_set,
         }
 
@@ -153,9 +154,10 @@ class RequestHandler:
             return refused
 
         def apply() -> dict[str, Any]:
-            st.apply_side(new_side)
+            rt.perform("apply_side", {"side": as_dict(new_side)})
             if new_imp is not None:
-                st.set_impedance(new_imp, rt.period_s)
+                rt.perform("set_impedance", {"params": as_dict(new_imp), "dt": rt.period_s})
+            rt.event("gains", {"applied": values})
             return {"applied": values}
         return rt.post(apply)
 
@@ -173,8 +175,9 @@ class RequestHandler:
             return refused
 
         def apply() -> dict[str, Any]:
-            st.apply_side(new_side)
+            self.rt.perform("apply_side", {"side": as_dict(new_side)})
             out = {"controller": new_side.controller, "observer": new_side.observer}
+            self.rt.event("laws", dict(out))
             warning = observer_warning(new_side.controller, new_side.observer)
             if warning:
                 out["warning"] = warning
@@ -219,6 +222,7 @@ class RequestHandler:
         def apply() -> dict[str, Any]:
             rt.link_params = new_link
             rt.link.configure(new_link)
+            rt.event("delay", delay_dict(new_link))
             return delay_dict(new_link)
         return rt.post(apply)
 
@@ -254,6 +258,20 @@ class RequestHandler:
             return {"angle_deg": v}
         return rt.post(apply)
 
+    def config_show(self, a: Args) -> Reply:
+        """The station's whole configuration as it runs now (recorders start their files with it)."""
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            v = version("teleop")
+        except PackageNotFoundError:
+            v = "unknown"
+        import socket
+
+        return Reply(True, data={"side": self.rt.side, "rig": self.rt.rig, "dt_s": self.rt.period_s,
+                                 "software_version": v, "host": socket.gethostname(),
+                                 "config": as_dict(dataclasses.replace(self.rt.config, link=self.rt.link_params))})
+
     def coupling_show(self, a: Args) -> Reply:
         st = self.rt.station
         return Reply(True, data=coupling_dict(st.coupling_params, st.coupling.energy.as_dict(), st.coupling_mismatch))
@@ -277,9 +295,10 @@ class RequestHandler:
             return Reply(False, error=f"{err}; nothing changed")
 
         def apply() -> dict[str, Any]:
-            st.set_coupling(new, rt.clock.now())
+            rt.perform("set_coupling", {"params": as_dict(new), "now_s": rt.clock.now()})
             rt.config = dataclasses.replace(rt.config, coupling=new)
-            return coupling_dict(new, st.coupling.energy.as_dict(), st.coupling_mismatch)
+            rt.event("coupling", {"coupling": new.kind, "params": as_dict(new)})
+            return coupling_dict(new, st.coupling.energy.as_dict(), False)  # the peer's next samples will say
         return rt.post(apply)
 
 

@@ -32,10 +32,11 @@ import zenoh
 from bilateral.config import SimConfig
 from bilateral.coupling import COUPLINGS
 from bilateral.environment import WALL_PRESETS, wall_preset
+from bilateral.journal import perform
 from bilateral.observers import observer_warning
-from bilateral.params import ConfigError
+from bilateral.params import ConfigError, as_dict
 from bilateral.plant import Plant
-from bilateral.record import Record
+from bilateral.record import Record, TickLog
 from bilateral.scenarios import make_scenario
 from bilateral.simulator import PlantFactory, simulated_plant
 from bilateral.station import MasterStation, SlaveStation, Station
@@ -44,6 +45,7 @@ from protocol.client import SAFETY_OPS
 from protocol.messages import DecodeError, Reply, Request
 from services.link import ZenohLink, to_wire
 from services.loop import LoopTimer, MonotonicClock
+from services.recording import Recorder, encode, header
 from services.requests import Change, RequestHandler, delay_dict
 from services.telemetry import TELEMETRY_HZ, publish_telemetry
 from services.zenoh_setup import open_session
@@ -57,7 +59,8 @@ class StationRuntime:
     """One station (master or slave) running in real time over Zenoh."""
 
     def __init__(self, side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                 scenario: str = "manual", rt_priority: int = 0, plant_factory: PlantFactory = simulated_plant) -> None:
+                 scenario: str = "manual", rt_priority: int = 0, plant_factory: PlantFactory = simulated_plant,
+                 record: str = "") -> None:
         if side not in keys.SIDES:
             raise ValueError(side)
         self.rt_priority = rt_priority
@@ -99,12 +102,17 @@ class StationRuntime:
         self._initial_scenario = scenario
         self.timer: LoopTimer | None = None
         self.requests = RequestHandler(self)
+        self.record_path = record
+        self.recorder: Recorder | None = None
+        self.ticklog = TickLog()
+        self._events_pub: Any = None
 
     # ----- scenario handling (loop thread) -----
     def start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
         """(Loop) both the station's task and, on a simulated rig, its world."""
         scn = make_scenario(name, self.config.scenarios, wall_preset(wall) if wall else None)
-        self.station.start_task(scn, now)
+        self.perform("start_task", {"name": name, "wall": as_dict(scn.wall) if scn.wall is not None else None,
+                                    "now_s": now})
         if self.plant.world is not None:  # a simulated arm: its wall or operator's hand changes too
             self.plant.world.start(scn, self.side)
         self.scenario_name = name
@@ -112,7 +120,24 @@ class StationRuntime:
             (k for k, v in WALL_PRESETS.items() if v == scn.wall), "custom"))
         self.scenario_t0 = now
         self.scenario_duration = scn.duration_s
-        return {"scenario": name, "wall": self.wall_name, "duration_s": scn.duration_s}
+        out = {"scenario": name, "wall": self.wall_name, "duration_s": scn.duration_s}
+        self.event("scenario", out, now)
+        return out
+
+    def perform(self, op: str, args: dict[str, Any]) -> None:
+        """(Loop) a journaled operation on the station (replay does the same: bilateral/journal.py)."""
+        perform(self.station, op, args, self.config.scenarios, self.ticklog.journal if self.recorder else None)
+
+    def event(self, kind: str, detail: dict[str, Any], now: float | None = None) -> None:
+        """Publish an event (and record it). Never raises."""
+        msg = {"side": self.side, "kind": kind, "t_s": self.clock.now() if now is None else now, "detail": detail}
+        try:
+            if self.recorder is not None:
+                self.recorder.put("/events", int(msg["t_s"] * 1e9), msg)
+            if self._events_pub is not None:
+                self._events_pub.put(encode(msg))
+        except Exception as err:
+            log.debug("event %s not published: %r", kind, err)
 
     # ----- control requests (control thread) -----
     def _on_query(self, query: Any) -> None:
@@ -170,11 +195,28 @@ class StationRuntime:
                     else:
                         self.request_drops["rejected"] += 1
                 query.reply(keys.control(self.rig, self.side), reply.encode())
+                if not isinstance(req, tuple) and req.op != "status":  # status polls are not changes
+                    self._request_event(query, req, reply)
             except Exception as err:  # never let one request kill the control thread
                 self.request_drops["error"] += 1
                 log.error("teleop %s: request failed: %r", self.side, err)
             finally:
                 del query, req
+
+    def _request_event(self, query: Any, req: Request, reply: Reply) -> None:
+        try:
+            who = query.attachment.to_bytes().decode(errors="replace") if query.attachment is not None else "unknown"
+        except Exception:
+            who = "unknown"
+        msg = {"side": self.side, "op": req.op, "args": req.args, "from": who, "ok": reply.ok, "error": reply.error,
+               "data": reply.data if req.op.endswith(".show") is False else {}, "t_s": self.clock.now()}
+        if self.recorder is not None:
+            self.recorder.put("/requests", int(msg["t_s"] * 1e9), msg)
+        if self._events_pub is not None:
+            try:
+                self._events_pub.put(encode({**msg, "kind": "request"}))
+            except Exception:
+                pass
 
     def _set_timing(self, timing: dict[str, float]) -> None:
         self.timing = timing
@@ -217,6 +259,7 @@ class StationRuntime:
             "coupling": st.coupling_params.kind, "energy": st.coupling.energy.as_dict(),
             "peer_coupling": COUPLINGS[st.peer_coupling] if 0 <= st.peer_coupling < len(COUPLINGS) else None,
             "coupling_mismatch": st.coupling_mismatch, "refused": self.link.refused,
+            "recording": self.recorder.status() if self.recorder is not None else None,
         }
 
     def run(self) -> int:
@@ -236,6 +279,10 @@ class StationRuntime:
         sub = session.declare_subscriber(keys.inbound(rig, side), self.link.on_sample)
         qbl = session.declare_queryable(keys.control(rig, side), self._on_query)
         token = session.liveliness().declare_token(keys.alive(rig, side))
+        self._events_pub = session.declare_publisher(keys.events(rig, side))
+        if self.record_path:
+            self.recorder = Recorder(self.record_path, header([side], as_dict(self.config), self.period_s, "station",
+                                                            rig))
         threads = [threading.Thread(target=self._control_thread, name="control", daemon=True),
                    threading.Thread(target=publish_telemetry, name="telemetry", daemon=True,
                                     args=(side, self.period_s, self._telemetry_q, tpub, self.snapshot,
@@ -250,11 +297,16 @@ class StationRuntime:
             self._queries.put((-1, 0, None, None))  # ahead of everything: stop the control thread
             for th in threads:
                 th.join(timeout=2.0)
-            for entity in (token, qbl, sub, tpub, pub):
+            if self.recorder is not None:
+                self.recorder.close()
+                if self.recorder.error:
+                    log.warning("teleop %s: %s", side, self.recorder.error)
+            for entity in (token, qbl, sub, tpub, pub, self._events_pub):
                 try:
                     entity.undeclare()
                 except Exception:
                     pass
+            self._events_pub = None
         return 0
 
     def _loop(self, pub: Any) -> None:
@@ -290,7 +342,10 @@ class StationRuntime:
         self.plant.connect()
         self.start_scenario(self._initial_scenario, None, self.t_start)
         st = self.station
-        st.prepare(dt)
+        self.perform("prepare", {"dt": dt})
+        ticklog = self.ticklog if self.recorder is not None else None
+        link_state = st.link
+        drops_seen = 0
         plant = self.plant
         record = Record()
         late: list[float] = []  # loop timing, telemetry only
@@ -305,7 +360,8 @@ class StationRuntime:
         while not self.stop_event.is_set():
             now = timer.wait()
             if now - last_now > stall_s:  # this process was stopped or starved: the peer's
-                st.on_stall(now)  # samples meanwhile are not fresh, and nothing may jump
+                self.perform("on_stall", {"now_s": now})  # samples meanwhile are not fresh: nothing may jump
+                self.event("watchdog", {"stalled_s": now - last_now}, now)
             last_now = now
             meas = plant.read()
             truth = plant.truth()
@@ -322,7 +378,14 @@ class StationRuntime:
             if now - self.scenario_t0 > self.scenario_duration:
                 self.start_scenario("manual", self.wall_name or None, now)
             rx = self.link.poll()
+            if ticklog is not None:
+                ticklog.ops_before(n)
             dp, sample = st.step(meas.theta_rad, meas.p1_bar, meas.p2_bar, rx, now, dt)
+            if ticklog is not None:
+                ticklog.add(n, now, dt, meas, rx, sample)
+            if st.link != link_state:
+                self.event("link", {"from": link_state, "to": st.link, "trips": st.link_trips}, now)
+                link_state = st.link
             plant.command(dp)
             try:
                 pub.put(to_wire(sample))
@@ -342,6 +405,13 @@ class StationRuntime:
                 rows = record.take()
                 rows["late_s"], rows["compute_s"] = late, compute
                 self._telemetry_q.put(rows)
+                if ticklog is not None and self.recorder is not None:
+                    self.recorder.put_ticks(self.side, rows, ticklog.take())
+            if n % gc_every == 0:
+                drops = sum(self.link.drops.values())
+                if drops != drops_seen:
+                    self.event("drops", dict(self.link.drops), now)
+                    drops_seen = drops
                 late, compute = [], []
             timer.done()
 
@@ -365,9 +435,9 @@ def load_plant_factory(spec: str) -> PlantFactory:
 
 def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
                 scenario: str = "manual", rt_priority: int = 0,
-                plant_factory: PlantFactory = simulated_plant) -> int:
+                plant_factory: PlantFactory = simulated_plant, record: str = "") -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
-    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory)
+    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory, record)
 
     def stop(signum: int, frame: Any) -> None:
         rt.stop_event.set()

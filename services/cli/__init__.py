@@ -33,6 +33,9 @@ from services.cli import (
     demo,
     experiment,
     gains,
+    record,
+    replay,
+    report,
     router,
     scenario,
     sim,
@@ -41,7 +44,8 @@ from services.cli import (
 )
 
 #: The command groups, in the order ``teleop --help`` lists them.
-GROUPS = (sim, experiment, station, router, delay, coupling, gains, scenario, status, dashboard, demo, bench)
+GROUPS = (sim, experiment, station, router, delay, coupling, gains, record, replay, report, scenario, status,
+          dashboard, demo, bench)
 
 #: Options whose value may start with "-" (a negative number with a unit, reported as negative).
 VALUE_OPTIONS = ("--m2s", "--s2m", "--jitter", "--loss")

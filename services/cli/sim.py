@@ -23,7 +23,7 @@ from services.cli.coupling import add_coupling_options, coupling_overrides
 
 def run(args: argparse.Namespace) -> int:
     from bilateral.observers import observer_warning
-    from bilateral.simulator import simulate, summary
+    from bilateral.simulator import Simulation, summary
     from services.units import parse_duration_ms, parse_percent
 
     cfg = base_config(args)
@@ -65,8 +65,19 @@ def run(args: argparse.Namespace) -> int:
             print(f"teleop sim: {name}: {warning}", file=sys.stderr)
     prog = Progress(not args.quiet)
     t0 = time.perf_counter()
-    result = simulate(cfg, progress=lambda f: prog(cfg.scenario, 0, 1, f))
+    sim = Simulation(cfg, keep_log=bool(args.record))
+    try:
+        result = sim.run(progress=lambda f: prog(cfg.scenario, 0, 1, f))
+    finally:
+        sim.close()
     wall_s = time.perf_counter() - t0
+    if args.record:
+        from bilateral.params import as_dict
+        from services.recording import write_simulation
+
+        path = write_simulation(args.record, as_dict(cfg), cfg.dt_s, {s: sim.records[s].rows for s in sim.records},
+                                sim.logs)
+        print(f"recorded {path} ({path.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
     out = summary(result, wall_s)
     if args.out:
         from services.report import write_runs
@@ -125,6 +136,8 @@ def add_parser(sub: Any) -> None:
     add_coupling_options(s)
     s.add_argument("--config", help="TOML file with any parameters")
     s.add_argument("--out", help="write the time series (CSV) and a plot (PNG) to this folder")
+    s.add_argument("--record", metavar="FILE.mcap",
+                   help="record the run (MCAP, JSON channels; teleop replay --verify, teleop report)")
     s.add_argument("--json", action="store_true", help="print one JSON object (see README)")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")
     s.set_defaults(func=run)

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     check_runnable(cfg, 1.0 / args.rate_hz, (args.command,))
     factory = load_plant_factory(args.plant) if args.plant else simulated_plant
     return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario,
-                       args.rt_priority, factory)
+                       args.rt_priority, factory, args.record or "")
 
 
 def add_parser(sub: Any) -> None:
@@ -62,6 +62,8 @@ def add_parser(sub: Any) -> None:
                              "default: the simulated APAM rig")
         st.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
+        st.add_argument("--record", metavar="FILE.mcap",
+                        help="record every tick, sample, request and event of this station (MCAP; replay --verify)")
         add_coupling_options(st)
         add_zenoh_arguments(st)
         st.set_defaults(func=run)

@@ -1,0 +1,88 @@
+"""Replay: a recorded station re-run offline through the same station code.
+
+Fed the recorded inputs (its clock and measurements), the recorded newest received samples and the
+journaled operations (:mod:`bilateral.journal`), a station built from the recorded configuration must
+command the recorded pressure differences bit for bit. :func:`replay` yields each tick's commanded
+delta P; :func:`verify` compares.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator, Mapping
+from typing import Any
+
+from .config import SimConfig
+from .journal import perform
+from .link import Received
+from .record import SAMPLE_FIELDS
+from .station import MasterStation, Sample, SlaveStation
+
+
+def make_station(side: str, config: SimConfig) -> MasterStation | SlaveStation:
+    """The station the simulator and the runtime build for ``side``."""
+    q = config.encoder_quantum(side)
+    if side == "master":
+        return MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling)
+    return SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling)
+
+
+def _num(x: Any) -> float:
+    return math.nan if x is None else float(x)
+
+
+def replay(side: str, config: SimConfig, inputs: Iterable[Mapping[str, Any]],
+           received: Iterable[Mapping[str, Any]], ops: Iterable[Mapping[str, Any]]) -> Iterator[tuple[int, float]]:
+    """(tick, commanded delta P) for every recorded input, in order.
+
+    Args:
+        side: "master" or "slave".
+        config: The recorded configuration.
+        inputs: ``/<side>/input`` messages (tick, now_s, dt_s, theta_rad, p1_bar, p2_bar).
+        received: ``/<side>/received`` messages (tick, sample, arrived_s, released_s, budget_s).
+        ops: ``/<side>/op`` messages (tick, op, args).
+    """
+    station = make_station(side, config)
+    rx_by_tick: dict[int, list[Mapping[str, Any]]] = {}
+    for r in received:
+        rx_by_tick.setdefault(int(r["tick"]), []).append(r)
+    ops_by_tick: dict[int, list[Mapping[str, Any]]] = {}
+    for o in ops:
+        ops_by_tick.setdefault(int(o["tick"]), []).append(o)
+    rx: Received[Sample] | None = None
+    for inp in inputs:
+        tick = int(inp["tick"])
+        for o in ops_by_tick.get(tick, ()):
+            perform(station, o["op"], dict(o["args"]), config.scenarios)
+        for r in rx_by_tick.get(tick, ()):
+            s = r["sample"]
+            values: list[Any] = [int(s[k]) if k in ("seq", "echo_seq", "coupling") else _num(s[k])
+                                 for k in SAMPLE_FIELDS]
+            sample = Sample(*values)
+            rx = Received(sample, _num(r["arrived_s"]), _num(r["released_s"]), _num(r["budget_s"]))
+        dp, _ = station.step(_num(inp["theta_rad"]), _num(inp["p1_bar"]), _num(inp["p2_bar"]), rx,
+                             _num(inp["now_s"]), _num(inp["dt_s"]))
+        yield tick, dp
+
+
+def verify(side: str, config: SimConfig, inputs: list[Mapping[str, Any]], received: list[Mapping[str, Any]],
+           ops: list[Mapping[str, Any]], states: list[Mapping[str, Any]]) -> dict[str, Any]:
+    """Replay ``side`` and compare with the recorded ``delta_p_bar`` of each ``/<side>/state``.
+
+    Returns:
+        ``ticks`` compared, ``mismatches``, ``first_tick`` of a mismatch (None), ``max_abs_diff_bar``.
+    """
+    recorded = {int(s["tick"]): _num(s["delta_p_bar"]) for s in states}
+    n = bad = 0
+    first: int | None = None
+    worst = 0.0
+    for tick, dp in replay(side, config, inputs, received, ops):
+        want = recorded.get(tick)
+        if want is None:
+            continue
+        n += 1
+        if dp != want and not (math.isnan(dp) and math.isnan(want)):
+            bad += 1
+            worst = max(worst, abs(dp - want))
+            first = tick if first is None else first
+    return {"side": side, "ticks": n, "mismatches": bad, "first_tick": first, "max_abs_diff_bar": worst}

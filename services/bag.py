@@ -1,0 +1,117 @@
+"""`teleop record`: one rig's traffic from the Zenoh network into rotating MCAP files, like a bag recorder.
+
+It subscribes to the rig's telemetry (per-tick station state), both sample directions (every control
+sample, with the sender's stamp and this recorder's arrival stamp), and the stations' events (scenario,
+link, watchdog, gains/coupling/delay changes, drops, and every control request with its reply and
+sender). The file starts with both stations' full configuration (``config.show``), the software
+version and the host. Nothing here can slow a station: it only listens.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from protocol import keys
+from protocol.messages import ControlSample, DecodeError, Telemetry
+from services.recording import Recorder, header
+
+log = logging.getLogger("teleop.record")
+
+
+class BagRecorder:
+    """Callbacks from Zenoh into a :class:`services.recording.Recorder` (thread-safe by its queue)."""
+
+    def __init__(self, recorder: Recorder) -> None:
+        self.rec = recorder
+        self.ticks = {"master": 0, "slave": 0}
+        self.bad = 0
+
+    def on_telemetry(self, zs: Any) -> None:
+        try:
+            tm = Telemetry.decode(zs.payload.to_bytes())
+            ns = time.monotonic_ns()
+            names = list(tm.channels)
+            n = len(tm.channels[names[0]]) if names else 0
+            for i in range(n):
+                msg = {"tick": self.ticks[tm.side], **{k: float(tm.channels[k][i]) for k in names}}
+                self.ticks[tm.side] += 1
+                self.rec.put(f"/{tm.side}/state", ns, msg)
+        except (DecodeError, KeyError, ValueError):
+            self.bad += 1
+
+    def on_sample(self, zs: Any) -> None:
+        try:
+            arrived = time.monotonic()
+            c = ControlSample.decode(zs.payload.to_bytes())
+            side = "master" if str(zs.key_expr).endswith("/m2s") else "slave"
+            msg = {"tick": c.seq, **{f: getattr(c, f) for f in c.__dataclass_fields__}, "arrived_s": arrived}
+            self.rec.put(f"/{side}/sent", int(arrived * 1e9), msg)
+        except (DecodeError, ValueError):
+            self.bad += 1
+
+    def on_event(self, zs: Any) -> None:
+        try:
+            msg = json.loads(zs.payload.to_bytes())
+            topic = "/requests" if msg.get("kind") == "request" else "/events"
+            msg.pop("kind", None) if topic == "/requests" else None
+            self.rec.put(topic, time.monotonic_ns(), msg)
+        except (ValueError, AttributeError):
+            self.bad += 1
+
+
+def record(session: Any, rig: str, out_dir: str, split_mb: float, stop: threading.Event,
+           duration_s: float = 0.0) -> list[Path]:
+    """Record until ``stop`` (or ``duration_s``); the files written."""
+    from protocol.client import ask
+
+    configs: dict[str, Any] = {}
+    for side in keys.SIDES:
+        r = ask(session, rig, side, "config.show", timeout_s=2.0)
+        configs[side] = r.data if r.ok else {"error": r.error}
+    first = header([s for s in keys.SIDES if "error" not in configs[s]], configs,
+                   next((c["dt_s"] for c in configs.values() if "dt_s" in c), 0.0), "recorder", rig)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{rig}_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    rec = Recorder(path, first, max_items=100_000, split_mb=split_mb)
+    bag = BagRecorder(rec)
+    subs = [session.declare_subscriber(keys.telemetry(rig), bag.on_telemetry),
+            session.declare_subscriber(keys.samples(rig, "m2s"), bag.on_sample),
+            session.declare_subscriber(keys.samples(rig, "s2m"), bag.on_sample),
+            session.declare_subscriber(keys.events(rig), bag.on_event)]
+    t0 = time.monotonic()
+    try:
+        while not stop.is_set() and (duration_s <= 0 or time.monotonic() - t0 < duration_s):
+            stop.wait(0.2)
+    finally:
+        for s in subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        rec.close()
+    if rec.error:
+        log.warning("%s", rec.error)
+    return rec.files
+
+
+def run(args: Any) -> int:
+    from services.cli.common import tool_session
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    session = tool_session(args)
+    try:
+        files = record(session, args.rig, args.out, args.split_mb or 0.0, stop, args.duration or 0.0)
+    finally:
+        session.close()
+    for f in files:
+        print(f"recorded {f}")
+    return 0

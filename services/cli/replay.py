@@ -1,0 +1,52 @@
+"""`teleop replay`: re-run a recording's stations offline (--verify), or re-publish it live (--publish)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from services.cli.common import print_json
+from services.zenoh_setup import add_zenoh_arguments
+
+
+def run(args: argparse.Namespace) -> int:
+    from services import recording
+
+    if args.verify == args.publish:
+        print("teleop replay: give --verify or --publish", file=sys.stderr)
+        return 2
+    try:
+        if args.verify:
+            results = recording.verify_file(args.file)
+            if not results:
+                print(f"teleop replay: {args.file} holds no station inputs to replay", file=sys.stderr)
+                return 1
+            if args.json:
+                print_json(results)
+            for r in results:
+                if not args.json:
+                    verdict = "bit for bit" if not r["mismatches"] else (
+                        f"{r['mismatches']} MISMATCHES, first at tick {r['first_tick']}")
+                    print(f"{r['side']}: {r['ticks']} ticks replayed, valve commands {verdict}; largest difference "
+                          f"{r['max_abs_diff_bar']:.3g} bar")
+            return 0 if all(r["mismatches"] == 0 and r["ticks"] > 0 for r in results) else 1
+        from services.replay_publish import publish
+
+        return publish(args)
+    except (OSError, ValueError) as err:
+        print(f"teleop replay: {args.file}: {err}", file=sys.stderr)
+        return 1
+
+
+def add_parser(sub: Any) -> None:
+    """Add this group's subcommand(s) to ``sub``."""
+    r = sub.add_parser("replay", help="re-run a recording's stations offline (--verify), or re-publish it (--publish)")
+    r.add_argument("file", help="a .mcap recording")
+    r.add_argument("--verify", action="store_true",
+                   help="replay each station through the station code; exit 1 unless every valve command matches")
+    r.add_argument("--publish", action="store_true", help="re-publish the telemetry on --rig as if live (dashboard)")
+    r.add_argument("--speed", type=float, default=1.0, help="--publish: playback speed (default 1)")
+    r.add_argument("--json", action="store_true")
+    add_zenoh_arguments(r)
+    r.set_defaults(func=run)
