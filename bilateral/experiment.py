@@ -72,13 +72,13 @@ def paper_configs(base: SimConfig = SimConfig()) -> dict[str, SimConfig]:
 
 
 def run_paper(base: SimConfig = SimConfig(),
-              progress: Callable[[str, int, int, float], None] | None = None) -> PaperRuns:
+              progress: Callable[[str, int, int, float], None] | None = None, keep_log: bool = False) -> PaperRuns:
     """Simulate every run; ``progress(label, index, count, fraction)`` reports as it goes."""
     configs = paper_configs(base)
     results: dict[str, SimResult] = {}
     for i, (label, cfg) in enumerate(configs.items()):
         cb = (lambda f, label=label, i=i: progress(label, i, len(configs), f)) if progress else None
-        results[label] = simulate(cfg, progress=cb)
+        results[label] = simulate(cfg, progress=cb, keep_log=keep_log)
     free = {k.split("/")[1]: v for k, v in results.items() if k.startswith("free-space/")}
     received = {k.split("/")[1]: v for k, v in results.items() if k.startswith("free-space-received/")}
     contact = {k: v for k, v in results.items() if k.startswith("contact-")}

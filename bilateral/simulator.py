@@ -58,6 +58,7 @@ class SimResult:
         self.master = master
         self.slave = slave
         self.wall_theta_rad = wall_theta_rad
+        self.logs: dict[str, TickLog] = {}  # what replay needs, when the run kept it
         self.metrics = metrics.compute(master, slave, wall_theta_rad)
         intent = config.resolve_scenario().intent
         push = (intent.down_s, intent.ramp_s) if isinstance(intent, PushIntent) else None
@@ -166,9 +167,11 @@ class Simulation:
         return self.result()
 
     def result(self) -> SimResult:
-        """What has been recorded so far, with its metrics."""
-        return SimResult(self.config, self.records["master"].arrays(), self.records["slave"].arrays(),
-                         self.wall.theta_w if self.wall is not None else None)
+        """What has been recorded so far, with its metrics (and the tick logs, if kept)."""
+        r = SimResult(self.config, self.records["master"].arrays(), self.records["slave"].arrays(),
+                      self.wall.theta_w if self.wall is not None else None)
+        r.logs = self.logs
+        return r
 
     def close(self) -> None:
         """Release both plants (a real device's driver needs it)."""
@@ -180,6 +183,7 @@ def simulate(
     config: SimConfig,
     progress: Callable[[float], None] | None = None,
     plant_factory: PlantFactory | None = None,
+    keep_log: bool = False,
 ) -> SimResult:
     """Run one configuration to the end.
 
@@ -187,11 +191,12 @@ def simulate(
         config: What to run.
         progress: Called now and then with the fraction done (0..1).
         plant_factory: Replaces the RK4 rig (the benchmark's solve_ivp baseline uses it).
+        keep_log: Keep what replay needs (``result.logs``; a recording is written from it).
 
     Returns:
         The recorded run with its metrics.
     """
-    sim = Simulation(config, plant_factory)
+    sim = Simulation(config, plant_factory, keep_log)
     try:
         return sim.run(progress)
     finally:

@@ -102,13 +102,9 @@ def encode(msg: dict[str, Any]) -> bytes:
 
 def header(sides: list[str], config: dict[str, Any], dt_s: float, mode: str, rig: str = "") -> dict[str, Any]:
     """The ``/config`` message every recording starts with."""
-    from importlib.metadata import PackageNotFoundError, version
+    from services.cli import version
 
-    try:
-        v = version("teleop")
-    except PackageNotFoundError:
-        v = "unknown"
-    return {"software_version": v, "host": socket.gethostname(), "sides": sides, "mode": mode, "rig": rig,
+    return {"software_version": version(), "host": socket.gethostname(), "sides": sides, "mode": mode, "rig": rig,
             "dt_s": dt_s, "config": config, "created_unix_s": time.time()}
 
 
@@ -319,7 +315,8 @@ def read(path: str | Path, topics: set[str] | None = None) -> Iterator[tuple[str
     with open(path, "rb") as fh:
         reader = NonSeekingReader(fh, validate_crcs=True)
         try:
-            for _, channel, message in reader.iter_messages(topics=list(topics) if topics else None):
+            for _, channel, message in reader.iter_messages(topics=list(topics) if topics else None,
+                                                            log_time_order=False):
                 yield channel.topic, message.log_time, json.loads(message.data)
         except (McapError, EOFError, ValueError, OSError) as err:
             log.info("%s: read up to a truncated end (%s)", path, type(err).__name__)

@@ -75,6 +75,15 @@ def write_plot(result: SimResult, path: Path, title: str) -> bool:
     return True
 
 
+def write_recording(r: SimResult, path: Path) -> Path:
+    """A finished run (simulated with ``keep_log``) as an MCAP recording."""
+    from bilateral.params import as_dict
+    from services.recording import write_simulation
+
+    rows = {side: {k: v.tolist() for k, v in rec.items()} for side, rec in (("master", r.master), ("slave", r.slave))}
+    return write_simulation(path, as_dict(r.config), r.config.dt_s, rows, r.logs)
+
+
 def write_runs(results: dict[str, SimResult], out: Path) -> list[Path]:
     """CSV and (if possible) PNG for each labelled run; returns the files written."""
     out.mkdir(parents=True, exist_ok=True)
@@ -85,6 +94,8 @@ def write_runs(results: dict[str, SimResult], out: Path) -> list[Path]:
         csv = out / f"{stem}.csv"
         write_csv(r, csv)
         written.append(csv)
+        if r.logs:  # the run kept what replay needs: its recording too
+            written.append(write_recording(r, out / f"{stem}.mcap"))
         if plots_ok:
             png = out / f"{stem}.png"
             plots_ok = write_plot(r, png, label)

@@ -260,16 +260,12 @@ class RequestHandler:
 
     def config_show(self, a: Args) -> Reply:
         """The station's whole configuration as it runs now (recorders start their files with it)."""
-        from importlib.metadata import PackageNotFoundError, version
-
-        try:
-            v = version("teleop")
-        except PackageNotFoundError:
-            v = "unknown"
         import socket
 
+        from services.cli import version
+
         return Reply(True, data={"side": self.rt.side, "rig": self.rt.rig, "dt_s": self.rt.period_s,
-                                 "software_version": v, "host": socket.gethostname(),
+                                 "software_version": version(), "host": socket.gethostname(),
                                  "config": as_dict(dataclasses.replace(self.rt.config, link=self.rt.link_params))})
 
     def coupling_show(self, a: Args) -> Reply:

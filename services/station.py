@@ -407,12 +407,12 @@ class StationRuntime:
                 self._telemetry_q.put(rows)
                 if ticklog is not None and self.recorder is not None:
                     self.recorder.put_ticks(self.side, rows, ticklog.take())
+                late, compute = [], []
             if n % gc_every == 0:
                 drops = sum(self.link.drops.values())
                 if drops != drops_seen:
                     self.event("drops", dict(self.link.drops), now)
                     drops_seen = drops
-                late, compute = [], []
             timer.done()
 
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from bilateral.params import ConfigError
 
-BENCHMARKS = ("sim", "loop", "link", "dashboard", "multihost", "faults", "couplings")
+BENCHMARKS = ("sim", "loop", "link", "dashboard", "multihost", "faults", "couplings", "recording")
 
 
 def run(args: argparse.Namespace) -> int:

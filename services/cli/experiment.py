@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -15,6 +16,23 @@ from services.cli.common import (
     jsonable,
     print_json,
 )
+
+
+def recorded_cell(args: tuple[Any, Any, str]) -> dict[str, Any]:
+    """One cell of the map in a worker process; with an output folder, its MCAP recording too."""
+    from bilateral import delaymap
+    from bilateral.simulator import simulate
+
+    c, base, out_dir = args
+    if not out_dir:
+        return delaymap.cell((c, base))
+    from services.report import write_recording
+
+    r = simulate(c.config(base), keep_log=True)
+    name = f"{c.coupling}_{c.scenario}_{c.delay_ms:g}ms" + (f"_loss{c.loss * 100:g}" if c.loss else "")
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    write_recording(r, Path(out_dir) / f"{name}.mcap")
+    return {**dataclasses.asdict(c), **{k: r.metrics.get(k) for k in delaymap.KEYS}}
 
 
 def run_delay(args: argparse.Namespace) -> int:
@@ -33,7 +51,8 @@ def run_delay(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     rows: dict[int, dict[str, Any]] = {}
     with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(delaymap.cell, (c, base)): i for i, c in enumerate(todo)}
+        out_dir = str(Path(args.out)) if args.out else ""
+        futures = {pool.submit(recorded_cell, (c, base, out_dir)): i for i, c in enumerate(todo)}
         for n, fut in enumerate(cf.as_completed(futures)):
             i = futures[fut]
             rows[i] = fut.result()
@@ -68,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("experiment", f"{args.which!r} is not one of: paper, delay")
     base = base_config(args)
     t0 = time.perf_counter()
-    runs = experiment.run_paper(base, progress=Progress(not args.quiet))
+    runs = experiment.run_paper(base, progress=Progress(not args.quiet), keep_log=bool(args.out))
     wall_s = time.perf_counter() - t0
     if args.out:
         from services.report import write_runs
@@ -96,7 +115,8 @@ def add_parser(sub: Any) -> None:
     e.add_argument("--quick", action="store_true", help="delay: 5 s holds instead of 27 s (a faster, weaker map)")
     e.add_argument("--jobs", type=int, help="delay: processes (default: the cores available)")
     e.add_argument("--config", help="TOML file over the reference configuration")
-    e.add_argument("--out", help="write each run's time series (CSV) and plots (PNG) here")
+    e.add_argument("--out", help="paper: each run's CSV, PNG and MCAP recording; delay: the map's JSON and PNG "
+                                 "and each run's MCAP recording")
     e.add_argument("--json", action="store_true")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=run)
