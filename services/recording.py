@@ -26,11 +26,12 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import queue
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -96,8 +97,11 @@ def clean(x: Any) -> Any:
     return x
 
 
+_dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+
+
 def encode(msg: dict[str, Any]) -> bytes:
-    return json.dumps(clean(msg), allow_nan=False, separators=(",", ":")).encode()
+    return _dumps(clean(msg)).encode()
 
 
 def header(sides: list[str], config: dict[str, Any], dt_s: float, mode: str, rig: str = "") -> dict[str, Any]:
@@ -111,23 +115,37 @@ def header(sides: list[str], config: dict[str, Any], dt_s: float, mode: str, rig
 def tick_messages(side: str, rows: dict[str, list[float]], inputs: list[Any], sent: list[Any], received: list[Any],
                   ops: list[Any]) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """(topic, log time ns, message) for a batch of ticks of one station: the record rows (one per
-    tick, aligned with ``inputs``) and the :class:`bilateral.record.TickLog` batch."""
+    tick, aligned with ``inputs``) and the :class:`bilateral.record.TickLog` batch. The per-tick
+    messages come out JSON-clean already (NaN as None), so :func:`encode_clean` needs no walk."""
     names = list(rows)
+    cols = [[v if v == v and v not in _INF else None for v in rows[name]] for name in names]
+    ops_at: dict[int, list[Any]] = {}
+    for o in ops:
+        ops_at.setdefault(o[0], []).append(o)
+    rx_at: dict[int, list[Any]] = {}
+    for r in received:
+        rx_at.setdefault(r[0], []).append(r)
     for i, (tick, now, dt, theta, p1, p2) in enumerate(inputs):
         ns = int(now * 1e9)
-        for k, op, args in (o for o in ops if o[0] == tick):
-            yield f"/{side}/op", ns, {"tick": k, "op": op, "args": args}
-        for k, values, arrived, released, budget in (r for r in received if r[0] == tick):
-            yield f"/{side}/received", ns, {"tick": k, "sample": dict(zip(SAMPLE_FIELDS, values, strict=True)),
-                                            "arrived_s": arrived, "released_s": released, "budget_s": budget}
-        yield f"/{side}/input", ns, {"tick": tick, "now_s": now, "dt_s": dt, "theta_rad": theta, "p1_bar": p1,
-                                     "p2_bar": p2}
-        state = {"tick": tick}
-        for name in names:
-            state[name] = rows[name][i]
+        for k, op, args in ops_at.get(tick, ()):
+            yield f"/{side}/op", ns, clean({"tick": k, "op": op, "args": args})
+        for k, values, arrived, released, budget in rx_at.get(tick, ()):
+            yield f"/{side}/received", ns, clean({"tick": k, "sample": dict(zip(SAMPLE_FIELDS, values, strict=True)),
+                                                  "arrived_s": arrived, "released_s": released, "budget_s": budget})
+        yield f"/{side}/input", ns, {"tick": tick, "now_s": now, "dt_s": dt, "theta_rad": _ok(theta),
+                                     "p1_bar": _ok(p1), "p2_bar": _ok(p2)}
+        state = dict(zip(names, [c[i] for c in cols], strict=True))
+        state["tick"] = tick
         yield f"/{side}/state", ns, state
         s = sent[i][1]
-        yield f"/{side}/sent", ns, {"tick": tick, **{k: getattr(s, k) for k in SAMPLE_FIELDS}}
+        yield f"/{side}/sent", ns, {"tick": tick, **{k: _ok(getattr(s, k)) for k in SAMPLE_FIELDS}}
+
+
+_INF = (math.inf, -math.inf)
+
+
+def _ok(v: Any) -> Any:
+    return v if not isinstance(v, float) or math.isfinite(v) else None
 
 
 class McapFile:
@@ -144,7 +162,7 @@ class McapFile:
         self._channels: dict[str, int] = {}
         self._seq = 0
 
-    def write(self, topic: str, log_ns: int, msg: dict[str, Any]) -> None:
+    def write(self, topic: str, log_ns: int, msg: dict[str, Any], is_clean: bool = False) -> None:
         ch = self._channels.get(topic)
         if ch is None:
             schema_name = TOPICS.get(topic, "teleop.Event")
@@ -154,7 +172,8 @@ class McapFile:
                 self._schemas[schema_name] = sid
             ch = self._channels[topic] = self._w.register_channel(topic, "json", sid)
         self._seq += 1
-        self._w.add_message(ch, log_time=log_ns, data=encode(msg), publish_time=log_ns, sequence=self._seq)
+        data = _dumps(msg).encode() if is_clean else encode(msg)
+        self._w.add_message(ch, log_time=log_ns, data=data, publish_time=log_ns, sequence=self._seq)
 
     def flush(self) -> None:
         self._w.flush()
@@ -169,65 +188,19 @@ class McapFile:
             self._f.close()
 
 
-class Recorder:
-    """A writer thread behind a bounded queue. :meth:`put` never blocks and never raises.
+class _Writer:
+    """The writing side (in a thread or in its own process): items in, MCAP files out."""
 
-    Args:
-        path: The file (with ``split_mb``: its stem gets ``_000``, ``_001``, ... as it rotates).
-        first: The ``/config`` message.
-        max_items: Queue bound (items are batches or single messages).
-        split_mb: Start a new file past this size (each new file starts with ``/config`` again).
-        flush_s: The longest a written message waits in the writer before it reaches the file.
-    """
-
-    def __init__(self, path: str | Path, first: dict[str, Any], max_items: int = 4096, split_mb: float = 0.0,
-                 flush_s: float = 0.5) -> None:
-        self.base = Path(path)
-        self.first = first
-        self.split_bytes = int(split_mb * 1e6)
-        self.flush_s = flush_s
-        self._q: queue.Queue[Any] = queue.Queue(maxsize=max_items)
-        self.dropped = 0  # messages (a dropped batch counts its ticks' messages)
-        self.high_water = 0
-        self.bytes = 0
+    def __init__(self, base: Path, first: dict[str, Any], split_bytes: int, flush_s: float) -> None:
+        self.base, self.first, self.split_bytes, self.flush_s = base, first, split_bytes, flush_s
         self.files: list[Path] = []
         self.error = ""
+        self.bytes = 0
         self._file: McapFile | None = None
-        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
+        self.dropped = 0  # told by the producer with each stats message
+        self.high_water = 0
         self._open()
-        self._thread.start()
 
-    # ----- producer side -----
-    def put(self, topic: str, log_ns: int, msg: dict[str, Any]) -> None:
-        self._offer(("msg", topic, log_ns, msg), 1)
-
-    def put_ticks(self, side: str, rows: dict[str, list[float]], batch: tuple[Any, ...]) -> None:
-        """A batch of ticks (record rows and the TickLog batch), expanded in the writer thread."""
-        self._offer(("ticks", side, rows, batch), 5 * len(batch[0]))
-
-    def _offer(self, item: Any, weight: int) -> None:
-        if self.error:
-            self.dropped += weight
-            return
-        try:
-            self._q.put_nowait(item)
-            self.high_water = max(self.high_water, self._q.qsize())
-        except queue.Full:
-            self.dropped += weight
-
-    def status(self) -> dict[str, Any]:
-        return {"file": str(self.files[-1]) if self.files else "", "dropped": self.dropped,
-                "queue_high_water": self.high_water, "bytes": self.bytes, "error": self.error}
-
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Write what is queued, the final counts, and close the file."""
-        try:
-            self._q.put(None, timeout=timeout_s)
-        except queue.Full:
-            self.dropped += 1
-        self._thread.join(timeout_s)
-
-    # ----- writer side -----
     def _path(self) -> Path:
         if not self.split_bytes:
             return self.base
@@ -240,7 +213,7 @@ class Recorder:
                 path.parent.mkdir(parents=True, exist_ok=True)
             self._file = McapFile(path)
             self.files.append(path)
-            self._file.write("/config", int(time.monotonic() * 1e9), self.first)
+            self._file.write("/config", time.monotonic_ns(), self.first)
         except (OSError, ImportError) as err:
             self._fail(err)
 
@@ -250,42 +223,186 @@ class Recorder:
             log.warning("%s; the station keeps running", self.error)
         self._file = None
 
-    def _stats(self, final: bool = False) -> dict[str, Any]:
+    def stats(self, final: bool = False) -> dict[str, Any]:
         return {"dropped": self.dropped, "queue_high_water": self.high_water, "bytes": self.bytes, "final": final}
 
-    def _run(self) -> None:
+    def run(self, get: Callable[[float], Any], report: Callable[[_Writer], None]) -> None:
+        """Write items from ``get(timeout)`` (None ends, "flush" is a timeout) until the end."""
         last_flush = time.monotonic()
         while True:
-            try:
-                item = self._q.get(timeout=self.flush_s)
-            except queue.Empty:
-                item = "flush"
+            item = get(self.flush_s)
             f = self._file
             try:
                 if item is None:
                     if f is not None:
-                        f.write("/recorder", int(time.monotonic() * 1e9), self._stats(final=True))
+                        f.write("/recorder", time.monotonic_ns(), self.stats(final=True))
                         f.close()
-                        self.bytes = f.path.stat().st_size if f.path.exists() else self.bytes
+                        self.bytes = f.path.stat().st_size
+                    report(self)
                     return
                 if f is not None and item != "flush":
-                    if item[0] == "msg":
+                    kind = item[0]
+                    if kind == "msg":
                         f.write(item[1], item[2], item[3])
-                    else:
+                    elif kind == "ticks":
                         _, side, rows, batch = item
                         for topic, ns, msg in tick_messages(side, rows, *batch):
-                            f.write(topic, ns, msg)
+                            f.write(topic, ns, msg, is_clean=True)
+                    elif kind == "counts":
+                        self.dropped, self.high_water = item[1], item[2]
                 now = time.monotonic()
                 if f is not None and now - last_flush >= self.flush_s:
                     last_flush = now
-                    f.write("/recorder", int(now * 1e9), self._stats())
+                    f.write("/recorder", time.monotonic_ns(), self.stats())
                     f.flush()
                     self.bytes = f.tell()
                     if self.split_bytes and self.bytes > self.split_bytes:
                         f.close()
                         self._open()
+                    report(self)
             except (OSError, ValueError) as err:  # a full disk, a closed file: say so once, go on
                 self._fail(err)
+                report(self)
+
+
+def _process_main(q: Any, status: Any, base: str, first: dict[str, Any], split_bytes: int, flush_s: float,
+                  parent: int) -> None:
+    """The writer process: takes items from ``q`` until None, or until its station is gone."""
+    import queue as _queue
+
+    def get(timeout: float) -> Any:
+        try:
+            return q.get(timeout=timeout)
+        except _queue.Empty:
+            return None if os.getppid() != parent else "flush"  # the station was killed: close the file
+
+    def report(w: _Writer) -> None:
+        try:
+            while True:
+                status.get_nowait()
+        except Exception:
+            pass
+        status.put({"bytes": w.bytes, "error": w.error, "files": [str(p) for p in w.files]})
+
+    w = _Writer(Path(base), first, split_bytes, flush_s)
+    report(w)
+    w.run(get, report)
+
+
+class Recorder:
+    """A recording behind a bounded queue. :meth:`put` never blocks and never raises.
+
+    Args:
+        path: The file (with ``split_mb``: its stem gets ``_000``, ``_001``, ... as it rotates).
+        first: The ``/config`` message.
+        max_items: Queue bound (items are batches of ticks or single messages).
+        split_mb: Start a new file past this size (each new file starts with ``/config`` again).
+        flush_s: The longest a written message waits in the writer before it reaches the file.
+        process: Write from a process of its own (a station: its control loop then shares the
+            interpreter with nothing but the pickling of a batch); else from a thread.
+    """
+
+    def __init__(self, path: str | Path, first: dict[str, Any], max_items: int = 4096, split_mb: float = 0.0,
+                 flush_s: float = 0.5, process: bool = False) -> None:
+        self.base = Path(path)
+        self.dropped = 0  # messages (a dropped batch counts its ticks' messages)
+        self.high_water = 0
+        self._last_counts = (0, 0)
+        self._info: dict[str, Any] = {"bytes": 0, "error": "", "files": [str(self.base)]}
+        split_bytes = int(split_mb * 1e6)
+        if process:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")
+            self._q: Any = ctx.Queue(maxsize=max_items)
+            self._status: Any = ctx.Queue(maxsize=4)
+            self._proc: Any = ctx.Process(target=_process_main, name="recorder", daemon=True,
+                                          args=(self._q, self._status, str(self.base), first, split_bytes, flush_s,
+                                                os.getpid()))
+            self._proc.start()
+            self._thread = None
+        else:
+            self._q = queue.Queue(maxsize=max_items)
+            self._status = None
+            self._proc = None
+            self._writer = _Writer(self.base, first, split_bytes, flush_s)
+            self._thread = threading.Thread(target=self._thread_main, name="recorder", daemon=True)
+            self._thread.start()
+
+    def _thread_main(self) -> None:
+        def get(timeout: float) -> Any:
+            try:
+                return self._q.get(timeout=timeout)
+            except queue.Empty:
+                return "flush"
+
+        def report(w: _Writer) -> None:
+            self._info = {"bytes": w.bytes, "error": w.error, "files": [str(p) for p in w.files]}
+        report(self._writer)
+        self._writer.run(get, report)
+
+    # ----- producer side -----
+    def put(self, topic: str, log_ns: int, msg: dict[str, Any]) -> None:
+        self._offer(("msg", topic, log_ns, msg), 1)
+
+    def put_ticks(self, side: str, rows: dict[str, list[float]], batch: tuple[Any, ...]) -> None:
+        """A batch of ticks (record rows and the TickLog batch), expanded by the writer."""
+        self._offer(("ticks", side, rows, batch), 5 * len(batch[0]))
+
+    def _offer(self, item: Any, weight: int) -> None:
+        if self.error:
+            self.dropped += weight
+            return
+        try:
+            self._q.put_nowait(item)
+            self.high_water = max(self.high_water, self._q.qsize())
+        except queue.Full:
+            self.dropped += weight
+        counts = (self.dropped, self.high_water)
+        if counts != self._last_counts:  # the file says how many were dropped
+            self._last_counts = counts
+            try:
+                self._q.put_nowait(("counts", *counts))
+            except queue.Full:
+                pass
+
+    def _poll(self) -> None:
+        if self._status is None:
+            return
+        try:
+            while True:
+                self._info = self._status.get_nowait()
+        except Exception:
+            pass
+
+    @property
+    def error(self) -> str:
+        self._poll()
+        return str(self._info.get("error", ""))
+
+    @property
+    def files(self) -> list[Path]:
+        self._poll()
+        return [Path(p) for p in self._info.get("files", [])]
+
+    def status(self) -> dict[str, Any]:
+        self._poll()
+        files = self._info.get("files") or [str(self.base)]
+        return {"file": files[-1], "dropped": self.dropped, "queue_high_water": self.high_water,
+                "bytes": self._info.get("bytes", 0), "error": self._info.get("error", "")}
+
+    def close(self, timeout_s: float = 15.0) -> None:
+        """Write what is queued, the final counts, and close the file."""
+        for item in (("counts", self.dropped, self.high_water), None):
+            try:
+                self._q.put(item, timeout=timeout_s)
+            except queue.Full:
+                self.dropped += 1
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self._proc is not None:
+            self._proc.join(timeout_s)
+            self._poll()
 
 
 def write_simulation(path: str | Path, config: dict[str, Any], dt_s: float, records: dict[str, dict[str, list[float]]],
@@ -299,7 +416,7 @@ def write_simulation(path: str | Path, config: dict[str, Any], dt_s: float, reco
             f.write("/events", int(ev["t_s"] * 1e9), ev)
         for side in ("master", "slave"):
             for topic, ns, msg in tick_messages(side, records[side], *logs[side].take()):
-                f.write(topic, ns, msg)
+                f.write(topic, ns, msg, is_clean=True)
         f.write("/recorder", 0, {"dropped": 0, "queue_high_water": 0, "bytes": f.tell(), "final": True})
     finally:
         f.close()

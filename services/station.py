@@ -282,7 +282,7 @@ class StationRuntime:
         self._events_pub = session.declare_publisher(keys.events(rig, side))
         if self.record_path:
             self.recorder = Recorder(self.record_path, header([side], as_dict(self.config), self.period_s, "station",
-                                                            rig))
+                                                            rig), process=True)
         threads = [threading.Thread(target=self._control_thread, name="control", daemon=True),
                    threading.Thread(target=publish_telemetry, name="telemetry", daemon=True,
                                     args=(side, self.period_s, self._telemetry_q, tpub, self.snapshot,
