@@ -85,6 +85,17 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         assert ask(s, rig.name, "slave", "delay.show").data["m2s"] == 40.0
         assert ask(s, rig.name, "master", "delay.show").data["m2s"] == 40.0
 
+        # the coupling through the page: both stations switch together
+        page.get_by_label("coupling", exact=True).click()
+        page.get_by_role("option", name="tdpa").click()
+        page.get_by_role("button", name="Switch coupling").click()
+        page.get_by_text("coupling tdpa applied").first.wait_for(timeout=10_000)
+        assert {ask(s, rig.name, side, "coupling.show").data["coupling"] for side in ("master", "slave")} == {"tdpa"}
+        page.get_by_role("tab", name="Actuation & network").click()
+        page.get_by_text("coupling energy [mJ]").wait_for(timeout=10_000)
+        wait_until(lambda: "master tdpa · slave tdpa" in page.inner_text("body"), 10.0, 0.2, "the coupling line")
+        page.get_by_role("tab", name="Control").click()
+
         # a slave gain through the page
         page.get_by_text("Slave gains", exact=True).click()
         page.get_by_text("controller.fntsmc", exact=True).last.click()
