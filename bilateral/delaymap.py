@@ -20,7 +20,7 @@ from .simulator import simulate
 DELAYS_MS = (0, 100, 250, 500, 1000, 2000)
 WALLS = ("soft", "stiff", "stiff-literal")
 HOLD_S = 27.0
-QUICK_HOLD_S = 5.0
+QUICK_HOLD_S = 3.0
 IMPAIRED = {"delay_ms": 1000, "loss": 0.10, "jitter_ms": 20.0}
 IMPAIRED_WALLS = ("stiff", "stiff-literal")
 PRICE_DELAYS_MS = (0, 100)

@@ -52,7 +52,10 @@ def run_delay(args: argparse.Namespace) -> int:
     rows: dict[int, dict[str, Any]] = {}
     with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
         out_dir = str(Path(args.out)) if args.out else ""
-        futures = {pool.submit(recorded_cell, (c, base, out_dir)): i for i, c in enumerate(todo)}
+        # the literal walls' runs take several times longer (the rig sub-steps the stiff contact):
+        # started first, they do not leave one core idle at the end
+        order = sorted(range(len(todo)), key=lambda i: "literal" not in todo[i].scenario)
+        futures = {pool.submit(recorded_cell, (todo[i], base, out_dir)): i for i in order}
         for n, fut in enumerate(cf.as_completed(futures)):
             i = futures[fut]
             rows[i] = fut.result()
@@ -112,7 +115,7 @@ def add_parser(sub: Any) -> None:
     e = sub.add_parser("experiment", help="the paper's comparisons (paper), or the delay couplings' stability map "
                                           "(delay)")
     e.add_argument("which", choices=["paper", "delay"])
-    e.add_argument("--quick", action="store_true", help="delay: 5 s holds instead of 27 s (a faster, weaker map)")
+    e.add_argument("--quick", action="store_true", help="delay: 3 s holds instead of 27 s (a faster, weaker map)")
     e.add_argument("--jobs", type=int, help="delay: processes (default: the cores available)")
     e.add_argument("--config", help="TOML file over the reference configuration")
     e.add_argument("--out", help="paper: each run's CSV, PNG and MCAP recording; delay: the map's JSON and PNG "
