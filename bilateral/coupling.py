@@ -527,21 +527,12 @@ class MmtSlave(SlaveCoupling):
 
 def make(params: CouplingParams, side: str, **kw: float) -> MasterCoupling | SlaveCoupling:
     """The ``side`` half of the coupling ``params.kind`` (keyword extras: see each half)."""
-    kind = params.kind
     if side == "master":
         lim = kw.get("tau_max_nm", math.inf)
-        if kind == "tdpa":
-            return TdpaMaster(params, lim)
-        if kind == "wave":
-            return WaveMaster(params, lim)
-        if kind == "mmt":
+        if params.kind == "mmt":
             return MmtMaster(params, lim, kw.get("damping_nms_rad", 0.0))
-        return MasterCoupling(params, lim)
+        return {"tdpa": TdpaMaster, "wave": WaveMaster}.get(params.kind, MasterCoupling)(params, lim)
     q = kw.get("quantum_rad", 0.0)
-    if kind == "tdpa":
-        return TdpaSlave(params, q)
-    if kind == "wave":
-        return WaveSlave(params, q)
-    if kind == "mmt":
+    if params.kind == "mmt":
         return MmtSlave(params, q, kw.get("joint_k_nm_rad", 0.0))
-    return SlaveCoupling(params, q)
+    return {"tdpa": TdpaSlave, "wave": WaveSlave}.get(params.kind, SlaveCoupling)(params, q)

@@ -7,7 +7,7 @@ import sys
 from typing import Any
 
 from bilateral.coupling import COUPLINGS
-from services.cli.common import print_json, tool_session
+from services.cli.common import report, tool_session
 from services.zenoh_setup import add_zenoh_arguments
 
 #: command-line option -> (the coupling's dotted parameter, type)
@@ -83,21 +83,12 @@ def run(args: argparse.Namespace) -> int:
             replies = switch_coupling(session, args.rig, args.kind, coupling_params(args), notes)
             for line in notes:
                 print(line, file=sys.stderr)
-        ok = all(r.ok for r in replies.values())
-        if args.json:
-            print_json({s: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error})
-                        for s, r in replies.items()})
-        else:
-            for s, r in replies.items():
-                if r.ok:
-                    print(f"{s}: {fmt(r.data)}")
-                else:
-                    print(f"{s}: error: {r.error}", file=sys.stderr)
-            kinds = {r.data["coupling"] for r in replies.values() if r.ok}
-            if ok and len(kinds) > 1:
-                print("the stations run different couplings: teleop coupling set <name> switches both", file=sys.stderr)
-                ok = False
-        return 0 if ok else 1
+        code = report(replies, args.json, fmt)
+        kinds = {r.data["coupling"] for r in replies.values() if r.ok}
+        if code == 0 and len(kinds) > 1:
+            print("the stations run different couplings: teleop coupling set <name> switches both", file=sys.stderr)
+            code = 1
+        return code
     finally:
         session.close()
 
