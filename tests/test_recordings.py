@@ -16,6 +16,7 @@ from collections import Counter
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
@@ -193,3 +194,44 @@ def test_the_report_opens_in_chromium_with_its_figures(tmp_path: Path) -> None:
     print(f"report screenshot: {shot}; figures {widths}; {verdict}")
     assert len(widths) >= 6 and all(w > 500 for w in widths)
     assert verdict and verdict.startswith("verdict: ")
+
+
+@pytest.mark.network
+def test_replay_publish_shows_a_recording_as_if_live(tmp_path: Path) -> None:
+    """A recorded simulation re-published at 4x on a rig: both sides' telemetry arrives with the
+    recorded values, and both stations look online (their liveliness tokens)."""
+    import zenoh
+    from support.harness import TelemetryLog, free_port
+
+    from protocol.client import online
+
+    f = tmp_path / "sim.mcap"
+    assert teleop("sim", "--duration", "4", "--record", str(f), "--quiet").returncode == 0
+    recorded = plain_read(f)[1]["/slave/state"]
+    port, rig = free_port(), "replay-" + os.urandom(3).hex()
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "replay", str(f), "--publish", "--speed", "4",
+                             "--rig", rig, "--listen", f"tcp/127.0.0.1:{port}"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("listen/endpoints", "[]")
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    s = zenoh.open(c)
+    try:
+        log = TelemetryLog(s, rig)
+        try:
+            wait_until(lambda: online(s, rig) == {"master", "slave"}, 20.0, 0.2, "the replayed stations online")
+            assert proc.wait(30) == 0, proc.stderr.read()  # type: ignore[union-attr]
+            series = log.series("slave")
+        finally:
+            log.close()
+    finally:
+        s.close()
+    got = series["delta_p_bar"]
+    want = np.array([r["delta_p_bar"] for r in recorded], dtype=np.float32).astype(float)
+    # what arrived after the subscriber came up: a contiguous run of the recorded values (float32), in order
+    n = len(got)
+    assert n > 200
+    starts = [i for i in range(len(want) - n + 1) if np.array_equal(want[i:i + n], got)]
+    assert starts, (n, len(want))
