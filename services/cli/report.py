@@ -9,10 +9,13 @@ from typing import Any
 
 def run(args: argparse.Namespace) -> int:
     try:
-        from services.report_html import write
-    except ImportError as err:
-        print(f"teleop report: needs matplotlib ({err}); pip install '.[plots]'", file=sys.stderr)
+        import matplotlib  # noqa: F401  (the figures)
+    except ImportError:
+        print("teleop report: the figures need matplotlib: pip install 'bilateral-teleop[plots]' "
+              "(or pip install -e '.[plots]' in a checkout)", file=sys.stderr)
         return 1
+    from services.report_html import write
+
     try:
         out = write(args.file, args.out)
     except (OSError, ValueError, KeyError) as err:
