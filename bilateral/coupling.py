@@ -36,7 +36,7 @@ import dataclasses
 import math
 from typing import TYPE_CHECKING
 
-from .params import Params, choice, param
+from .params import ConfigError, Params, choice, param
 
 if TYPE_CHECKING:
     from .station import Sample
@@ -101,7 +101,6 @@ class MmtParams(Params):
 
     def check(self) -> None:
         if self.contact_off_nm >= self.contact_on_nm:
-            from .params import ConfigError
             raise ConfigError("contact_off_nm", f"{self.contact_off_nm!r} must be below contact_on_nm "
                               f"({self.contact_on_nm!r}) for the hysteresis")
 
@@ -140,6 +139,11 @@ class Energy:
 
     def as_dict(self) -> dict[str, float]:
         return {"e_in_j": self.e_in_j, "e_out_j": self.e_out_j, "w_j": self.w_j, "pc_dissipated_j": self.pc_j}
+
+
+def _fill(sample: Sample, name: str, e: Energy, wave: float) -> None:
+    """What both halves put in every sample: the coupling, the port energies, the wave."""
+    sample.coupling, sample.e_in_j, sample.e_out_j, sample.wave = CODE[name], e.e_in_j, e.e_out_j, wave
 
 
 class MasterCoupling:
@@ -182,8 +186,7 @@ class MasterCoupling:
         return tau
 
     def fill(self, sample: Sample) -> None:
-        e = self.energy
-        sample.coupling, sample.e_in_j, sample.e_out_j, sample.wave = CODE[self.name], e.e_in_j, e.e_out_j, self.wave
+        _fill(sample, self.name, self.energy, self.wave)
         sample.tau_r_nm = self.tau_r
 
 
@@ -229,8 +232,7 @@ class SlaveCoupling:
         return None
 
     def fill(self, sample: Sample) -> None:
-        e = self.energy
-        sample.coupling, sample.e_in_j, sample.e_out_j, sample.wave = CODE[self.name], e.e_in_j, e.e_out_j, self.wave
+        _fill(sample, self.name, self.energy, self.wave)
         sample.model_theta_rad, sample.model_k_nm_rad = self.model
 
 

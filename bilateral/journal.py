@@ -14,7 +14,7 @@ from typing import Any
 
 from .coupling import CouplingParams
 from .environment import WallParams
-from .params import Params, as_dict, with_values
+from .params import with_values
 from .scenarios import ScenarioParams, make_scenario
 from .station import ImpedanceParams, SideParams, Station
 
@@ -22,11 +22,6 @@ from .station import ImpedanceParams, SideParams, Station
 Entry = tuple[str, dict[str, Any]]
 
 OPS = ("start_task", "prepare", "on_stall", "apply_side", "set_impedance", "set_coupling")
-
-
-def args_of(obj: Params) -> dict[str, Any]:
-    """A parameter set as the plain mapping a journal holds."""
-    return as_dict(obj)
 
 
 def perform(station: Station, op: str, args: dict[str, Any], scenarios: ScenarioParams,

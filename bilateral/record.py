@@ -137,13 +137,11 @@ class TickLog:
         """This tick's inputs and output (call after the step)."""
         self.inputs.append((tick, now_s, dt, meas.theta_rad, meas.p1_bar, meas.p2_bar))
         self.sent.append((tick, sent))
-        if rx is not None:
-            key = (rx.sample, rx.budget_s)
-            if self._last is None or self._last[0] is not rx.sample or self._last[1] != rx.budget_s:
-                s = rx.sample
-                self.received.append((tick, tuple(getattr(s, k) for k in SAMPLE_FIELDS),
-                                      rx.arrived_s, rx.released_s, rx.budget_s))
-                self._last = key
+        if rx is not None and (self._last is None or self._last[0] is not rx.sample or self._last[1] != rx.budget_s):
+            s = rx.sample
+            self.received.append((tick, tuple(getattr(s, k) for k in SAMPLE_FIELDS),
+                                  rx.arrived_s, rx.released_s, rx.budget_s))
+            self._last = (rx.sample, rx.budget_s)
 
     def take(self) -> tuple[list[tuple[int, float, float, float, float, float]], list[tuple[int, Sample]],
                             list[tuple[int, tuple[float, ...], float, float, float]],

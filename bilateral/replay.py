@@ -16,15 +16,8 @@ from .config import SimConfig
 from .journal import perform
 from .link import Received
 from .record import SAMPLE_FIELDS
-from .station import MasterStation, Sample, SlaveStation
-
-
-def make_station(side: str, config: SimConfig) -> MasterStation | SlaveStation:
-    """The station the simulator and the runtime build for ``side``."""
-    q = config.encoder_quantum(side)
-    if side == "master":
-        return MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling)
-    return SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling)
+from .simulator import make_station
+from .station import Sample
 
 
 def _num(x: Any) -> float:

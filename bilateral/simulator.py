@@ -41,6 +41,15 @@ def simulated_plant(side: str, config: SimConfig, clock: Clock, period_s: float)
     return SimulatedAPAM(config.nominal, rig, clock=clock, max_advance_s=4 * period_s, operator=config.operator)
 
 
+def make_station(side: str, config: SimConfig) -> MasterStation | SlaveStation:
+    """The station ``config`` describes for ``side``: the simulator, the real-time runtime and
+    replay all build it here."""
+    q = config.encoder_quantum(side)
+    if side == "master":
+        return MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling)
+    return SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling)
+
+
 class SimResult:
     """A finished run.
 
@@ -86,10 +95,8 @@ def build(config: SimConfig, plant_factory: PlantFactory | None = None) -> tuple
         plant.connect()
         if plant.world is not None:
             plant.world.start(scn, side)
-    master = MasterStation(config.master, config.nominal, config.impedance, config.watchdog,
-                           config.encoder_quantum("master"), config.coupling)
-    slave = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog,
-                         config.encoder_quantum("slave"), config.coupling)
+    master, slave = make_station("master", config), make_station("slave", config)
+    assert isinstance(master, MasterStation) and isinstance(slave, SlaveStation)
     ln = config.link
     m2s: DelayLine[Sample] = DelayLine(clock, ln.m2s_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed)
     s2m: DelayLine[Sample] = DelayLine(clock, ln.s2m_delay_s, ln.jitter_s, ln.loss, seed=2 * config.seed + 1)

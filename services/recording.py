@@ -447,10 +447,6 @@ def load(path: str | Path) -> dict[str, list[dict[str, Any]]]:
     return out
 
 
-def nan(x: Any) -> float:
-    """A recorded number (null = NaN)."""
-    return math.nan if x is None else float(x)
-
 
 def config_of(msgs: dict[str, list[dict[str, Any]]]) -> Any:
     """The recorded configuration as a :class:`bilateral.config.SimConfig`."""

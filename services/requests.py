@@ -260,13 +260,11 @@ class RequestHandler:
 
     def config_show(self, a: Args) -> Reply:
         """The station's whole configuration as it runs now (recorders start their files with it)."""
-        import socket
+        from services.recording import header
 
-        from services.cli import version
-
-        return Reply(True, data={"side": self.rt.side, "rig": self.rt.rig, "dt_s": self.rt.period_s,
-                                 "software_version": version(), "host": socket.gethostname(),
-                                 "config": as_dict(dataclasses.replace(self.rt.config, link=self.rt.link_params))})
+        rt = self.rt
+        cfg = as_dict(dataclasses.replace(rt.config, link=rt.link_params))
+        return Reply(True, data={"side": rt.side, **header([rt.side], cfg, rt.period_s, "station", rt.rig)})
 
     def coupling_show(self, a: Args) -> Reply:
         st = self.rt.station

@@ -38,8 +38,8 @@ from bilateral.params import ConfigError, as_dict
 from bilateral.plant import Plant
 from bilateral.record import Record, TickLog
 from bilateral.scenarios import make_scenario
-from bilateral.simulator import PlantFactory, simulated_plant
-from bilateral.station import MasterStation, SlaveStation, Station
+from bilateral.simulator import PlantFactory, make_station, simulated_plant
+from bilateral.station import Station
 from protocol import keys
 from protocol.client import SAFETY_OPS
 from protocol.messages import DecodeError, Reply, Request
@@ -73,13 +73,7 @@ class StationRuntime:
         self.clock = MonotonicClock()
         self.link_params = config.link
         self.plant: Plant = plant_factory(side, config, self.clock, self.period_s)
-        q = config.encoder_quantum(side)
-        if side == "master":
-            self.station: Station = MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q,
-                                                  config.coupling)
-        else:
-            self.station = SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q,
-                                          config.coupling)
+        self.station: Station = make_station(side, config)
         self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s", config.seed,
                               max_late_s=config.watchdog.timeout_margin_s, plausible=self.station.plausible)
         self.mailbox: Change | None = None
@@ -209,7 +203,7 @@ class StationRuntime:
         except Exception:
             who = "unknown"
         msg = {"side": self.side, "op": req.op, "args": req.args, "from": who, "ok": reply.ok, "error": reply.error,
-               "data": reply.data if req.op.endswith(".show") is False else {}, "t_s": self.clock.now()}
+               "data": {} if req.op.endswith(".show") else reply.data, "t_s": self.clock.now()}
         if self.recorder is not None:
             self.recorder.put("/requests", int(msg["t_s"] * 1e9), msg)
         if self._events_pub is not None:
