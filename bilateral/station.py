@@ -190,6 +190,7 @@ class Station:
         self.peer_tau_nm = math.nan  # master: reflected tau_hat_sd; slave: received tau_hat_md
         self.impedance_params: ImpedanceParams | None = None  # the master's impedance filter
         self.observer_resets = 0  # observers restarted after a non-finite estimate
+        self.catch_ups = 0  # slave: ticks its reference was held to the master's pace (a burst caught up)
         self._theta_max = math.radians(watchdog.workspace_deg)
         self._window: tuple[float, float] | None = None  # bounds on the command (a coupling's)
 
@@ -453,6 +454,7 @@ class SlaveStation(Station):
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
         self._was_fresh = False
         self._max_rate = math.radians(watchdog.max_ref_rate_deg_s)
+        self._catch_up_rate = math.radians(watchdog.resume_rate_deg_s)
 
     def _make_coupling(self, params: couplings.CouplingParams) -> couplings.SlaveCoupling:
         half = couplings.make(params, "slave", quantum_rad=self._quantum, joint_k_nm_rad=self.nominal.k_nm)
@@ -490,9 +492,19 @@ class SlaveStation(Station):
                 self.glide.start(self.held_rad - th_c, now_s)
             g, dg = self.glide.value(now_s)
             target = th_c + g
-            step = self._max_rate * dt  # whatever arrives, the reference moves no faster than this
+            # Whatever arrives, the reference moves no faster than max_rate; and no faster than the
+            # master itself moves (its sent speed, the coupling's and the glide's) plus the resume
+            # speed and one encoder count. Samples held back for a while and then delivered together
+            # (a flooded or congested receiver, a hiccup shorter than the watchdog's margin) would
+            # otherwise make the reference catch up all that motion in one tick; it catches up at
+            # the resume speed instead. Normal running never reaches the bound (the master's step
+            # exceeds its speed x period by at most 0.05 deg, under a count).
+            pace = max(abs(sample.omega_rad_s), abs(w_c)) + abs(dg)
+            step = min(self._max_rate, pace + self._catch_up_rate) * dt + self._quantum
+            step = min(step, self._max_rate * dt)
             if abs(target - self.held_rad) > step:
                 target = self.held_rad + math.copysign(step, target - self.held_rad)
+                self.catch_ups += 1
             self.held_rad = target
             rate = w_c + dg
         self._was_fresh = fresh

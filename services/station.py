@@ -1,10 +1,12 @@
-"""A station process: the simulated rig, the station logic and a real-time loop, on Zenoh.
+"""A station process: a plant (the simulated rig by default, or a driver), the station logic and a
+real-time loop, on Zenoh.
 
 Threads and who owns what:
 
-* the **loop** (main thread) owns every piece of control state. Each tick it advances the rig to
-  now, swaps in a pending control change (if any), drains newly arrived samples into the delay
-  line, steps the station logic, publishes its sample, and appends a telemetry row;
+* the **loop** (main thread) owns every piece of control state. Each tick it reads the plant (a
+  simulated rig first advances to now), swaps in a pending control change (if any), drains newly
+  arrived samples into the delay line, steps the station logic, commands the valves, publishes its
+  sample, and appends a telemetry row;
 * the **Zenoh receive callback** only decodes and validates a peer sample and appends it, with its
   arrival time, to a bounded inbox; malformed ones are dropped and counted;
 * the **control thread** answers queries: it validates a request against a read-only snapshot,
@@ -250,6 +252,7 @@ class StationRuntime:
             "samples_lost_emulated": self.link.line.lost,
             "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
             "fade": st.fade, "scheduling": self.scheduling, "observer_resets": st.observer_resets,
+            "catch_ups": st.catch_ups,
             "coupling": st.coupling_params.kind, "energy": st.coupling.energy.as_dict(),
             "peer_coupling": COUPLINGS[st.peer_coupling] if 0 <= st.peer_coupling < len(COUPLINGS) else None,
             "coupling_mismatch": st.coupling_mismatch, "refused": self.link.refused,

@@ -114,3 +114,36 @@ def test_the_slave_reference_rate_is_bounded_whatever_arrives() -> None:
     assert max(steps) <= math.radians(180.0) * 0.005 + 1e-12  # 180 deg/s, never the jump
     assert st.plausible(Sample(0, 0.0, math.radians(120), 0.0, 0.0, -1, 0.0)) is False  # outside 90 deg
     assert st.plausible(Sample(0, 0.0, 0.1, 0.0, 900.0, -1, 0.0)) is False  # no muscle pushes 900 N m
+
+
+def test_a_burst_of_held_back_samples_is_caught_up_at_the_masters_pace() -> None:
+    """The master moves at 40 deg/s; its samples are held back 40 ms (8 ticks), within the
+    watchdog's margin, then all delivered together. The slave's reference must not catch up the
+    1.6 deg of that time in one tick: it moves no faster than the master's sent speed plus the
+    resume speed (20 deg/s) and a count, and it is back on the live angle soon after."""
+    dt, speed = 0.005, math.radians(40.0)
+    count = 2 * math.pi / 4096
+    st = SlaveStation(encoder_quantum_rad=count)
+    refs, newest = [], None
+    for k in range(120):
+        held_back = 40 <= k < 48  # nothing arrives for 8 ticks; then the newest of them
+        if not held_back:
+            newest = Received(Sample(k, k * dt, speed * k * dt, speed, 0.0, -1, 0.0), k * dt, k * dt, 0.0)
+        step(st, k, newest)
+        refs.append(st.ref[0])
+    steps = [abs(b - a) for a, b in zip(refs, refs[1:], strict=False)]
+    bound = (speed + math.radians(20.0)) * dt + count
+    assert max(steps[:39]) == pytest.approx(speed * dt)  # before: the master's own 0.2 deg per tick
+    assert math.degrees(max(steps)) <= math.degrees(bound) + 1e-9  # 0.39 deg, not the 1.6 deg jump
+    assert st.catch_ups > 0
+    assert refs[-1] == pytest.approx(speed * 119 * dt)  # caught up: on the live angle again
+    assert st.link_trips == 0  # a hiccup within the margin is not a link loss
+
+
+def test_normal_running_never_meets_the_catch_up_bound() -> None:
+    from bilateral.simulator import SimConfig, Simulation
+
+    for scenario in ("free-space", "contact-stiff"):
+        sim = Simulation(SimConfig(scenario=scenario))
+        sim.run()
+        assert sim.slave.catch_ups == 0, scenario

@@ -19,7 +19,8 @@ STATUS_KEYS = (
     "link_state", "link_trips", "delay_ms", "tracking_error_deg", "pair_error_deg", "theta_deg", "tau_hat_nm",
     "estimates_nm", "scenario", "scenario_time_s", "scenario_remaining_s", "wall", "controller", "observer",
     "samples_received", "sample_drops", "samples_lost_emulated", "requests_ok", "request_drops",
-    "observer_resets", "disagreements", "coupling", "energy", "peer_coupling", "coupling_mismatch", "refused",
+    "observer_resets", "catch_ups", "disagreements", "coupling", "energy", "peer_coupling", "coupling_mismatch",
+    "refused",
 )
 
 
