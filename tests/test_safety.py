@@ -78,6 +78,49 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
     assert ref_after <= ref_before + WINDOW * GLIDE + COUNT, (ref_before * RAD2DEG, ref_after * RAD2DEG)
 
 
+def test_a_garbage_flood_in_motion_makes_the_slave_catch_up_at_the_masters_pace() -> None:
+    """20,000 garbage messages a second on the slave's sample key for 2 s while the chirp moves. The
+    slave's receive path is swamped: live samples are held back, then delivered together. Its
+    reference must catch up no faster than the master moves plus the resume speed (before the
+    bound it stepped 0.8-0.9 deg in one tick, 180 deg/s), and its valves no harder than before."""
+    with running_rig() as (r, s):
+        log = TelemetryLog(s, r.name)
+        pub = s.declare_publisher(keys.samples(r.name, "m2s"))
+        junk = [bytes(np.random.default_rng(k).integers(0, 256, 40, dtype=np.uint8)) for k in range(256)]
+        try:
+            for x in ("slave", "master"):
+                assert ask(s, r.name, x, "scenario.start", {"name": "free-space"}).ok
+            time.sleep(4.0)
+            t0 = time.monotonic()
+            k = 0
+            while time.monotonic() < t0 + 2.0:
+                for _ in range(20):
+                    pub.put(junk[k % 256])
+                    k += 1
+                time.sleep(0.001)
+            t1 = time.monotonic()
+            time.sleep(3.5)
+            st = ask(s, r.name, "slave", "status").data
+            series, master = log.series("slave"), log.series("master")
+        finally:
+            pub.undeclare()
+            log.close()
+    assert sum(st["sample_drops"].values()) > 0.5 * k  # the flood reached the slave
+    dp_before, dp_after = steps_around(series, t0, t1, "delta_p_bar")
+
+    def largest_tick_step(x: dict[str, np.ndarray], name: str) -> float:
+        t, d = x["mono"][1:], np.abs(np.diff(x[name]))
+        return float(d[(t >= t0) & (t < t1 + 3.0)].max())
+    slave_step, master_step = largest_tick_step(series, "ref_rad"), largest_tick_step(master, "theta_enc_rad")
+    print(f"flood of {k} garbage samples in 2 s: delta P largest change over {WINDOW} ticks {dp_before:.3f} bar "
+          f"before, {dp_after:.3f} after; largest reference step in one tick {slave_step * RAD2DEG:.3f} deg, the "
+          f"master's own {master_step * RAD2DEG:.3f}; catch-up ticks {st['catch_ups']}, link trips {st['link_trips']}")
+    assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
+    # the master's step stands for its speed x period (to a count); the slave may add the resume
+    # speed and a count to catch up, never the whole backlog's motion at once
+    assert slave_step <= master_step + COUNT + GLIDE + COUNT, (slave_step * RAD2DEG, master_step * RAD2DEG)
+
+
 def forged(seq: int, theta: float, tau: float) -> bytes:
     return msgpack.packb(["cs", SCHEMA_VERSION, seq, time.monotonic(), theta, 0.0, tau, -1, 0.0,
                           0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
