@@ -99,22 +99,28 @@ def test_a_garbage_flood_in_motion_makes_the_slave_catch_up_at_the_masters_pace(
                     k += 1
                 time.sleep(0.001)
             t1 = time.monotonic()
-            time.sleep(3.5)
+            time.sleep(6.5)
             st = ask(s, r.name, "slave", "status").data
             series, master = log.series("slave"), log.series("master")
         finally:
             pub.undeclare()
             log.close()
     assert sum(st["sample_drops"].values()) > 0.5 * k  # the flood reached the slave
-    dp_before, dp_after = steps_around(series, t0, t1, "delta_p_bar")
+    # the chirp's chatter envelope changes along the run (0.22-0.42 bar over 3 ticks in the
+    # simulator); steady state is measured on both sides of the fault (3 s before it, and from 3 to
+    # 6 s after it), against the flood and the 3 s after it
+    tw, d3 = series["mono"][WINDOW:], np.abs(series["delta_p_bar"][WINDOW:] - series["delta_p_bar"][:-WINDOW])
+    steady = ((tw > t0 - 3.0) & (tw < t0)) | ((tw > t1 + 3.0) & (tw < t1 + 6.0))
+    dp_before, dp_after = float(d3[steady].max()), float(d3[(tw >= t0) & (tw < t1 + 3.0)].max())
 
     def largest_tick_step(x: dict[str, np.ndarray], name: str) -> float:
         t, d = x["mono"][1:], np.abs(np.diff(x[name]))
         return float(d[(t >= t0) & (t < t1 + 3.0)].max())
     slave_step, master_step = largest_tick_step(series, "ref_rad"), largest_tick_step(master, "theta_enc_rad")
     print(f"flood of {k} garbage samples in 2 s: delta P largest change over {WINDOW} ticks {dp_before:.3f} bar "
-          f"before, {dp_after:.3f} after; largest reference step in one tick {slave_step * RAD2DEG:.3f} deg, the "
-          f"master's own {master_step * RAD2DEG:.3f}; catch-up ticks {st['catch_ups']}, link trips {st['link_trips']}")
+          f"steady, {dp_after:.3f} during and after; largest reference step in one tick "
+          f"{slave_step * RAD2DEG:.3f} deg, the master's own {master_step * RAD2DEG:.3f}; "
+          f"catch-up ticks {st['catch_ups']}, link trips {st['link_trips']}")
     assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
     # the master's step stands for its speed x period (to a count); the slave may add the resume
     # speed and a count to catch up, never the whole backlog's motion at once
