@@ -228,7 +228,7 @@ class SimulatedAPAM:
         elapsed = min(now - self._last_read_s, self.max_advance_s)
         self._last_read_s = now
         if elapsed > 0.0:
-            self.step(self._dp, 0.0, elapsed)
+            self._advance(self._dp, 0.0, elapsed)
         m = self.sample()
         m.t_s = now
         return m
@@ -338,6 +338,14 @@ class SimulatedAPAM:
         return self._rk4(ti + hi, h - hi, thc, omc)
 
     def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
+        """Integrate ``dt_s`` under the command ``delta_p_bar`` (and a constant extra torque), then
+        read the sensors."""
+        self._advance(delta_p_bar, tau_external_nm, dt_s)
+        return self.sample()
+
+    def _advance(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> None:
+        """The integrator behind :meth:`step` and :meth:`read`: one period, RK4 substeps, the
+        pressures exact, a switching load (the wall) located within its substep."""
         pc1, pc2 = self.valve_commands(delta_p_bar)
         rig = self.rig
         tau_c = tau_external_nm if tau_external_nm == tau_external_nm else 0.0
@@ -366,7 +374,6 @@ class SimulatedAPAM:
         self.theta, self.omega = th, om
         self.p1, self.p2 = pc1 + d1 * math.exp(-a1 * dt_s), pc2 + d2 * math.exp(-a2 * dt_s)
         self.tau_ext = tau_c + self.load.torque(self.t_s, th, om)
-        return self.sample()
 
     def rhs(self, t_s: float, x: list[float], pc1: float, pc2: float, tau_const: float) -> list[float]:
         """Full continuous state derivative [theta, omega, p1, p2] for reference integrators."""

@@ -48,59 +48,82 @@ FIELDS: dict[str, str] = {
 }
 
 
+_INDEX = {name: i for i, name in enumerate(FIELDS)}
+
+
 class Record:
-    """Rows of :data:`FIELDS`, appended a tick at a time (plain lists: cheap in a control loop)."""
+    """Rows of :data:`FIELDS`, appended a tick at a time.
+
+    Each tick is one list in :data:`FIELDS` order (one allocation and one append: cheap in a
+    control loop); the columns are built when asked for (:attr:`rows`, :meth:`take`, :meth:`arrays`),
+    off the loop's critical path.
+    """
 
     def __init__(self) -> None:
-        self.rows: dict[str, list[float]] = {name: [] for name in FIELDS}
+        self._ticks: list[list[float]] = []
 
     def add(self, t_s: float, station: Station, meas: Measurement, truth: Truth | None,
             rx: Received[Sample] | None) -> None:
         """Append this tick of ``station``, after its step (``truth`` None on a real rig)."""
-        r = self.rows
         est = station.bank.estimates
         peer = rx.sample if rx is not None else None
-        r["t_s"].append(t_s)
-        r["theta_rad"].append(truth.theta_rad if truth is not None else meas.theta_rad)
-        r["theta_enc_rad"].append(meas.theta_rad)
-        r["omega_rad_s"].append(station.omega_rad_s)
-        r["ref_rad"].append(station.ref[0])
-        r["theta_d_rad"].append(station.theta_d)
-        r["intent_rad"].append(math.nan)
-        r["tau_hat_nm"].append(station.tau_hat_nm)
-        for name in OBSERVERS:
-            r[f"est_{name}_nm"].append(est[name])
-        r["tau_ext_nm"].append(truth.tau_ext_nm if truth is not None else math.nan)
-        r["tau_cmd_nm"].append(station.tau_cmd_nm)
-        r["delta_p_bar"].append(station.delta_p_bar)
-        r["p1_bar"].append(truth.p1_bar if truth is not None else meas.p1_bar)
-        r["p2_bar"].append(truth.p2_bar if truth is not None else meas.p2_bar)
-        r["peer_theta_rad"].append(peer.theta_rad if peer is not None else math.nan)
-        r["peer_tau_nm"].append(station.peer_tau_nm)
-        r["fade"].append(station.fade)
-        r["rtt_s"].append(station.rtt_s)
-        r["link_ok"].append(1.0 if station.link == "ok" else 0.0)
         c = station.coupling
         e = c.energy
-        r["port_omega_rad_s"].append(c.port_omega)
-        r["e_in_j"].append(e.e_in_j)
-        r["e_out_j"].append(e.e_out_j)
-        r["w_j"].append(e.w_j)
-        r["pc_j"].append(e.pc_j)
-        r["model_k_nm_rad"].append(c.model_k)
+        known = truth is not None
+        self._ticks.append([
+            t_s,
+            truth.theta_rad if known else meas.theta_rad,  # type: ignore[union-attr]
+            meas.theta_rad,
+            station.omega_rad_s,
+            station.ref[0],
+            station.theta_d,
+            math.nan,  # intent_rad: set_last fills it where a simulated hand knows it
+            station.tau_hat_nm,
+            *[est[name] for name in OBSERVERS],
+            truth.tau_ext_nm if known else math.nan,  # type: ignore[union-attr]
+            station.tau_cmd_nm,
+            station.delta_p_bar,
+            truth.p1_bar if known else meas.p1_bar,  # type: ignore[union-attr]
+            truth.p2_bar if known else meas.p2_bar,  # type: ignore[union-attr]
+            peer.theta_rad if peer is not None else math.nan,
+            station.peer_tau_nm,
+            station.fade,
+            station.rtt_s,
+            1.0 if station.link == "ok" else 0.0,
+            c.port_omega,
+            e.e_in_j,
+            e.e_out_j,
+            e.w_j,
+            e.pc_j,
+            c.model_k,
+        ])
 
     def set_last(self, name: str, value: float) -> None:
         """Fill a field the station does not know for the row just added (e.g. intent_rad)."""
-        self.rows[name][-1] = value
+        self._ticks[-1][_INDEX[name]] = value
+
+    def __len__(self) -> int:
+        return len(self._ticks)
+
+    @property
+    def rows(self) -> dict[str, list[float]]:
+        """The ticks so far as columns, by field name."""
+        if not self._ticks:
+            return {name: [] for name in FIELDS}
+        return {name: list(col) for name, col in zip(FIELDS, zip(*self._ticks, strict=True), strict=True)}
 
     def take(self) -> dict[str, list[float]]:
         """Hand over the rows so far and start empty (for batched telemetry)."""
-        rows, self.rows = self.rows, {name: [] for name in FIELDS}
+        rows = self.rows
+        self._ticks = []
         return rows
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows as float64 arrays."""
-        return {name: np.asarray(v, dtype=float) for name, v in self.rows.items()}
+        if not self._ticks:
+            return {name: np.zeros(0) for name in FIELDS}
+        table = np.asarray(self._ticks, dtype=float)
+        return {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(FIELDS)}
 
 
 #: The fields of a control sample, in wire order.

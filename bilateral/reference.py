@@ -15,7 +15,7 @@ from .config import SimConfig
 from .environment import Load, NoLoad
 from .link import Clock
 from .model import NominalParams
-from .plant import Measurement, Plant, RigParams, SimulatedAPAM
+from .plant import Plant, RigParams, SimulatedAPAM
 from .simulator import PlantFactory
 
 
@@ -54,7 +54,7 @@ class IvpAPAM(SimulatedAPAM):
                        operator=config.operator)
         return make
 
-    def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
+    def _advance(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> None:
         pc1, pc2 = self.valve_commands(delta_p_bar)
         world = self.contact_load
         switch = getattr(world, "switch", None)
@@ -86,7 +86,6 @@ class IvpAPAM(SimulatedAPAM):
         self.theta, self.omega, self.p1, self.p2 = (float(v) for v in x)
         self.t_s = t_end
         self.tau_ext = tau_external_nm + world.torque(t_end, self.theta, self.omega)
-        return self.sample()
 
 
 _NO_LOAD = NoLoad()
