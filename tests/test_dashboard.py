@@ -171,8 +171,9 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
             boxes[title] = plot.bounding_box()
         print("plot boxes at 1600x1000:", boxes)
         for title, b in boxes.items():
-            # Viser's widest fixed panel ("large") gives the plots about 365 px (measured)
-            assert b is not None and b["width"] >= 340, (title, b)
+            # the panel is docked at 720 px: the plots get about 700 px (measured 701), almost half the
+            # screen, and the 3D view the rest
+            assert b is not None and b["width"] >= 650, (title, b)
             assert 0 <= b["x"] and b["x"] + b["width"] <= 1600, (title, b)
             assert 0 <= b["y"] and b["y"] + b["height"] <= 1000, (title, b)
         page.get_by_role("tab", name="Control").click()

@@ -27,15 +27,21 @@ class Actions(Protocol):
     def apply_coupling(self) -> None: ...
 
 
+#: The panel's width: at 1600 px the plots get 700 px and the 3D view (both arms) 880 px.
+PANEL_WIDTH_PX = 720.0
+
+
 class Page:
     """The panel beside the 3D view."""
 
     def __init__(self, server: Any, actions: Actions) -> None:
         self.server = server
         gui = server.gui
-        # The plots are what a user watches: a wide panel fixed beside the 3D view (not floating
-        # over it), the three of motion and force on the first tab so they fit one screen.
-        gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False)
+        # The plots are what a user watches: the panel is docked beside the 3D view (not floating
+        # over it) and wide, the three of motion and force on the first tab so they fit one screen.
+        gui.configure_theme(control_width="large", show_share_button=False)
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(PANEL_WIDTH_PX)
         self.online_md = gui.add_markdown("**stations:** waiting for telemetry…")
         self.scenario_md = gui.add_markdown("**scenario:** –")
         self.reply_md = gui.add_markdown("")
@@ -106,6 +112,6 @@ class Page:
                                                  for lab, c in zip(labels, colors, strict=True)])
         empty = tuple(np.zeros(2, dtype=np.float32) for _ in range(len(labels) + 1))
         # padding: room above the top tick label, which uPlot otherwise clips
-        return self.server.gui.add_uplot(data=empty, series=series, title=title, aspect=2.6, padding=(14, 8, 0, 0),
+        return self.server.gui.add_uplot(data=empty, series=series, title=title, aspect=3.4, padding=(14, 8, 0, 0),
                                          scales={"x": uplot.Scale(time=False, auto=True)},
                                          legend=uplot.Legend(show=True))

@@ -26,8 +26,8 @@ class Scene:
         sc = self.server.scene
         sc.set_up_direction("+y")
         # both arms (pulleys at x = -0.35 and +0.35, 0.2 m long) and the wall in frame
-        self.server.initial_camera.position = (0.0, 0.08, 1.45)
-        self.server.initial_camera.look_at = (0.0, 0.08, 0.0)
+        self.server.initial_camera.position = (0.05, 0.03, 1.05)
+        self.server.initial_camera.look_at = (0.05, 0.03, 0.0)
         self.arms = {}
         for side, x, color in (("master", -0.35, (60, 120, 220)), ("slave", 0.35, (220, 70, 60))):
             sc.add_cylinder(f"/{side}/pulley", radius=0.025 * 2, height=0.02, color=(90, 90, 90),
