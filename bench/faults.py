@@ -152,11 +152,14 @@ def main(quick: bool = False) -> int:
             print(f"| {label} | {r} | | | |")
             continue
         det = "–" if r["detect_s"] is None else f"{r['detect_s'] * 1e3:.0f}"
+        if r.get("rows_missing_s", 0.0) > 0.1:  # the watching session missed rows: detection is an upper bound
+            det = f"≤ {det} (telemetry missing {r['rows_missing_s']:.1f} s)"
         rel = "–" if r["relink_s"] is None else f"{r['relink_s'] * 1e3:.0f}"
         print(f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "
               f"{r['ref_step_before_deg']:.3f} / {r['ref_step_after_deg']:.3f} | {rel} |")
     print("\n(detection: from the fault to the watchdog's first 'lost' (a stalled station notices at its resume); "
           "'–' where the link never dropped. "
           "Relink: from the end of the fault to 'ok' again. Steps: the largest change per tick in the 3 s "
-          "before the fault and from the fault to 3 s after its end.)")
+          "before the fault and from the fault to 3 s after its end, between consecutive ticks only: telemetry "
+          "the watching session missed is not a step.)")
     return 0

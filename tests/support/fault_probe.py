@@ -25,11 +25,17 @@ def measure(series: dict[str, np.ndarray], t0: float, t1: float, window_s: float
     """The figures of one fault from one station's telemetry (``mono`` on the machine's clock)."""
     t = series["mono"]
     dp, ref, ok = np.abs(np.diff(series["delta_p_bar"])), np.abs(np.diff(series["ref_rad"])), series["link_ok"]
-    before = (t[1:] > t0 - window_s) & (t[1:] < t0)
-    after = (t[1:] >= t0) & (t[1:] < t1 + window_s)
+    # a step is judged between consecutive ticks only: rows the watching session missed (its own
+    # route was down, e.g. through a restarted router) would otherwise look like one big step
+    gaps = np.diff(t)
+    tick = gaps < 1.5 * float(np.median(gaps))
+    before = (t[1:] > t0 - window_s) & (t[1:] < t0) & tick
+    after = (t[1:] >= t0) & (t[1:] < t1 + window_s) & tick
     lost = t[(t >= t0) & (ok == 0)]
     back = t[(t >= t1) & (ok == 1)]
+    judged = (t[1:] >= t0) & (t[1:] < t1 + window_s)
     return {
+        "rows_missing_s": float(np.max(gaps[judged], initial=0.0)) if judged.any() else 0.0,
         "dp_step_before_bar": float(dp[before].max()), "dp_step_after_bar": float(dp[after].max()),
         "ref_step_before_deg": float(np.degrees(ref[before].max())),
         "ref_step_after_deg": float(np.degrees(ref[after].max())),
