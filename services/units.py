@@ -43,9 +43,16 @@ def parse_duration_ms(name: str, text: str) -> float:
         if re.fullmatch(_NUMBER, t):
             raise ConfigError(name, f"{text!r} needs a unit: {t}ms or {t}s")
         raise ConfigError(name, f"{text!r} is not a duration like 80ms or 0.08s")
-    value = float(m.group(1)) * (1e3 if m.group(2) == "s" else 1.0)
+    return check_ms(name, float(m.group(1)) * (1e3 if m.group(2) == "s" else 1.0), text)
+
+
+def check_ms(name: str, value: float, typed: str | None = None) -> float:
+    """A delay in milliseconds checked against the link's bounds, the error in milliseconds.
+
+    ``typed`` is what the user wrote (for the negative case), else the value itself.
+    """
     if value < 0:
-        raise ConfigError(name, f"{text} is negative; a delay is 0 ms or more")
+        raise ConfigError(name, f"{typed if typed is not None else f'{value:g}'} is negative; a delay is 0 ms or more")
     lo, hi = _bounds_ms(DELAY_FIELDS.get(name, "m2s_delay_s"))
     if not lo <= value <= hi:
         raise ConfigError(name, f"{value:g} ms is out of range (allowed {lo:g} to {hi:g} ms)")

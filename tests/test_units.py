@@ -79,6 +79,28 @@ def test_delay_set_mistakes_give_one_line_before_connecting(args: list[str], lin
     assert proc.stderr.strip().splitlines() == [line]
 
 
+@pytest.mark.parametrize("args,line", [
+    (["--delay-ms", "-5"], "teleop: error: delay-ms: -5 is negative; a delay is 0 ms or more"),
+    (["--delay-ms", "20000"], "teleop: error: delay-ms: 20000 ms is out of range (allowed 0 to 10000 ms)"),
+    (["--jitter", "20"], "teleop: error: jitter: '20' needs a unit: 20ms or 20s"),
+    (["--loss", "10"], "teleop: error: loss: '10' needs a % sign: 10% (a fraction is written as a percentage)"),
+])
+def test_sim_mistakes_speak_the_units_typed(args: list[str], line: str) -> None:
+    proc = teleop("sim", "--scenario", "free-space", "--duration", "0.1", *args)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [line]
+
+
+def test_sim_warns_of_surprising_network_settings_and_runs() -> None:
+    proc = teleop("sim", "--scenario", "free-space", "--duration", "0.2", "--jitter", "20ms", "--loss", "30%",
+                  "--quiet", "--json")
+    assert proc.returncode == 0 and json.loads(proc.stdout)["metrics"]
+    warnings = [ln for ln in proc.stderr.splitlines() if ln.startswith("teleop sim: warning:")]
+    assert len(warnings) == 3, proc.stderr  # jitter above each direction's delay (0 ms), and the loss
+    assert "jitter 20 ms is larger than the m2s delay 0 ms" in warnings[0]
+    assert "loss 30% drops more than one sample in five" in warnings[2]
+
+
 def test_help_shows_percent_once() -> None:
     out = teleop("delay", "--help").stdout
     assert "1%" in out and "1%%" not in out and "80ms" in out

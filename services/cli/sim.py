@@ -24,7 +24,7 @@ from services.cli.coupling import add_coupling_options, coupling_overrides
 def run(args: argparse.Namespace) -> int:
     from bilateral.observers import observer_warning
     from bilateral.simulator import Simulation, summary
-    from services.units import parse_duration_ms, parse_percent
+    from services.units import check_ms, delay_warnings, parse_duration_ms, parse_percent
 
     cfg = base_config(args)
     over: dict[str, Any] = {}
@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
         over["duration_s"] = args.duration
     link: dict[str, Any] = {}
     if args.delay_ms is not None:
-        link.update(m2s_delay_s=args.delay_ms / 1e3, s2m_delay_s=args.delay_ms / 1e3)
+        delay_ms = check_ms("delay-ms", args.delay_ms)
+        link.update(m2s_delay_s=delay_ms / 1e3, s2m_delay_s=delay_ms / 1e3)
     if args.jitter is not None:
         link["jitter_s"] = parse_duration_ms("jitter", args.jitter) / 1e3
     if args.loss is not None:
@@ -57,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
     if args.wall:
         over["wall"] = args.wall
     cfg = apply(cfg, over)
+    if link:  # the network as configured (a config file's too), where the user set part of it here
+        ln = cfg.link
+        for line in delay_warnings(ln.m2s_delay_s * 1e3, ln.s2m_delay_s * 1e3, ln.jitter_s * 1e3, ln.loss):
+            print(f"teleop sim: {line}", file=sys.stderr)
     cfg.run_length_s()  # fail early on an endless scenario without --duration
     check_runnable(cfg, cfg.dt_s)
     for name, chosen in (("master", cfg.master), ("slave", cfg.slave)):
