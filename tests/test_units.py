@@ -101,6 +101,22 @@ def test_sim_warns_of_surprising_network_settings_and_runs() -> None:
     assert "loss 30% drops more than one sample in five" in warnings[2]
 
 
+@pytest.mark.parametrize("args,line", [
+    (["master", "--link-timeout-ms", "-5"], "teleop: error: link-timeout-ms: -5 ms is out of range "
+                                             "(allowed 1 to 60000 ms)"),
+    (["slave", "--rate-hz", "5000"], "teleop: error: rate-hz: 5000 Hz is out of range (allowed 1 to 1000 Hz)"),
+    (["demo", "--rate-hz", "0.5"], "teleop: error: rate-hz: 0.5 Hz is out of range (allowed 1 to 1000 Hz)"),
+    (["demo", "--duration", "-1"], "teleop: error: duration: -1 s: the demo's duration is more than 0 s "
+                                   "(or leave it out)"),
+    (["coupling", "set", "wave", "--b", "1"], "teleop: error: coupling.wave.b_nms_rad: 1.0 is out of range "
+                                              "(allowed [2, 100])"),
+])
+def test_station_demo_and_coupling_mistakes_are_one_line_before_starting(args: list[str], line: str) -> None:
+    proc = teleop(*args, "--rig", "units-" + uuid.uuid4().hex[:6])
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [line]
+
+
 def test_help_shows_percent_once() -> None:
     out = teleop("delay", "--help").stdout
     assert "1%" in out and "1%%" not in out and "80ms" in out

@@ -97,6 +97,17 @@ def fmt_delay(d: dict[str, Any]) -> str:
     return (f"m2s {d['m2s']:g} ms, s2m {d['s2m']:g} ms, jitter {d['jitter']:g} ms, loss {d['loss'] * 100:g} %")
 
 
+#: What a station's loop runs at: the paper's 200 Hz by default, up to 1 kHz.
+RATE_HZ_RANGE = (1.0, 1000.0)
+
+
+def check_rate_hz(rate_hz: float) -> None:
+    """Refuse, in Hz, a loop rate a station does not run at."""
+    lo, hi = RATE_HZ_RANGE
+    if not lo <= rate_hz <= hi:
+        raise ConfigError("rate-hz", f"{rate_hz:g} Hz is out of range (allowed {lo:g} to {hi:g} Hz)")
+
+
 def check_runnable(cfg: SimConfig, period_s: float, which: tuple[str, ...] = ("master", "slave")) -> None:
     """Refuse, with the usual one line, gains that would make a law unstable at ``period_s``."""
     from bilateral.station import side_problems

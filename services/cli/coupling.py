@@ -74,6 +74,11 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "set" and not args.kind:
         print("teleop coupling set: name the coupling: " + ", ".join(COUPLINGS), file=sys.stderr)
         return 2
+    if args.action == "set":  # a mistake is one line before connecting (the stations validate again)
+        from bilateral.config import SimConfig, apply
+
+        args.coupling = args.kind
+        apply(SimConfig(), coupling_overrides(args))
     session = tool_session(args)
     try:
         if args.action == "show":

@@ -9,8 +9,13 @@ from bilateral.scenarios import SCENARIOS
 
 
 def run(args: argparse.Namespace) -> int:
+    from bilateral.params import ConfigError
+    from services.cli.common import check_rate_hz
     from services.demo import run_demo
 
+    if args.duration is not None and not args.duration > 0:
+        raise ConfigError("duration", f"{args.duration:g} s: the demo's duration is more than 0 s (or leave it out)")
+    check_rate_hz(args.rate_hz)
     return run_demo(args)
 
 

@@ -10,8 +10,10 @@ from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from bilateral.params import ConfigError
 from bilateral.scenarios import SCENARIOS
+from bilateral.station import WatchdogParams
 from services.cli.common import (
     base_config,
+    check_rate_hz,
     check_runnable,
 )
 from services.cli.coupling import add_coupling_options, coupling_overrides
@@ -25,6 +27,11 @@ def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
     if sel:
         over[side] = sel
     if args.link_timeout_ms is not None:
+        meta = WatchdogParams.schema()["timeout_margin_s"]
+        lo, hi = meta["lo"] * 1e3, meta["hi"] * 1e3
+        if not lo <= args.link_timeout_ms <= hi:  # said in the milliseconds typed
+            raise ConfigError("link-timeout-ms", f"{args.link_timeout_ms:g} ms is out of range (allowed {lo:g} to "
+                                                 f"{hi:g} ms)")
         over["watchdog"] = {"timeout_margin_s": args.link_timeout_ms / 1e3}
     over.update(coupling_overrides(args))
     return apply(cfg, over)
@@ -35,8 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from services.station import load_plant_factory, run_station
     from services.zenoh_setup import make_config
 
-    if not 1.0 <= args.rate_hz <= 1000.0:
-        raise ConfigError("rate_hz", f"{args.rate_hz!r} is out of range (allowed [1, 1000])")
+    check_rate_hz(args.rate_hz)
     cfg = _station_config(args, args.command)
     check_runnable(cfg, 1.0 / args.rate_hz, (args.command,))
     factory = load_plant_factory(args.plant) if args.plant else simulated_plant
