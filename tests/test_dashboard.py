@@ -184,3 +184,35 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
         page.get_by_role("tab", name="Motion").click()
         time.sleep(1.0)
         page.screenshot(path=str(ARTIFACTS / "dashboard-1600x1000.png"))
+
+
+def _line_pixels(png: bytes, rgb: tuple[int, int, int], tol: int = 40) -> int:
+    """Pixels of a screenshot within ``tol`` of a series' colour (its drawn line)."""
+    import io
+
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    img = (mpimg.imread(io.BytesIO(png), format="png")[..., :3] * 255).astype(int)
+    return int((np.abs(img - np.array(rgb)).max(axis=-1) <= tol).sum())
+
+
+def test_free_space_angle_plot_draws_although_the_hand_intent_is_nan() -> None:
+    """In free space no simulated hand exists: its intent is NaN. uPlot takes NaN as a number and
+    blanked the whole angles plot with it; the page sends no NaN, and the angles of both arms are
+    drawn (the intent adds no line of its colour)."""
+    with dashboard_page(1600) as (rig, s, page):
+        for side in ("slave", "master"):
+            assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
+        # a 5 s window, then more than 5 s of free space: the intent is NaN in the whole window
+        page.get_by_label("window [s]").first.click()
+        page.get_by_role("option", name="5", exact=True).click()
+        time.sleep(7.0)
+        plot = page.locator(".uplot", has=page.get_by_text("angles [deg]", exact=True)).first
+        png = plot.screenshot()
+        blue, red = _line_pixels(png, (0x1F, 0x77, 0xB4)), _line_pixels(png, (0xD6, 0x27, 0x28))
+        green = _line_pixels(png, (0x2C, 0xA0, 0x2C))
+        print(f"angles plot in free space: {blue} px of the theta_m line's colour, {red} of theta_s's, "
+              f"{green} of the hand intent's")
+        assert blue > 300 and red > 300, (blue, red)  # drawn curves (a blank plot has only its legend's markers)
+        assert green < 100, green  # its legend marker only: no intent line

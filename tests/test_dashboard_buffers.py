@@ -82,3 +82,23 @@ def test_gain_fields_from_the_wire_are_validated() -> None:
                          ({**good, "name": "rm -rf"}, "not a run-time gain"), (["lambda"], "not a map")):
         with pytest.raises(ValueError, match=message):
             FieldSpec.from_wire(bad)
+
+
+def test_plot_data_carries_no_nan() -> None:
+    """uPlot takes NaN as a number (an all-NaN series blanks the plot): none is ever sent."""
+    from web_ui.buffers import plottable
+
+    nan = np.nan
+    theta_d = np.array([0.0, 1.0, 2.0, 3.0])
+    intent = np.full(4, nan)  # free space: no hand
+    rtt = np.array([nan, nan, 4.0, 5.0])  # before the first echo
+    theta_m = np.array([0.5, 1.5, 2.5, 3.5])
+    was = np.array([1.0, 2.0, nan, nan])  # applied earlier, not now
+    out = plottable((theta_d, intent, rtt, theta_m, was))
+    assert all(np.isfinite(y).all() for y in out)
+    np.testing.assert_array_equal(out[0], theta_d)
+    np.testing.assert_array_equal(out[2], [4.0, 4.0, 4.0, 5.0])  # nearest value held
+    # not applicable now: an exact copy of the last series that applies, drawn after it (covered)
+    np.testing.assert_array_equal(out[1], theta_m)
+    np.testing.assert_array_equal(out[4], theta_d)  # nothing after it applies: the first that does
+    assert np.array_equal(plottable((np.full(3, nan),))[0], np.zeros(3))

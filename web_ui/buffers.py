@@ -98,3 +98,35 @@ class RunningMetrics:
 def decimate(n: int) -> int:
     """Stride that keeps at most MAX_POINTS of ``n`` samples."""
     return max(1, int(math.ceil(n / MAX_POINTS)))
+
+
+def plottable(ys: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    """The series of one plot as uPlot can draw them: no NaN.
+
+    uPlot takes NaN as a number: one NaN in any series makes the whole plot's y-range NaN and the
+    plot draws nothing (in free space the operator's hand intent is NaN, and it blanked the angles
+    plot). A series NaN only earlier in the window (before the first echo, or in the scenario
+    before) holds its nearest value there. A series whose newest value is NaN does not apply now
+    (no hand in free space): it is drawn as an exact copy of the last series that applies, which is
+    drawn after it and covers it, so it adds no line and does not move the range; the page puts
+    the series that may not apply (the hand's intent, the true torques a real rig lacks) before one
+    that always does. (Hiding a series by changing the chart's series at run time froze the chart's
+    scales in the browser.)
+    """
+    out: list[np.ndarray] = []
+    absent: list[bool] = []
+    for y in ys:
+        y = np.asarray(y, dtype=np.float32)
+        ok = np.isfinite(y)
+        absent.append(y.size == 0 or not bool(ok[-1]))
+        if absent[-1] or ok.all():
+            out.append(y)
+        else:
+            idx = np.arange(y.size)
+            out.append(np.interp(idx, idx[ok], y[ok]).astype(np.float32))
+    for i in range(len(out)):
+        if absent[i]:
+            later = [j for j in range(len(out) - 1, i, -1) if not absent[j]]
+            cover = later[0] if later else next((j for j in range(i) if not absent[j]), None)
+            out[i] = out[cover].copy() if cover is not None else np.zeros(out[i].shape, dtype=np.float32)
+    return out

@@ -35,7 +35,7 @@ from protocol.client import ask, disagreements, online, switch_coupling
 from protocol.gains import FieldSpec
 from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
-from web_ui.buffers import RunningMetrics, SideBuffer, decimate
+from web_ui.buffers import RunningMetrics, SideBuffer, decimate, plottable
 from web_ui.page import SCENARIOS, Page
 from web_ui.scene import Scene
 
@@ -235,8 +235,8 @@ class Dashboard:
             self._set("angles", x_m[::k], th_d[::k] * RAD2DEG, intent[::k] * RAD2DEG, th_m[::k] * RAD2DEG,
                       th_s_on_m[::k] * RAD2DEG)
             self._set("errors", x_m[::k], (th_m - th_s_on_m)[::k] * RAD2DEG, (th_d - th_s_on_m)[::k] * RAD2DEG)
-            self._set("torques", x_m[::k], m["tau_hat_nm"][::k], -tau_sd_on_m[::k], m["tau_ext_nm"][::k],
-                              -tau_sd_true[::k])
+            self._set("torques", x_m[::k], m["tau_ext_nm"][::k], -tau_sd_true[::k], m["tau_hat_nm"][::k],
+                      -tau_sd_on_m[::k])
             p1s = np.interp(tm, ts, s["p1_bar"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             p2s = np.interp(tm, ts, s["p2_bar"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
             dps = np.interp(tm, ts, s["delta_p_bar"]) if ts.size >= 2 else np.full(tm.shape, np.nan)
@@ -287,7 +287,7 @@ class Dashboard:
                 self.page.scn_dd.value = name
 
     def _set(self, name: str, x: np.ndarray, *ys: np.ndarray) -> None:
-        self.page.plots[name].data = (np.asarray(x, dtype=np.float32), *[np.asarray(y, dtype=np.float32) for y in ys])
+        self.page.plots[name].data = (np.asarray(x, dtype=np.float32), *plottable(ys))
 
     def metrics_update(self, st: dict[str, Any], t: np.ndarray, th_d: np.ndarray, th_m: np.ndarray,
                        th_s: np.ndarray) -> None:

@@ -53,12 +53,15 @@ class Page:
                 "angles": self._plot("angles [deg]", ("θd task", "hand intent", "θm", "θs"),
                                      ("#888888", "#2ca02c", "#1f77b4", "#d62728")),
                 "errors": self._plot("tracking errors [deg]", ("θm − θs", "θd − θs"), ("#9467bd", "#ff7f0e")),
-                "torques": self._plot("torques [N m]", ("τ̂md", "−τ̂sd", "τmd (true)", "−τsd (true)"),
-                                      ("#1f77b4", "#d62728", "#aec7e8", "#ff9896")),
+                # the true torques (NaN on a real rig) first: a series with nothing to show is
+                # drawn as a copy of a later one, which covers it (web_ui.buffers.plottable)
+                "torques": self._plot("torques [N m]", ("τmd (true)", "−τsd (true)", "τ̂md", "−τ̂sd"),
+                                      ("#aec7e8", "#ff9896", "#1f77b4", "#d62728")),
             }
             gui.add_markdown("θd is the master's task reference (the chirp in free space). In the contact "
                              "scenarios and in manual the operator's hand drives the master and θd stays 0: "
-                             "watch *hand intent*, the angle the hand wants.")
+                             "watch *hand intent*, the angle the hand wants (free space has no hand: no "
+                             "intent line).")
         with tabs.add_tab("Actuation & network"):
             self.plots.update({
                 "pressures": self._plot("pressures [bar]", ("ΔP master", "ΔP slave", "P1 m", "P2 m", "P1 s", "P2 s"),
