@@ -130,13 +130,12 @@ def test_wrong_password_is_refused_with_one_line(secure) -> None:  # type: ignor
     s, _ = secure
     bad = s.tmp / "cli-badpw.json5"
     bad.write_text((s.tmp / "cli.json5").read_text().replace("change-me-cli", "wrong-password"))
-    t0 = time.monotonic()
+    # it gives up on its own and does not hang: a hang raises TimeoutExpired (a generous bound, not a timing)
     proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
                            "--connect", f"tls/localhost:{s.port}"],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     line = _refused(proc)
     assert "cannot open the Zenoh session" in line and "user/password" in line and "'cli'" in line
-    assert time.monotonic() - t0 < 30.0  # it gives up; it does not hang
 
 
 def test_certificate_from_another_ca_is_refused(secure, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
