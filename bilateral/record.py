@@ -69,10 +69,10 @@ class Record:
         peer = rx.sample if rx is not None else None
         c = station.coupling
         e = c.energy
-        known = truth is not None
+        state = truth if truth is not None else meas  # the true state where the rig knows it
         self._ticks.append([
             t_s,
-            truth.theta_rad if known else meas.theta_rad,  # type: ignore[union-attr]
+            state.theta_rad,
             meas.theta_rad,
             station.omega_rad_s,
             station.ref[0],
@@ -80,11 +80,11 @@ class Record:
             math.nan,  # intent_rad: set_last fills it where a simulated hand knows it
             station.tau_hat_nm,
             *[est[name] for name in OBSERVERS],
-            truth.tau_ext_nm if known else math.nan,  # type: ignore[union-attr]
+            truth.tau_ext_nm if truth is not None else math.nan,
             station.tau_cmd_nm,
             station.delta_p_bar,
-            truth.p1_bar if known else meas.p1_bar,  # type: ignore[union-attr]
-            truth.p2_bar if known else meas.p2_bar,  # type: ignore[union-attr]
+            state.p1_bar,
+            state.p2_bar,
             peer.theta_rad if peer is not None else math.nan,
             station.peer_tau_nm,
             station.fade,
@@ -123,6 +123,7 @@ class Record:
         if not self._ticks:
             return {name: np.zeros(0) for name in FIELDS}
         table = np.asarray(self._ticks, dtype=float)
+        assert table.shape[1] == len(FIELDS), "a row per tick has every field, in FIELDS order"
         return {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(FIELDS)}
 
 

@@ -500,8 +500,7 @@ class SlaveStation(Station):
             # the resume speed instead. Normal running never reaches the bound (the master's step
             # exceeds its speed x period by at most 0.05 deg, under a count).
             pace = max(abs(sample.omega_rad_s), abs(w_c)) + abs(dg)
-            step = min(self._max_rate, pace + self._catch_up_rate) * dt + self._quantum
-            step = min(step, self._max_rate * dt)
+            step = min(self._max_rate * dt, (pace + self._catch_up_rate) * dt + self._quantum)
             if abs(target - self.held_rad) > step:
                 target = self.held_rad + math.copysign(step, target - self.held_rad)
                 self.catch_ups += 1
