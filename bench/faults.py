@@ -32,7 +32,7 @@ def _free_space(rig: Any, s: Any) -> None:
         ask(s, rig.name, side, "scenario.start", {"name": "free-space"})
 
 
-def _with_log(rig: Any, s: Any, watch: str, fault: Any) -> dict[str, Any]:
+def _with_log(rig: Any, s: Any, watch: str, fault: Any, rows_may_be_missed: bool = False) -> dict[str, Any]:
     log = TelemetryLog(s, rig.name)
     try:
         _free_space(rig, s)
@@ -44,7 +44,7 @@ def _with_log(rig: Any, s: Any, watch: str, fault: Any) -> dict[str, Any]:
         series = log.series(watch)
     finally:
         log.close()
-    return measure(series, t0, t1)
+    return measure(series, t0, t1, rows_may_be_missed=rows_may_be_missed)
 
 
 def baseline() -> dict[str, Any]:
@@ -114,7 +114,7 @@ def router_restart() -> dict[str, Any]:
                 router = start_router()
             # the tool's own session goes through the router too: what it misses is not telemetry
             # lost by the stations, so the slave's figures are read after the router is back
-            return _with_log(rig, s, "slave", fault)
+            return _with_log(rig, s, "slave", fault, rows_may_be_missed=True)
         finally:
             s.close()
     finally:
@@ -152,7 +152,7 @@ def main(quick: bool = False) -> int:
             print(f"| {label} | {r} | | | |")
             continue
         det = "–" if r["detect_s"] is None else f"{r['detect_s'] * 1e3:.0f}"
-        if r.get("rows_missing_s", 0.0) > 0.1:  # the watching session missed rows: detection is an upper bound
+        if "router" in label and r.get("rows_missing_s", 0.0) > 0.1:  # rows the watcher missed: an upper bound
             det = f"≤ {det} (telemetry missing {r['rows_missing_s']:.1f} s)"
         rel = "–" if r["relink_s"] is None else f"{r['relink_s'] * 1e3:.0f}"
         print(f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "
@@ -160,6 +160,7 @@ def main(quick: bool = False) -> int:
     print("\n(detection: from the fault to the watchdog's first 'lost' (a stalled station notices at its resume); "
           "'–' where the link never dropped. "
           "Relink: from the end of the fault to 'ok' again. Steps: the largest change per tick in the 3 s "
-          "before the fault and from the fault to 3 s after its end, between consecutive ticks only: telemetry "
-          "the watching session missed is not a step.)")
+          "before the fault and from the fault to 3 s after its end; across a stall, the change from the last tick "
+          "before it to the first after it counts (the valves see it). The router row's watcher reaches the "
+          "stations through that router: the rows it missed are not a step, and its detection is an upper bound.)")
     return 0

@@ -21,14 +21,19 @@ from protocol.client import ask, online
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
 
-def measure(series: dict[str, np.ndarray], t0: float, t1: float, window_s: float = 3.0) -> dict[str, Any]:
-    """The figures of one fault from one station's telemetry (``mono`` on the machine's clock)."""
+def measure(series: dict[str, np.ndarray], t0: float, t1: float, window_s: float = 3.0,
+            rows_may_be_missed: bool = False) -> dict[str, Any]:
+    """The figures of one fault from one station's telemetry (``mono`` on the machine's clock).
+
+    A gap between rows is a stall of the station itself, and the change across it is a real step
+    of what its valves see; unless ``rows_may_be_missed``: the watching session's own route was
+    down (through a restarted router) while the station ran on, and a gap is rows it missed, so
+    steps are judged between consecutive ticks only. ``rows_missing_s`` is the largest gap.
+    """
     t = series["mono"]
     dp, ref, ok = np.abs(np.diff(series["delta_p_bar"])), np.abs(np.diff(series["ref_rad"])), series["link_ok"]
-    # a step is judged between consecutive ticks only: rows the watching session missed (its own
-    # route was down, e.g. through a restarted router) would otherwise look like one big step
     gaps = np.diff(t)
-    tick = gaps < 1.5 * float(np.median(gaps))
+    tick = gaps < 1.5 * float(np.median(gaps)) if rows_may_be_missed else np.ones(gaps.shape, dtype=bool)
     before = (t[1:] > t0 - window_s) & (t[1:] < t0) & tick
     after = (t[1:] >= t0) & (t[1:] < t1 + window_s) & tick
     lost = t[(t >= t0) & (ok == 0)]
