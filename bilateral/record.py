@@ -55,8 +55,8 @@ class Record:
     """Rows of :data:`FIELDS`, appended a tick at a time.
 
     Each tick is one list in :data:`FIELDS` order (one allocation and one append: cheap in a
-    control loop); the columns are built when asked for (:attr:`rows`, :meth:`take`, :meth:`arrays`),
-    off the loop's critical path.
+    control loop); the columns are built when asked for (:attr:`rows`, :meth:`arrays`, or by
+    whoever receives :meth:`take`'s batch: a station's telemetry thread and recording process).
     """
 
     def __init__(self) -> None:
@@ -108,15 +108,13 @@ class Record:
     @property
     def rows(self) -> dict[str, list[float]]:
         """The ticks so far as columns, by field name."""
-        if not self._ticks:
-            return {name: [] for name in FIELDS}
-        return {name: list(col) for name, col in zip(FIELDS, zip(*self._ticks, strict=True), strict=True)}
+        return columns(self._ticks)
 
-    def take(self) -> dict[str, list[float]]:
-        """Hand over the rows so far and start empty (for batched telemetry)."""
-        rows = self.rows
-        self._ticks = []
-        return rows
+    def take(self) -> list[list[float]]:
+        """Hand over the ticks so far, one list per tick (no copy), and start empty; the receiver
+        makes the columns (:func:`columns`), so a station's loop does no more than swap a list."""
+        ticks, self._ticks = self._ticks, []
+        return ticks
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows as float64 arrays."""
@@ -125,6 +123,13 @@ class Record:
         table = np.asarray(self._ticks, dtype=float)
         assert table.shape[1] == len(FIELDS), "a row per tick has every field, in FIELDS order"
         return {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(FIELDS)}
+
+
+def columns(ticks: list[list[float]]) -> dict[str, list[float]]:
+    """Ticks as handed over by :meth:`Record.take` -> columns by field name."""
+    if not ticks:
+        return {name: [] for name in FIELDS}
+    return {name: list(col) for name, col in zip(FIELDS, zip(*ticks, strict=True), strict=True)}
 
 
 #: The fields of a control sample, in wire order.

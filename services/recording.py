@@ -35,7 +35,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from bilateral.record import FIELDS, SAMPLE_FIELDS
+from bilateral.record import FIELDS, SAMPLE_FIELDS, columns
 
 log = logging.getLogger("teleop.recording")
 
@@ -245,7 +245,9 @@ class _Writer:
                     if kind == "msg":
                         f.write(item[1], item[2], item[3])
                     elif kind == "ticks":
-                        _, side, rows, batch = item
+                        _, side, ticks, (late_s, compute_s), batch = item
+                        rows = columns(ticks)
+                        rows["late_s"], rows["compute_s"] = late_s, compute_s  # the loop's timing per tick
                         for topic, ns, msg in tick_messages(side, rows, *batch):
                             f.write(topic, ns, msg, is_clean=True)
                     elif kind == "counts":
@@ -345,9 +347,11 @@ class Recorder:
     def put(self, topic: str, log_ns: int, msg: dict[str, Any]) -> None:
         self._offer(("msg", topic, log_ns, msg), 1)
 
-    def put_ticks(self, side: str, rows: dict[str, list[float]], batch: tuple[Any, ...]) -> None:
-        """A batch of ticks (record rows and the TickLog batch), expanded by the writer."""
-        self._offer(("ticks", side, rows, batch), 5 * len(batch[0]))
+    def put_ticks(self, side: str, ticks: list[list[float]], timing: tuple[list[float], list[float]],
+                  batch: tuple[Any, ...]) -> None:
+        """A batch of ticks (the record's, as :meth:`bilateral.record.Record.take` hands them over,
+        the loop's lateness and compute time per tick, and the TickLog batch), expanded by the writer."""
+        self._offer(("ticks", side, ticks, timing, batch), 5 * len(batch[0]))
 
     def _offer(self, item: Any, weight: int) -> None:
         if self.error:

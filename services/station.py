@@ -49,7 +49,7 @@ from services.link import ZenohLink, to_wire
 from services.loop import LoopTimer, MonotonicClock
 from services.recording import Recorder, encode, header
 from services.requests import Change, RequestHandler, delay_dict
-from services.telemetry import TELEMETRY_HZ, publish_telemetry
+from services.telemetry import TELEMETRY_HZ, Batch, publish_telemetry
 from services.zenoh_setup import open_session
 
 log = logging.getLogger("teleop.station")
@@ -89,7 +89,7 @@ class StationRuntime:
         self.scenario_t0 = 0.0
         self.scenario_duration = math.inf
         self.wall_name = ""
-        self._telemetry_q: queue.SimpleQueue[dict[str, list[float]] | None] = queue.SimpleQueue()
+        self._telemetry_q: queue.SimpleQueue[Batch | None] = queue.SimpleQueue()
         # (priority, arrival, query, decoded request); safety requests first; a None query stops it
         self._queries: queue.PriorityQueue[tuple[int, int, Any, Any]] = queue.PriorityQueue()
         self._queue_lock = threading.Lock()
@@ -399,11 +399,10 @@ class StationRuntime:
             if n % status_every == 0 or not self.status:
                 self.status = self._status(now)
             if n % batch == 0:
-                rows = record.take()
-                rows["late_s"], rows["compute_s"] = late, compute
-                self._telemetry_q.put(rows)
+                ticks = record.take()
+                self._telemetry_q.put((ticks, late, compute))
                 if ticklog is not None and self.recorder is not None:
-                    self.recorder.put_ticks(self.side, rows, ticklog.take())
+                    self.recorder.put_ticks(self.side, ticks, (late, compute), ticklog.take())
                 late, compute = [], []
             if n % gc_every == 0:
                 drops = sum(self.link.drops.values())

@@ -1,8 +1,8 @@
 """A station's telemetry thread: batches of per-tick rows out to Zenoh, loop timing summarised.
 
-The loop hands over a batch of rows (the record's fields plus the loop's timing) through a
-queue and never waits; this thread computes the last two seconds' timing percentiles (off the
-loop thread), encodes and publishes.
+The loop hands over a batch (its record's ticks as they were appended, and the loop's timing)
+through a queue and never waits; this thread makes the columns, computes the last two seconds'
+timing percentiles (off the loop thread), encodes and publishes.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from bilateral.record import columns
 from protocol.messages import Telemetry
 
 log = logging.getLogger("teleop.telemetry")
@@ -23,8 +24,11 @@ log = logging.getLogger("teleop.telemetry")
 #: Batches per second on the wire.
 TELEMETRY_HZ = 50.0
 
+#: What the loop hands over: its record's ticks (Record.take), each tick's lateness and compute time.
+Batch = tuple[list[list[float]], list[float], list[float]]
 
-def publish_telemetry(side: str, period_s: float, rows_q: queue.SimpleQueue[dict[str, list[float]] | None],
+
+def publish_telemetry(side: str, period_s: float, rows_q: queue.SimpleQueue[Batch | None],
                       publisher: Any, snapshot: Callable[[], dict[str, Any]],
                       set_timing: Callable[[dict[str, float]], None]) -> None:
     """Publish batches from ``rows_q`` until it yields None; report timing through ``set_timing``.
@@ -44,11 +48,14 @@ def publish_telemetry(side: str, period_s: float, rows_q: queue.SimpleQueue[dict
     starts: collections.deque[float] = collections.deque(maxlen=window)
     last_summary = 0.0
     while True:
-        rows = rows_q.get()
-        if rows is None:
+        batch = rows_q.get()
+        if batch is None:
             return
-        late.extend(rows["late_s"])
-        comp.extend(rows["compute_s"])
+        ticks, late_s, compute_s = batch
+        rows = columns(ticks)
+        rows["late_s"], rows["compute_s"] = late_s, compute_s
+        late.extend(late_s)
+        comp.extend(compute_s)
         starts.extend(rows["t_s"])
         now = time.monotonic()
         if now - last_summary >= 0.5:
