@@ -152,7 +152,7 @@ def main(quick: bool = False) -> int:
             print(f"| {label} | {r} | | | |")
             continue
         det = "–" if r["detect_s"] is None else f"{r['detect_s'] * 1e3:.0f}"
-        if "router" in label and r.get("rows_missing_s", 0.0) > 0.1:  # rows the watcher missed: an upper bound
+        if r.get("rows_may_be_missed") and r["rows_missing_s"] > 0.1:  # rows the watcher missed: an upper bound
             det = f"≤ {det} (telemetry missing {r['rows_missing_s']:.1f} s)"
         rel = "–" if r["relink_s"] is None else f"{r['relink_s'] * 1e3:.0f}"
         print(f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "

@@ -102,9 +102,6 @@ class Record:
         """Fill a field the station does not know for the row just added (e.g. intent_rad)."""
         self._ticks[-1][_INDEX[name]] = value
 
-    def __len__(self) -> int:
-        return len(self._ticks)
-
     @property
     def rows(self) -> dict[str, list[float]]:
         """The ticks so far as columns, by field name."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 
 from bilateral.config import LinkParams
-from bilateral.params import ConfigError
+from bilateral.params import ConfigError, Params
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _DURATION = re.compile(rf"^({_NUMBER})\s*(ms|s)$")
@@ -23,9 +23,13 @@ _PERCENT = re.compile(rf"^({_NUMBER})\s*%$")
 DELAY_FIELDS = {"m2s": "m2s_delay_s", "s2m": "s2m_delay_s", "jitter": "jitter_s"}
 
 
-def _bounds_ms(field: str) -> tuple[float, float]:
-    meta = LinkParams.schema()[field]
-    return meta["lo"] * 1e3, meta["hi"] * 1e3
+def within_ms(name: str, value_ms: float, params: type[Params] = LinkParams, field: str = "m2s_delay_s") -> float:
+    """``value_ms`` checked against the bounds of a parameter in seconds, the error in milliseconds."""
+    meta = params.schema()[field]
+    lo, hi = meta["lo"] * 1e3, meta["hi"] * 1e3
+    if not lo <= value_ms <= hi:
+        raise ConfigError(name, f"{value_ms:g} ms is out of range (allowed {lo:g} to {hi:g} ms)")
+    return value_ms
 
 
 def parse_duration_ms(name: str, text: str) -> float:
@@ -52,11 +56,9 @@ def check_ms(name: str, value: float, typed: str | None = None) -> float:
     ``typed`` is what the user wrote (for the negative case), else the value itself.
     """
     if value < 0:
-        raise ConfigError(name, f"{typed if typed is not None else f'{value:g}'} is negative; a delay is 0 ms or more")
-    lo, hi = _bounds_ms(DELAY_FIELDS.get(name, "m2s_delay_s"))
-    if not lo <= value <= hi:
-        raise ConfigError(name, f"{value:g} ms is out of range (allowed {lo:g} to {hi:g} ms)")
-    return value
+        shown = typed if typed is not None else f"{value:g}"
+        raise ConfigError(name, f"{shown} is negative; a delay is 0 ms or more")
+    return within_ms(name, value, LinkParams, DELAY_FIELDS.get(name, "m2s_delay_s"))
 
 
 def parse_percent(name: str, text: str) -> float:

@@ -45,13 +45,15 @@ def coupling_params(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def coupling_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """``{"coupling": {...}}`` for :func:`bilateral.config.apply`, empty if nothing was given."""
+def coupling_overrides(args: argparse.Namespace, kind: str | None = None) -> dict[str, Any]:
+    """``{"coupling": {...}}`` for :func:`bilateral.config.apply`, empty if nothing was given
+    (``kind``, else ``--coupling``, names the coupling)."""
     from services.requests import merge, nested
 
     over: dict[str, Any] = {}
-    if getattr(args, "coupling", None):
-        over["kind"] = args.coupling
+    kind = kind or getattr(args, "coupling", None)
+    if kind:
+        over["kind"] = kind
     for path, v in coupling_params(args).items():
         merge(over, nested(path, v))
     return {"coupling": over} if over else {}
@@ -77,8 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "set":  # a mistake is one line before connecting (the stations validate again)
         from bilateral.config import SimConfig, apply
 
-        args.coupling = args.kind
-        apply(SimConfig(), coupling_overrides(args))
+        apply(SimConfig(), coupling_overrides(args, args.kind))
     session = tool_session(args)
     try:
         if args.action == "show":

@@ -8,7 +8,6 @@ from typing import Any
 from bilateral.config import SimConfig, apply
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
-from bilateral.params import ConfigError
 from bilateral.scenarios import SCENARIOS
 from bilateral.station import WatchdogParams
 from services.cli.common import (
@@ -17,6 +16,7 @@ from services.cli.common import (
     check_runnable,
 )
 from services.cli.coupling import add_coupling_options, coupling_overrides
+from services.units import within_ms
 from services.zenoh_setup import add_zenoh_arguments
 
 
@@ -27,11 +27,7 @@ def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
     if sel:
         over[side] = sel
     if args.link_timeout_ms is not None:
-        meta = WatchdogParams.schema()["timeout_margin_s"]
-        lo, hi = meta["lo"] * 1e3, meta["hi"] * 1e3
-        if not lo <= args.link_timeout_ms <= hi:  # said in the milliseconds typed
-            raise ConfigError("link-timeout-ms", f"{args.link_timeout_ms:g} ms is out of range (allowed {lo:g} to "
-                                                 f"{hi:g} ms)")
+        within_ms("link-timeout-ms", args.link_timeout_ms, WatchdogParams, "timeout_margin_s")  # said in ms
         over["watchdog"] = {"timeout_margin_s": args.link_timeout_ms / 1e3}
     over.update(coupling_overrides(args))
     return apply(cfg, over)

@@ -41,6 +41,7 @@ def measure(series: dict[str, np.ndarray], t0: float, t1: float, window_s: float
     judged = (t[1:] >= t0) & (t[1:] < t1 + window_s)
     return {
         "rows_missing_s": float(np.max(gaps[judged], initial=0.0)) if judged.any() else 0.0,
+        "rows_may_be_missed": rows_may_be_missed,
         "dp_step_before_bar": float(dp[before].max()), "dp_step_after_bar": float(dp[after].max()),
         "ref_step_before_deg": float(np.degrees(ref[before].max())),
         "ref_step_after_deg": float(np.degrees(ref[after].max())),
