@@ -67,15 +67,15 @@ def sign(x: float) -> float:
 class SmcParams(Params):
     """Fast nonsingular terminal sliding-mode gains, paper Sec. IV-B."""
 
-    lambda_: float = param(8.0, 0, 1e4, lo_open=True, unit="1/s^(1-alpha)", doc="surface gain, paper Sec. IV-B")
+    lambda_: float = param(8.0, 0, 1e4, lo_open=True, unit="1/s^(1-alpha)", doc="surface gain, paper Sec. IV-B", live="lambda")
     alpha: float = param(5 / 7, 0.5, 1, lo_open=True, hi_open=True, unit="",
-                         doc="terminal exponent p/q = 5/7; (1/2, 1) avoids the singularity (Remark 1)")
+                         doc="terminal exponent p/q = 5/7; (1/2, 1) avoids the singularity (Remark 1)", live="alpha")
     varsigma: float = param(1e-4, 0, 1, lo_open=True, unit="rad",
-                            doc="switch to the quadratic branch below |e| = varsigma, eq. 36")
-    nu: float = param(9 / 11, 0, 1, lo_open=True, hi_open=True, unit="", doc="reaching exponent, eq. 27")
-    epsilon: float = param(0.1, 0, 100, unit="N m", doc="disturbance bound of the switching term")
-    rho1: float = param(10.0, 0, 1e4, unit="1/s", doc="linear reaching gain, acceleration units (times M)")
-    rho2: float = param(2.0, 0, 1e4, unit="(rad/s)^(1-nu)/s", doc="power reaching gain, acceleration units (times M)")
+                            doc="switch to the quadratic branch below |e| = varsigma, eq. 36", live="varsigma")
+    nu: float = param(9 / 11, 0, 1, lo_open=True, hi_open=True, unit="", doc="reaching exponent, eq. 27", live="nu")
+    epsilon: float = param(0.1, 0, 100, unit="N m", doc="disturbance bound of the switching term", live="epsilon")
+    rho1: float = param(10.0, 0, 1e4, unit="1/s", doc="linear reaching gain, acceleration units (times M)", live="rho1")
+    rho2: float = param(2.0, 0, 1e4, unit="(rad/s)^(1-nu)/s", doc="power reaching gain, acceleration units (times M)", live="rho2")
 
 
 class Fntsmc:
@@ -131,9 +131,9 @@ class Fntsmc:
 class PidParams(Params):
     """PID baseline, Ziegler-Nichols start, paper Sec. IV-B (error in rad, output in N m)."""
 
-    kp: float = param(3.8, 0, 1e4, unit="N m/rad", doc="proportional gain, paper Sec. IV-B")
-    ki: float = param(25.0, 0, 1e5, unit="N m/(rad s)", doc="integral gain, paper Sec. IV-B")
-    kd: float = param(0.15, 0, 1e3, unit="N m s/rad", doc="derivative gain, paper Sec. IV-B")
+    kp: float = param(3.8, 0, 1e4, unit="N m/rad", doc="proportional gain, paper Sec. IV-B", live="kp")
+    ki: float = param(25.0, 0, 1e5, unit="N m/(rad s)", doc="integral gain, paper Sec. IV-B", live="ki")
+    kd: float = param(0.15, 0, 1e3, unit="N m s/rad", doc="derivative gain, paper Sec. IV-B", live="kd")
     tau_limit_nm: float = param(13.683, 0, 1e3, lo_open=True, unit="N m", doc="anti-windup limit = K_tau x 3 bar")
 
 

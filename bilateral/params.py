@@ -40,6 +40,7 @@ def param(
     lo_open: bool = False,
     hi_open: bool = False,
     integer: bool = False,
+    live: str = "",
 ) -> Any:
     """A numeric field with its range, unit and reason.
 
@@ -52,6 +53,8 @@ def param(
         lo_open: Exclude ``lo`` itself.
         hi_open: Exclude ``hi`` itself.
         integer: The value must be a whole number.
+        live: The name it is changed by while a station runs (a run-time gain: ``teleop gains set
+            NAME=...``, :data:`protocol.gains.GAINS`); empty for none.
 
     Returns:
         A ``dataclasses.field`` carrying the metadata.
@@ -64,6 +67,7 @@ def param(
         "unit": unit,
         "doc": doc,
         "integer": integer,
+        "live": live,
     }
     return dataclasses.field(default=default, metadata=meta)
 

@@ -17,7 +17,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 
-from .environment import DEG, HeldIntent, Intent, PushIntent, WallParams, wall_preset
+from .environment import DEG, WALL_PRESETS, HeldIntent, Intent, PushIntent, WallParams, wall_preset
 from .params import ConfigError, Params, param
 
 #: A master reference: scenario time -> (theta_d, theta_d', theta_d'') in rad, rad/s, rad/s^2.
@@ -136,7 +136,7 @@ def make_scenario(name: str, params: ScenarioParams = ScenarioParams(), wall: Wa
         preset = name.removeprefix("contact-")
         stiff = preset.startswith("stiff")
         push = params.push(stiff)
-        known = ("soft", "stiff", "soft-literal", "stiff-literal")
+        known = WALL_PRESETS
         chosen = wall if wall is not None else wall_preset(preset) if preset in known else None
         if chosen is None:
             raise ConfigError("scenario", f"{name!r} is not one of: {', '.join(SCENARIOS)}")

@@ -1,8 +1,9 @@
 """The run-time gain schema: which parameters can be changed while the stations run, by what name.
 
 Every way of changing gains (``teleop gains set``, the dashboard, a script's query) uses these
-names. The *bounds, units and defaults* are not repeated here: their single source is the frozen
-parameter dataclasses of the control library, and a station ships them with every
+names. Neither the names nor the *bounds, units and defaults* are written here: their single source
+is the frozen parameter dataclasses of the control library (a field marked ``live`` is a run-time
+gain), and a station ships them with every
 ``gains.show`` reply as :class:`FieldSpec` entries, so a dashboard can build its sliders without
 importing the library and can never disagree with the station that validates the change.
 """
@@ -14,35 +15,38 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-#: name -> (group, path inside the station's parameters). Groups become dashboard folders.
+from bilateral.station import ImpedanceParams, SideParams
+
+
+def _live(params: type, path: str = "") -> dict[str, str]:
+    """name -> dotted path of every field marked ``live`` (a run-time gain) under ``params``."""
+    out: dict[str, str] = {}
+    for f in dataclasses.fields(params):
+        if dataclasses.is_dataclass(f.default):
+            out.update(_live(type(f.default), f"{path}{f.name}."))
+        elif f.metadata.get("live"):
+            out[f.metadata["live"]] = path + f.name
+    return out
+
+
+def _group(path: str) -> str:
+    """The dashboard folder of a gain: ``controller.<law>``, ``observer.<name>`` or ``impedance``."""
+    head, _, rest = path.partition(".")
+    if head == "gains":
+        return f"controller.{rest.split('.')[0]}"
+    if head == "observers":
+        return f"observer.{rest.split('.')[0]}"
+    return head
+
+
+#: name -> (group, path inside the station's parameters), derived from the fields the control
+#: library marks ``live`` (:func:`bilateral.params.param`); groups become dashboard folders.
 GAINS: dict[str, tuple[str, str]] = {
-    # FNTSMC and TSMC surface and reaching gains (paper Sec. IV-B)
-    "lambda": ("controller.fntsmc", "gains.fntsmc.lambda_"),
-    "alpha": ("controller.fntsmc", "gains.fntsmc.alpha"),
-    "varsigma": ("controller.fntsmc", "gains.fntsmc.varsigma"),
-    "nu": ("controller.fntsmc", "gains.fntsmc.nu"),
-    "epsilon": ("controller.fntsmc", "gains.fntsmc.epsilon"),
-    "rho1": ("controller.fntsmc", "gains.fntsmc.rho1"),
-    "rho2": ("controller.fntsmc", "gains.fntsmc.rho2"),
-    # PID baseline
-    "kp": ("controller.pid", "gains.pid.kp"),
-    "ki": ("controller.pid", "gains.pid.ki"),
-    "kd": ("controller.pid", "gains.pid.kd"),
-    # observers
-    "afob.m": ("observer.afob", "observers.afob.m"),
-    "afob.a": ("observer.afob", "observers.afob.a"),
-    "afob.kappa0": ("observer.afob", "observers.afob.kappa0"),
-    "afob.eta": ("observer.afob", "observers.afob.eta"),
-    "afob.delta": ("observer.afob", "observers.afob.delta"),
-    "ndo.gain": ("observer.ndo", "observers.ndo.gain"),
-    "rtob.cutoff": ("observer.rtob", "observers.rtob.cutoff_rad_s"),
-    "rtob.sigma_a": ("observer.rtob", "observers.rtob.sigma_a_rad_s2"),
-    # master only: the impedance filter of eq. 23
-    "j_d": ("impedance", "impedance.j_d"),
-    "b_d": ("impedance", "impedance.b_d"),
-    "k_d": ("impedance", "impedance.k_d"),
+    name: (_group(path), path)
+    for name, path in {**_live(SideParams), **_live(ImpedanceParams, "impedance.")}.items()
 }
-MASTER_ONLY = {"j_d", "b_d", "k_d"}
+#: The gains only the master has (its impedance filter, eq. 23).
+MASTER_ONLY = frozenset(name for name, (group, _) in GAINS.items() if group == "impedance")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,11 +10,16 @@ from typing import Any, Protocol
 import numpy as np
 import viser.uplot as uplot
 
-from bilateral.coupling import COUPLINGS
+from bilateral.controllers import CONTROLLERS
+from bilateral.coupling import COUPLINGS, WaveParams
+from bilateral.environment import WALL_PRESETS
+from bilateral.observers import OBSERVERS
+from bilateral.scenarios import SCENARIOS
 from protocol.keys import SIDES
 
-SCENARIOS = ("free-space", "contact-soft", "contact-stiff", "manual")
-WALLS = ("soft", "stiff", "soft-literal", "stiff-literal")
+#: The wall choice that sends none: the scenario's own wall.
+OWN_WALL = "the scenario's own"
+_WAVE_B = WaveParams.schema()["b_nms_rad"]
 
 
 class Actions(Protocol):
@@ -90,9 +95,10 @@ class Page:
         with tabs.add_tab("Control"):
             with gui.add_folder("Scenario"):
                 self.scn_dd = gui.add_dropdown("scenario", SCENARIOS, initial_value="manual")
-                self.wall_dd = gui.add_dropdown("wall preset", WALLS, initial_value="soft")
+                self.wall_dd = gui.add_dropdown("wall", (OWN_WALL, *WALL_PRESETS), initial_value=OWN_WALL)
                 gui.add_button("Start scenario").on_click(lambda _: actions.both(
-                    self, "scenario.start", {"name": self.scn_dd.value, "wall": self.wall_dd.value}))
+                    self, "scenario.start", {"name": self.scn_dd.value,
+                                             "wall": None if self.wall_dd.value == OWN_WALL else self.wall_dd.value}))
                 gui.add_button("Stop scenario").on_click(lambda _: actions.both(self, "scenario.stop", {}))
                 self.stop_btn = gui.add_button("STOP: both stations to safe state", color="red")
                 self.stop_btn.on_click(lambda _: actions.both(self, "safe", {}))
@@ -107,14 +113,14 @@ class Page:
                 gui.add_button("Apply delay").on_click(lambda _: actions.apply_delay(self))
             with gui.add_folder("Coupling (both stations switch together)"):
                 self.coupling_dd = gui.add_dropdown("coupling", COUPLINGS, initial_value="direct")
-                self.wave_b = gui.add_number("wave impedance b [N m s/rad]", 5.0, min=2.0, max=100.0, step=0.5,
-                                             hint="wave only; below 2 the wave loop can diverge")
+                self.wave_b = gui.add_number("wave impedance b [N m s/rad]", WaveParams().b_nms_rad, min=_WAVE_B["lo"],
+                                             max=_WAVE_B["hi"], step=0.5, hint=f"wave only: {_WAVE_B['doc']}")
                 gui.add_button("Switch coupling").on_click(lambda _: actions.apply_coupling(self))
             self.sides: dict[str, SideControls] = {}
             for side in SIDES:
                 with gui.add_folder(f"{side.capitalize()} gains", expand_by_default=False):
-                    law = gui.add_dropdown("controller", ("fntsmc", "tsmc", "pid"), initial_value="fntsmc")
-                    obs = gui.add_dropdown("observer", ("afob", "ndo", "rtob"), initial_value="afob")
+                    law = gui.add_dropdown("controller", CONTROLLERS, initial_value=CONTROLLERS[0])
+                    obs = gui.add_dropdown("observer", OBSERVERS, initial_value=OBSERVERS[0])
                     gui.add_button(f"Switch {side} laws").on_click(lambda _, s=side: actions.select(self, s))
                     folder = gui.add_folder("gains")
                     apply = gui.add_button(f"Apply {side} gains")
