@@ -11,6 +11,7 @@ than the payload size allows.
 | ``tm`` | :class:`Telemetry` (batched, per side) | ``teleop/<rig>/telemetry/<side>`` |
 | ``rq`` | :class:`Request` (query payload) | ``teleop/<rig>/ctl/<side>`` |
 | ``rp`` | :class:`Reply` (query reply) | ``teleop/<rig>/ctl/<side>`` |
+| ``ev`` | :class:`Event` (one thing that happened) | ``teleop/<rig>/events/<side>`` |
 """
 
 from __future__ import annotations
@@ -241,6 +242,48 @@ class Reply:
         return cls(ok=obj["ok"], data=obj["data"], error=str(obj.get("error", "")))
 
 
+#: What a station's events say happened: a scenario started, the link changed state, the door
+#: said something (a clock re-learnt, a restarted peer), the loop stalled, samples were dropped,
+#: gains / laws / delay / coupling were changed, a control request was handled (its op, args,
+#: sender, outcome).
+EVENT_KINDS = ("scenario", "link", "door", "watchdog", "drops", "gains", "laws", "delay", "coupling", "request")
+MAX_EVENT_BYTES = 64 * 1024
+
+
+@dataclasses.dataclass(frozen=True)
+class Event:
+    """One thing that happened at a station, published on ``teleop/<rig>/events/<side>`` (and
+    recorded): ``kind`` one of :data:`EVENT_KINDS`, ``t_s`` the station's clock, ``detail`` what
+    the kind says."""
+
+    TAG: ClassVar[str] = "ev"
+    side: str
+    kind: str
+    t_s: float
+    detail: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def encode(self) -> bytes:
+        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "side": self.side, "kind": self.kind, "t_s": self.t_s,
+                       "detail": _plain(self.detail)})
+
+    @classmethod
+    def decode(cls, payload: bytes) -> Event:
+        obj = _unpack(payload, MAX_EVENT_BYTES)
+        _check_header(obj, cls.TAG)
+        side, kind, detail = obj.get("side"), obj.get("kind"), obj.get("detail", {})
+        if side not in ("master", "slave"):
+            raise DecodeError("bad_field", "side")
+        if kind not in EVENT_KINDS:
+            raise DecodeError("bad_field", f"kind {str(kind)[:20]!r}")
+        if not isinstance(detail, dict):
+            raise DecodeError("bad_field", "detail")
+        return cls(side, kind, _finite("t_s", obj.get("t_s"), -1e12, 1e12), detail)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The recorded form (``/events``: side, kind, t_s, detail)."""
+        return {"side": self.side, "kind": self.kind, "t_s": self.t_s, "detail": self.detail}
+
+
 def _plain(x: Any) -> Any:
     """numpy scalars and tuples to msgpack-friendly Python values; NaN/inf to None."""
     if isinstance(x, dict):
@@ -255,4 +298,4 @@ def _plain(x: Any) -> Any:
 
 
 #: Every message type, by tag (for tools that dispatch on the tag).
-MESSAGES = {m.TAG: m for m in (ControlSample, Telemetry, Request, Reply)}
+MESSAGES = {m.TAG: m for m in (ControlSample, Telemetry, Request, Reply, Event)}

@@ -10,7 +10,6 @@ version and the host. Nothing here can slow a station: it only listens.
 from __future__ import annotations
 
 import collections
-import json
 import logging
 import signal
 import sys
@@ -22,7 +21,7 @@ from typing import Any
 from bilateral.sample import FIELDS as SAMPLE_FIELDS
 from bilateral.sample import values
 from protocol import keys
-from protocol.messages import ControlSample, DecodeError, Telemetry
+from protocol.messages import ControlSample, DecodeError, Event, Telemetry
 from services.recording import Recorder, header, unique
 
 log = logging.getLogger("teleop.record")
@@ -64,12 +63,14 @@ class BagRecorder:
 
     def on_event(self, zs: Any) -> None:
         try:
-            msg = json.loads(zs.payload.to_bytes())
-            topic = "/requests" if msg.get("kind") == "request" else "/events"
-            msg.pop("kind", None) if topic == "/requests" else None
-            self.rec.put(topic, time.monotonic_ns(), msg)
-            self.got["requests" if topic == "/requests" else "events"] += 1
-        except (ValueError, AttributeError):
+            ev = Event.decode(zs.payload.to_bytes())
+            if ev.kind == "request":  # recorded as a station records its own: /requests
+                self.rec.put("/requests", time.monotonic_ns(), {"side": ev.side, **ev.detail, "t_s": ev.t_s})
+                self.got["requests"] += 1
+            else:
+                self.rec.put("/events", time.monotonic_ns(), ev.as_dict())
+                self.got["events"] += 1
+        except (DecodeError, ValueError, AttributeError):
             self.bad += 1
 
 

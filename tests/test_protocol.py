@@ -172,3 +172,22 @@ def test_loop_timer_paces_absolute_deadlines_and_skips_after_an_overrun() -> Non
     assert periods[4] == pytest.approx(0.015)
     assert timer.stats.ticks == 10 and timer.stats.misses == 2  # the overrunning tick and one skipped
     assert timer.last_compute_s == pytest.approx(0.001)
+
+
+def test_events_round_trip_and_a_hostile_event_is_refused() -> None:
+    from protocol.messages import EVENT_KINDS, Event
+
+    ev = Event("slave", "link", 12.5, {"from": "ok", "to": "lost", "trips": 1})
+    assert Event.decode(ev.encode()) == ev
+    assert ev.as_dict() == {"side": "slave", "kind": "link", "t_s": 12.5, "detail": {"from": "ok", "to": "lost",
+                                                                                      "trips": 1}}
+    assert set(EVENT_KINDS) >= {"scenario", "link", "door", "watchdog", "drops", "request"}
+    good = msgpack.unpackb(ev.encode())
+    for field, bad, reason in (("side", "router", "bad_field"), ("kind", "<script>", "bad_field"),
+                               ("t_s", float("nan"), "non_finite"), ("t_s", "now", "bad_type"),
+                               ("detail", [1, 2], "bad_field"), ("v", 2, "wrong_version"), ("t", "rq", "wrong_tag")):
+        with pytest.raises(DecodeError) as err:
+            Event.decode(msgpack.packb({**good, field: bad}))
+        assert err.value.reason == reason, (field, bad)
+    with pytest.raises(DecodeError, match="oversized"):
+        Event.decode(msgpack.packb({**good, "detail": {"x": "y" * 70_000}}))
