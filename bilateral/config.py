@@ -42,6 +42,11 @@ class LinkParams(Params):
                                doc="wire latency added before the emulated delay; 0 = the ideal rig "
                                     "(the delay set is the delay the samples see)")
 
+    def emulation(self) -> dict[str, float]:
+        """What the emulation is, as requests, replies, the status and ``teleop sim --json`` carry it:
+        ``{m2s_s, s2m_s, jitter_s, loss}`` (seconds; loss a fraction)."""
+        return {"m2s_s": self.m2s_delay_s, "s2m_s": self.s2m_delay_s, "jitter_s": self.jitter_s, "loss": self.loss}
+
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig(Params):
@@ -49,7 +54,8 @@ class SimConfig(Params):
 
     scenario: str = choice("free-space", SCENARIOS, doc="which experiment")
     duration_s: float = param(0.0, 0, 1e5, unit="s", doc="run length; 0 = the scenario's own")
-    dt_s: float = param(0.005, 1e-4, 0.1, unit="s", doc="control period, paper Sec. IV (5 ms)")
+    dt_s: float = param(0.005, 1e-4, 1.0, unit="s", doc="control period, paper Sec. IV (5 ms); a station's is its "
+                                                         "--rate-hz")
     seed: int = param(0, 0, 2**31 - 1, integer=True, unit="", doc="seeds the link's jitter and loss")
     wall: str = choice("scenario", ("scenario", *WALL_PRESETS), doc="override the scenario's wall preset")
     nominal: NominalParams = NominalParams()

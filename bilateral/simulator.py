@@ -233,9 +233,7 @@ def summary(result: SimResult, wall_s: float) -> dict[str, object]:
         {"master": cfg.master.controller, "slave": cfg.slave.controller},
         "observer": cfg.master.observer if cfg.master.observer == cfg.slave.observer else
         {"master": cfg.master.observer, "slave": cfg.slave.observer},
-        "delay_ms": {"m2s": cfg.link.m2s_delay_s * 1e3, "s2m": cfg.link.s2m_delay_s * 1e3},
-        "jitter_ms": cfg.link.jitter_s * 1e3,
-        "loss": cfg.link.loss,
+        "delay_s": cfg.link.emulation(),
         "coupling": cfg.coupling.kind,
         "duration_s": float(len(result.t) * cfg.dt_s),
         "wall_s": wall_s,

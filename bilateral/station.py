@@ -79,9 +79,9 @@ class SideParams(Params):
 class ImpedanceParams(Params):
     """Impedance filter of eq. 23 in joint space (paper's M_d, B_d, K_d at a 0.1 m lever)."""
 
-    j_d: float = param(0.015, 0, 100, lo_open=True, unit="kg m^2", doc="1.5 kg at 0.1 m, paper Sec. IV")
-    b_d: float = param(2.5, 0, 1e4, unit="N m s/rad", doc="0.25 N s/mm at 0.1 m, paper Sec. IV")
-    k_d: float = param(10.0, 0, 1e5, lo_open=True, unit="N m/rad", doc="1 N/mm at 0.1 m, paper Sec. IV")
+    j_d: float = param(0.015, 0, 100, lo_open=True, unit="kg m^2", doc="1.5 kg at 0.1 m, paper Sec. IV", live="j_d")
+    b_d: float = param(2.5, 0, 1e4, unit="N m s/rad", doc="0.25 N s/mm at 0.1 m, paper Sec. IV", live="b_d")
+    k_d: float = param(10.0, 0, 1e5, lo_open=True, unit="N m/rad", doc="1 N/mm at 0.1 m, paper Sec. IV", live="k_d")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -84,6 +84,37 @@ def switch_coupling(session: Any, rig: str, kind: str, params: dict[str, Any] | 
     return replies
 
 
+#: Above this one-way delay a change of the delay moves stations still on the direct coupling to
+#: :data:`DELAY_COUPLING` (the direct coupling bounces off a stiff wall from 1 s; mmt holds it to 2 s:
+#: ``teleop experiment delay``).
+DELAY_COUPLING_ABOVE_S = 0.1
+DELAY_COUPLING = "mmt"
+
+
+def set_delay(session: Any, rig: str, link: dict[str, float], sides: tuple[str, ...] = keys.SIDES,
+              keep_coupling: bool = False, notes: list[str] | None = None) -> dict[str, Reply]:
+    """Set the network emulation (``{m2s_s, s2m_s, jitter_s, loss}``, any of them; the others stay)
+    on ``sides``, the one policy the CLI and the dashboard share: above 100 ms one way, stations
+    still on ``direct`` switch to ``mmt`` together (a line in ``notes`` says so), unless
+    ``keep_coupling``; a coupling the user chose is left alone."""
+    replies = {s: ask(session, rig, s, "delay.set", link) for s in sides}
+    shown = [r.data for r in replies.values() if r.ok]
+    if keep_coupling or not shown or not all(r.ok for r in replies.values()):
+        return replies
+    if max(max(d["m2s_s"], d["s2m_s"]) for d in shown) <= DELAY_COUPLING_ABOVE_S:
+        return replies
+    now = {s: ask(session, rig, s, "coupling.show") for s in keys.SIDES}
+    if not all(r.ok and r.data["coupling"] == "direct" for r in now.values()):
+        return replies
+    switched = switch_coupling(session, rig, DELAY_COUPLING, notes=notes)
+    if notes is not None and all(r.ok for r in switched.values()):
+        notes.append(f"delay above {DELAY_COUPLING_ABOVE_S * 1e3:g} ms: both stations switched from the direct "
+                     f"coupling to {DELAY_COUPLING} (it holds a stiff contact under delay; `teleop experiment delay` "
+                     "has the map). Go back with `teleop coupling set direct`, or keep the coupling "
+                     "(--keep-coupling).")
+    return replies
+
+
 def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:
     """The sides whose liveliness token is visible."""
     out: set[str] = set()
@@ -102,10 +133,10 @@ def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:
 def disagreements(master: dict[str, Any], slave: dict[str, Any]) -> list[str]:
     """What two online stations should share but do not (e.g. one restarted in manual while the
     other runs a scenario): one line per difference, empty when they agree or one is offline."""
-    if not (master.get("online") and slave.get("online")) or "error" in master or "error" in slave:
+    if not (master.get("online") and slave.get("online")) or master.get("error") or slave.get("error"):
         return []
     out = []
-    for key, label in (("scenario", "scenario"), ("wall", "wall"), ("delay_ms", "network emulation"),
+    for key, label in (("scenario", "scenario"), ("wall", "wall"), ("delay_s", "network emulation"),
                        ("coupling", "coupling")):
         if master.get(key) != slave.get(key):
             out.append(f"{label}: master {master.get(key)!r}, slave {slave.get(key)!r}")

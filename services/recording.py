@@ -595,7 +595,13 @@ def config_of(msgs: dict[str, list[dict[str, Any]]]) -> Any:
         if not own:
             raise ValueError("a network recording whose stations' configurations could not be read")
         config = own[0]
-    return apply(SimConfig(), config)
+    cfg = apply(SimConfig(), config)
+    dt = first.get("dt_s")
+    # the period the recording ran at is the header's (a station at 1 kHz recorded before its
+    # configuration carried its own period said 0.005 s there)
+    if isinstance(dt, (int, float)) and not isinstance(dt, bool) and dt > 0 and dt != cfg.dt_s:
+        cfg = apply(cfg, {"dt_s": float(dt)})
+    return cfg
 
 
 def verify_file(path: str | Path) -> list[dict[str, Any]]:

@@ -19,17 +19,18 @@ import numpy as np
 from bilateral.record import FIELDS
 from protocol import keys
 from protocol.messages import Telemetry
+from protocol.status import StationStatus
 from services.recording import config_of, load
+from services.requests import link_dict
 
 
 def _status(side: str, rig: str, cfg: Any, t_start: float, scenario: str) -> dict[str, Any]:
     chosen = cfg.master if side == "master" else cfg.slave
-    ln = cfg.link
-    return {"side": side, "rig": rig, "online": True, "replay": True, "t_start_mono": t_start,
-            "controller": chosen.controller, "observer": chosen.observer, "coupling": cfg.coupling.kind,
-            "scenario": scenario, "wall": "", "scenario_remaining_s": None, "link": "ok", "link_trips": 0,
-            "delay_ms": {"m2s": ln.m2s_delay_s * 1e3, "s2m": ln.s2m_delay_s * 1e3, "jitter": ln.jitter_s * 1e3,
-                         "loss": ln.loss}, "rate_hz": 1.0 / cfg.dt_s, "deadline_misses": 0}
+    return StationStatus(online=True, side=side, rig=rig, replay=True, t_start_mono=t_start,
+                         controller=chosen.controller, observer=chosen.observer, coupling=cfg.coupling.kind,
+                         scenario=scenario, wall="", link="ok", link_state="ok", link_trips=0,
+                         delay_s=link_dict(cfg.link), rate_target_hz=1.0 / cfg.dt_s, rate_hz=1.0 / cfg.dt_s,
+                         deadline_misses=0).to_wire()
 
 
 def publish(args: argparse.Namespace) -> int:

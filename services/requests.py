@@ -1,43 +1,96 @@
-"""Control requests to a station: one handler per op, looked up in a table.
+"""Control requests to a station: pure validation into typed changes.
 
-A handler runs on the control thread. It validates its request against the station's current
-state and builds the *whole* change first; only a complete, valid change is posted to the loop,
-which applies it at a tick boundary. A rejected request gets a reply naming the field and the
-reason, and changes nothing.
+A handler runs on the control thread and reads only a :class:`StationView` (the running
+configuration and what the status says). It validates its request against it and either answers
+at once (a read, a rejection naming the field and the reason: nothing changed) or returns one
+complete, typed :data:`Change`. The runtime hands a change to its loop, which applies it at a tick
+boundary (:meth:`services.station.StationRuntime.apply`): journaled operations on the station, one
+new running configuration, an event. Nothing here touches the station.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol, cast
 
-from bilateral.config import LinkParams
+from bilateral.config import LinkParams, SimConfig
 from bilateral.coupling import COUPLING_STABILITY, COUPLINGS, CouplingParams, coupling_problems
 from bilateral.environment import WALL_PRESETS
-from bilateral.observers import AFOB_STABILITY, observer_warning
-from bilateral.params import ConfigError, Params, as_dict, with_values
+from bilateral.observers import AFOB_STABILITY
+from bilateral.params import ConfigError, Params, with_values
 from bilateral.scenarios import SCENARIOS
 from bilateral.station import ImpedanceParams, SideParams, side_problems
 from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
 from protocol.messages import Reply, Request
 
-if TYPE_CHECKING:
-    from services.station import StationRuntime
-
 Args = dict[str, Any]
 
+#: The operator's intended angle a ``hand`` request may set [deg] (the page's slider spans it).
+HAND_RANGE_DEG = 45.0
 
-@dataclasses.dataclass
-class Change:
-    """A validated change waiting in the mailbox; the loop applies it and fills ``result``."""
 
-    apply: Callable[[], dict[str, Any]]
-    done: threading.Event = dataclasses.field(default_factory=threading.Event)
-    result: dict[str, Any] | None = None
-    error: str = ""
+@dataclasses.dataclass(frozen=True)
+class SetSide:
+    """New laws, gains or impedance (``gains.set``, ``select``); ``event`` and ``detail`` say which."""
+
+    side: SideParams
+    impedance: ImpedanceParams | None
+    event: str
+    detail: dict[str, Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class SetLink:
+    """A new network emulation (``delay.set``)."""
+
+    link: LinkParams
+
+
+@dataclasses.dataclass(frozen=True)
+class StartScenario:
+    """A scenario starts (``scenario.start``; ``scenario.stop`` and ``safe`` start ``manual``)."""
+
+    name: str
+    wall: str | None
+
+
+@dataclasses.dataclass(frozen=True)
+class SetCoupling:
+    """Another coupling or its parameters (``coupling.set``)."""
+
+    params: CouplingParams
+
+
+@dataclasses.dataclass(frozen=True)
+class MoveHand:
+    """The simulated operator's intended angle (``hand``)."""
+
+    angle_rad: float
+
+
+Change = SetSide | SetLink | StartScenario | SetCoupling | MoveHand
+
+
+class StationView(Protocol):
+    """What a request handler may read of its station (the runtime implements it)."""
+
+    side: str
+    rig: str
+    period_s: float
+    config: SimConfig  # the running configuration: every applied change is in it
+    wall_name: str
+    has_world: bool  # a simulated arm (it has an operator's hand to move)
+
+    def snapshot(self) -> dict[str, Any]: ...
+    def coupling_state(self) -> tuple[dict[str, float], bool]: ...  # energies, peer mismatch
+    def header(self) -> dict[str, Any]: ...
+
+
+def side_params(config: SimConfig, side: str) -> SideParams:
+    """``side``'s parameters in ``config``."""
+    return config.master if side == "master" else config.slave
 
 
 def gain_specs(side: str, params: SideParams, impedance: ImpedanceParams | None) -> list[FieldSpec]:
@@ -52,7 +105,7 @@ def gain_specs(side: str, params: SideParams, impedance: ImpedanceParams | None)
             holder = getattr(holder, p)
         f = next(f for f in dataclasses.fields(holder) if f.name == parts[-1])
         m = f.metadata
-        out.append(FieldSpec(name, group, float(getattr(holder, parts[-1])), float(f.default), m["lo"], m["hi"],
+        out.append(FieldSpec(name, group, float(getattr(holder, parts[-1])), float(cast(float, f.default)), m["lo"], m["hi"],
                              m["lo_open"], m["hi_open"], m["unit"], m["doc"]))
     return out
 
@@ -78,18 +131,27 @@ def merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     return a
 
 
-def delay_dict(link: LinkParams) -> dict[str, float]:
-    """Configured emulation in milliseconds (as the CLI and dashboard show it)."""
-    return {"m2s": link.m2s_delay_s * 1e3, "s2m": link.s2m_delay_s * 1e3, "jitter": link.jitter_s * 1e3,
-            "loss": link.loss}
+def link_dict(link: LinkParams) -> dict[str, float]:
+    """The network emulation as requests and replies carry it (:meth:`bilateral.config.LinkParams.emulation`)."""
+    return link.emulation()
+
+
+#: ``delay.set`` argument -> the LinkParams field it sets.
+LINK_ARGS = {"m2s_s": "m2s_delay_s", "s2m_s": "s2m_delay_s", "jitter_s": "jitter_s", "loss": "loss"}
+
+
+def coupling_dict(params: CouplingParams, energy: dict[str, float], mismatch: bool) -> dict[str, Any]:
+    """A station's coupling as ``coupling show`` and the status give it."""
+    return {"coupling": params.kind, "params": dataclasses.asdict(getattr(params, params.kind))
+            if params.kind != "direct" else {}, "energy": energy, "peer_mismatch": mismatch}
 
 
 class RequestHandler:
     """Answers a station's control requests (see :data:`protocol.messages.OPS`)."""
 
-    def __init__(self, runtime: StationRuntime) -> None:
-        self.rt = runtime
-        self.table: dict[str, Callable[[Args], Reply]] = {
+    def __init__(self, view: StationView) -> None:
+        self.view = view
+        self.table: dict[str, Callable[[Args], Reply | Change]] = {
             "status": self.status,
             "gains.show": self.gains_show,
             "gains.set": self.gains_set,
@@ -105,204 +167,155 @@ class RequestHandler:
             "coupling.set": self.coupling_set,
         }
 
-    def handle(self, req: Request) -> Reply:
-        """The reply to one decoded request."""
+    def handle(self, req: Request) -> Reply | Change:
+        """The reply to one decoded request, or the change it asks for (validated, complete)."""
         handler = self.table.get(req.op)
         if handler is None:
             return Reply(False, error=f"{req.op}: not handled")
         return handler(req.args)
 
+    # ----- reads -----
     def status(self, a: Args) -> Reply:
-        return Reply(True, data=self.rt.snapshot())
+        return Reply(True, data=self.view.snapshot())
 
     def gains_show(self, a: Args) -> Reply:
-        st = self.rt.station
+        v = self.view
+        side = side_params(v.config, v.side)
         fields = []
-        for f in gain_specs(self.rt.side, st.side, st.impedance_params):
+        for f in gain_specs(v.side, side, v.config.impedance if v.side == "master" else None):
             note = AFOB_STABILITY.get(f.name.removeprefix("afob.")) if f.name.startswith("afob.") else None
             if note:  # what the range cannot say: the bound at this station's period
-                f = dataclasses.replace(f, doc=f"{f.doc}; stable at {self.rt.period_s * 1e3:g} ms while {note}")
+                f = dataclasses.replace(f, doc=f"{f.doc}; stable at {v.period_s * 1e3:g} ms while {note}")
             fields.append(f.to_wire())
-        return Reply(True, data={"side": self.rt.side, "controller": st.side.controller,
-                                 "observer": st.side.observer, "fields": fields})
+        return Reply(True, data={"side": v.side, "controller": side.controller, "observer": side.observer,
+                                 "fields": fields})
 
-    def gains_set(self, a: Args) -> Reply:
-        rt, st = self.rt, self.rt.station
+    def delay_show(self, a: Args) -> Reply:
+        return Reply(True, data=link_dict(self.view.config.link))
+
+    def coupling_show(self, a: Args) -> Reply:
+        v = self.view
+        params = v.config.coupling
+        data = coupling_dict(params, *v.coupling_state())
+        # what the range cannot say: the bounds at this station's period
+        data["bounds"] = {k: f"{why} ({0.5 / v.period_s:g} Hz at {v.period_s * 1e3:g} ms)"
+                          for k, why in COUPLING_STABILITY.items() if k.startswith(f"{params.kind}.")}
+        return Reply(True, data=data)
+
+    def config_show(self, a: Args) -> Reply:
+        """The station's whole configuration as it runs now (recorders start their files with it)."""
+        return Reply(True, data={"side": self.view.side, **self.view.header()})
+
+    # ----- changes -----
+    def gains_set(self, a: Args) -> Reply | Change:
+        v = self.view
         values = a.get("values")
         if not isinstance(values, dict) or not values:
             return Reply(False, error="gains.set needs values: {name: number}")
         side_changes: dict[str, Any] = {}
         imp_changes: dict[str, Any] = {}
-        for name, v in values.items():
+        for name, value in values.items():
             if name not in GAINS:
                 return Reply(False, error=f"{name}: not a run-time gain (known: {', '.join(GAINS)})")
-            if name in MASTER_ONLY and st.impedance_params is None:
+            if name in MASTER_ONLY and v.side != "master":
                 return Reply(False, error=f"{name}: only the master has an impedance filter")
             path = GAINS[name][1]
             if path.startswith("impedance."):
-                merge(imp_changes, nested(path.removeprefix("impedance."), v))
+                merge(imp_changes, nested(path.removeprefix("impedance."), value))
             else:
-                merge(side_changes, nested(path, v))
+                merge(side_changes, nested(path, value))
         try:
-            new_side = with_values(st.side, side_changes, rt.side)
-            new_imp = (with_values(st.impedance_params, imp_changes, "impedance")
-                       if imp_changes and st.impedance_params is not None else None)
+            new_side = with_values(side_params(v.config, v.side), side_changes, v.side)
+            new_imp = with_values(v.config.impedance, imp_changes, "impedance") if imp_changes else None
         except ConfigError as err:
             return Reply(False, error=f"{err.key.split('.')[-1].rstrip('_')}: {err.reason}; nothing changed")
-        refused = self._refuse(new_side)
-        if refused is not None:
-            return refused
+        return self._refuse(new_side) or SetSide(new_side, new_imp, "gains", {"applied": values})
 
-        def apply() -> dict[str, Any]:
-            rt.perform("apply_side", {"side": as_dict(new_side)})
-            if new_imp is not None:
-                rt.perform("set_impedance", {"params": as_dict(new_imp), "dt": rt.period_s})
-            rt.event("gains", {"applied": values})
-            return {"applied": values}
-        return rt.post(apply)
-
-    def select(self, a: Args) -> Reply:
-        st = self.rt.station
+    def select(self, a: Args) -> Reply | Change:
         changes = {k: a[k] for k in ("controller", "observer") if k in a}
         if not changes or set(a) - {"controller", "observer"}:
             return Reply(False, error="select takes controller and/or observer")
         try:
-            new_side = st.side.replace(**changes)
+            new_side = side_params(self.view.config, self.view.side).replace(**changes)
         except ConfigError as err:
             return Reply(False, error=f"{err}; nothing changed")
-        refused = self._refuse(new_side)
-        if refused is not None:
-            return refused
-
-        def apply() -> dict[str, Any]:
-            self.rt.perform("apply_side", {"side": as_dict(new_side)})
-            out = {"controller": new_side.controller, "observer": new_side.observer}
-            self.rt.event("laws", dict(out))
-            warning = observer_warning(new_side.controller, new_side.observer)
-            if warning:
-                out["warning"] = warning
-            return out
-        return self.rt.post(apply)
+        return self._refuse(new_side) or SetSide(new_side, None, "laws", {"controller": new_side.controller,
+                                                                           "observer": new_side.observer})
 
     def _refuse(self, side: SideParams) -> Reply | None:
         """The whole change is built and checked here, before the station is touched."""
-        problems = side_problems(side, self.rt.station.nominal, self.rt.period_s)
+        problems = side_problems(side, self.view.config.nominal, self.view.period_s)
         if not problems:
             return None
         key, why = problems[0]
         return Reply(False, error=f"{key.split('.')[-1]}: {why}; nothing changed")
 
-    def delay_show(self, a: Args) -> Reply:
-        return Reply(True, data=delay_dict(self.rt.link_params))
-
-    def delay_set(self, a: Args) -> Reply:
-        rt = self.rt
-        unknown = set(a) - {"m2s_ms", "s2m_ms", "jitter_ms", "loss"}
+    def delay_set(self, a: Args) -> Reply | Change:
+        """``{m2s_s, s2m_s, jitter_s, loss}``, any of them (the others stay as they are); seconds."""
+        unknown = set(a) - set(LINK_ARGS)
         if unknown:
-            return Reply(False, error=f"{sorted(unknown)[0]}: unknown delay setting (m2s_ms, s2m_ms, jitter_ms, loss)")
+            return Reply(False, error=f"{sorted(unknown)[0]}: unknown delay setting ({', '.join(LINK_ARGS)})")
+        if not a:
+            return Reply(False, error=f"delay.set needs at least one of {', '.join(LINK_ARGS)}")
         changes = {}
-        for key, field, scale in (("m2s_ms", "m2s_delay_s", 1e-3), ("s2m_ms", "s2m_delay_s", 1e-3),
-                                  ("jitter_ms", "jitter_s", 1e-3), ("loss", "loss", 1.0)):
+        for key, field in LINK_ARGS.items():
             if key in a:
-                v = a[key]
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    return Reply(False, error=f"{key}: {v!r} is not a number; nothing changed")
-                changes[field] = v * scale
+                value = a[key]
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    return Reply(False, error=f"{key}: {value!r} is not a number; nothing changed")
+                changes[field] = float(value)
         try:
-            new_link = rt.link_params.replace(**changes)
-        except ConfigError as err:  # said back in the units the request used: ms, and % for loss
-            key = {"m2s_delay_s": "m2s_ms", "s2m_delay_s": "s2m_ms", "jitter_s": "jitter_ms", "loss": "loss"}[err.key]
+            return SetLink(self.view.config.link.replace(**changes))
+        except ConfigError as err:
+            key = next(k for k, f in LINK_ARGS.items() if f == err.key)
             meta = LinkParams.schema()[err.key]
             if key == "loss":
-                text = f"{a[key] * 100:g}% is out of range (allowed 0% to 100%)"
+                text = f"{a[key]:g} is out of range (allowed 0 to 1)"
             else:
-                text = f"{a[key]:g} ms is out of range (allowed {meta['lo'] * 1e3:g} to {meta['hi'] * 1e3:g} ms)"
-            return Reply(False, error=f"{key.removesuffix('_ms')}: {text}; nothing changed")
+                text = f"{a[key]:g} s is out of range (allowed {meta['lo']:g} to {meta['hi']:g} s)"
+            return Reply(False, error=f"{key}: {text}; nothing changed")
 
-        def apply() -> dict[str, Any]:
-            rt.link_params = new_link
-            rt.link.configure(new_link)
-            rt.event("delay", delay_dict(new_link))
-            return delay_dict(new_link)
-        return rt.post(apply)
-
-    def scenario_start(self, a: Args) -> Reply:
-        rt = self.rt
+    def scenario_start(self, a: Args) -> Reply | Change:
         name, wall = a.get("name"), a.get("wall")
         if not isinstance(name, str) or name not in SCENARIOS:
             return Reply(False, error=f"name: {name!r} is not one of: {', '.join(SCENARIOS)}")
         if wall is not None and (not isinstance(wall, str) or wall not in WALL_PRESETS):
             return Reply(False, error=f"wall: {wall!r} is not one of: {', '.join(WALL_PRESETS)}")
-        return rt.post(lambda: rt.start_scenario(name, wall, rt.clock.now()))
+        return StartScenario(name, wall)
 
-    def scenario_stop(self, a: Args) -> Reply:
-        rt = self.rt
-        return rt.post(lambda: rt.start_scenario("manual", rt.wall_name or None, rt.clock.now()))
+    def scenario_stop(self, a: Args) -> Change:
+        return StartScenario("manual", self.view.wall_name or None)
 
-    def hand(self, a: Args) -> Reply:
-        rt = self.rt
-        if rt.side != "master":
+    def hand(self, a: Args) -> Reply | Change:
+        v = self.view
+        if v.side != "master":
             return Reply(False, error="hand: only the master has an operator")
-        v = a.get("angle_deg")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not -45.0 <= v <= 45.0:
-            return Reply(False, error=f"angle_deg: {v!r} must be a number in [-45, 45]; nothing changed")
+        angle = a.get("angle_deg")
+        if isinstance(angle, bool) or not isinstance(angle, (int, float)) or not \
+                -HAND_RANGE_DEG <= angle <= HAND_RANGE_DEG:
+            return Reply(False, error=f"angle_deg: {angle!r} must be a number in [-{HAND_RANGE_DEG:g}, "
+                                      f"{HAND_RANGE_DEG:g}]; nothing changed")
+        if not v.has_world:
+            return Reply(False, error="hand: on a real rig the operator's hand is their own; nothing changed")
+        return MoveHand(math.radians(angle))
 
-        def apply() -> dict[str, Any]:
-            world = rt.plant.world
-            if world is None:
-                raise ConfigError("hand", "on a real rig the operator's hand is their own")
-            try:
-                world.move_hand(v * math.pi / 180.0)
-            except ValueError as err:
-                raise ConfigError("hand", str(err)) from None
-            return {"angle_deg": v}
-        return rt.post(apply)
-
-    def config_show(self, a: Args) -> Reply:
-        """The station's whole configuration as it runs now (recorders start their files with it)."""
-        from services.recording import header
-
-        rt = self.rt
-        cfg = as_dict(dataclasses.replace(rt.config, link=rt.link_params))
-        return Reply(True, data={"side": rt.side, **header([rt.side], cfg, rt.period_s, "station", rt.rig)})
-
-    def coupling_show(self, a: Args) -> Reply:
-        st = self.rt.station
-        data = coupling_dict(st.coupling_params, st.coupling.energy.as_dict(), st.coupling_mismatch)
-        # what the range cannot say: the bounds at this station's period
-        data["bounds"] = {k: f"{why} ({0.5 / self.rt.period_s:g} Hz at {self.rt.period_s * 1e3:g} ms)"
-                          for k, why in COUPLING_STABILITY.items() if k.startswith(f"{st.coupling_params.kind}.")}
-        return Reply(True, data=data)
-
-    def coupling_set(self, a: Args) -> Reply:
+    def coupling_set(self, a: Args) -> Reply | Change:
         """``{"kind": name, "params": {"wave.b_nms_rad": 2.0, ...}}``: the whole new set is checked first."""
-        st, rt = self.rt.station, self.rt
-        kind, params = a.get("kind", st.coupling_params.kind), a.get("params", {})
+        v = self.view
+        kind, params = a.get("kind", v.config.coupling.kind), a.get("params", {})
         if not isinstance(kind, str) or kind not in COUPLINGS:
             return Reply(False, error=f"kind: {kind!r} is not one of: {', '.join(COUPLINGS)}; nothing changed")
         if not isinstance(params, dict) or set(a) - {"kind", "params"}:
             return Reply(False, error="coupling.set takes kind and params: {dotted.name: number}")
         changes: dict[str, Any] = {"kind": kind}
-        for key, v in params.items():
+        for key, value in params.items():
             if not isinstance(key, str):
                 return Reply(False, error=f"{key!r}: not a parameter name; nothing changed")
-            merge(changes, nested(key, v))
+            merge(changes, nested(key, value))
         try:
-            new = with_values(st.coupling_params, changes, "coupling")
+            new = with_values(v.config.coupling, changes, "coupling")
         except ConfigError as err:
             return Reply(False, error=f"{err}; nothing changed")
-        for key, why in coupling_problems(new, rt.period_s):
+        for key, why in coupling_problems(new, v.period_s):
             return Reply(False, error=f"coupling.{key}: {why}; nothing changed")
-
-        def apply() -> dict[str, Any]:
-            rt.perform("set_coupling", {"params": as_dict(new), "now_s": rt.clock.now()})
-            rt.config = dataclasses.replace(rt.config, coupling=new)
-            rt.event("coupling", {"coupling": new.kind, "params": as_dict(new)})
-            return coupling_dict(new, st.coupling.energy.as_dict(), False)  # the peer's next samples will say
-        return rt.post(apply)
-
-
-def coupling_dict(params: CouplingParams, energy: dict[str, float], mismatch: bool) -> dict[str, Any]:
-    """A station's coupling as ``coupling show`` and the status give it."""
-    return {"coupling": params.kind, "params": dataclasses.asdict(getattr(params, params.kind))
-            if params.kind != "direct" else {}, "energy": energy, "peer_mismatch": mismatch}
+        return SetCoupling(new)

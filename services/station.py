@@ -18,6 +18,7 @@ Threads and who owns what:
 from __future__ import annotations
 
 import collections
+import dataclasses
 import gc
 import logging
 import math
@@ -46,17 +47,85 @@ from bilateral.station import Station
 from bilateral.tick import Driver
 from protocol import keys
 from protocol.client import SAFETY_OPS
-from protocol.messages import READ_ONLY_OPS, DecodeError, Reply, Request
+from protocol.messages import READ_ONLY_OPS, DecodeError, Event, Reply, Request
+from protocol.status import StationStatus
 from services.link import ZenohLink
 from services.loop import LoopTimer, MonotonicClock
-from services.recording import Recorder, encode, header
-from services.requests import Change, RequestHandler, delay_dict
+from services.recording import Recorder, header
+from services.requests import (
+    Change,
+    MoveHand,
+    RequestHandler,
+    SetCoupling,
+    SetLink,
+    SetSide,
+    StartScenario,
+    coupling_dict,
+    link_dict,
+)
 from services.telemetry import TELEMETRY_HZ, Batch, publish_telemetry
 from services.zenoh_setup import open_session
 
 log = logging.getLogger("teleop.station")
 MAX_PENDING = 64  # other requests waiting; beyond this they are refused as busy
 RAD2DEG = 180.0 / math.pi
+
+
+class Letter:
+    """One change on its way from the control thread to the loop, and what became of it."""
+
+    def __init__(self, change: Change) -> None:
+        self.change = change
+        self.done = threading.Event()
+        self.result: dict[str, Any] | None = None
+        self.error = ""
+
+    def deliver(self, apply: Callable[[Change, float], dict[str, Any]], now: float) -> None:
+        """(Loop) apply it at ``now``; a failure is the reply's error, never the loop's."""
+        try:
+            self.result = apply(self.change, now)
+        except ConfigError as err:
+            self.error = f"{err}; nothing changed"
+        except Exception as err:  # a change must never kill the loop
+            self.error = f"{type(err).__name__}: {err}; nothing changed"
+        self.done.set()
+
+
+class Mailbox:
+    """A single slot between the control thread and the loop. A change the loop has not taken by
+    the timeout is withdrawn (the reply says nothing was applied, and nothing is); one it has taken
+    is waited for, and its reply says what was applied."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()  # the slot
+        self._one = threading.Lock()  # one change in flight at a time
+        self._slot: Letter | None = None
+
+    def post(self, change: Change, timeout: float = 2.0) -> Reply:
+        """(Control thread) hand ``change`` to the loop; its reply once applied or withdrawn."""
+        letter = Letter(change)
+        with self._one:
+            with self._lock:
+                self._slot = letter
+            if not letter.done.wait(timeout):
+                with self._lock:
+                    withdrawn = self._slot is letter
+                    if withdrawn:
+                        self._slot = None
+                if withdrawn:
+                    return Reply(False, error="the control loop did not take the change in time; nothing applied")
+                letter.done.wait()  # taken: the loop is applying it within this tick
+        if letter.error:
+            return Reply(False, error=letter.error)
+        return Reply(True, data=letter.result or {})
+
+    def take(self) -> Letter | None:
+        """(Loop) the waiting change, if any; once taken it cannot be withdrawn."""
+        if self._slot is None:  # (the common case, without the lock)
+            return None
+        with self._lock:
+            letter, self._slot = self._slot, None
+        return letter
 
 
 class StationRuntime:
@@ -71,18 +140,19 @@ class StationRuntime:
         self.scheduling = "normal"
         self.side = side
         self.rig = rig
-        self.config = config
         self.period_s = 1.0 / rate_hz
+        # the running configuration: one, with the loop's own period in it; every applied change
+        # (gains, laws, impedance, delay, coupling, scenario) makes the next one
+        self.config = dataclasses.replace(config, dt_s=self.period_s)
         self.zconf = zconf
         self.clock = MonotonicClock()
-        self.link_params = config.link
-        self.plant: Plant = plant_factory(side, config, self.clock, self.period_s)
+        self.plant: Plant = plant_factory(side, self.config, self.clock, self.period_s)
+        self.has_world = self.plant.world is not None
         # this run's number in every sample: a restarted station is told from a replay of this one
-        self.station: Station = make_station(side, config, epoch=secrets.randbits(52) | 1)
-        self.link = ZenohLink(self.clock, config.link, "s2m" if side == "master" else "m2s",
-                              make_door(side, config, self.station), config.seed)
-        self.mailbox: Change | None = None
-        self._mail_lock = threading.Lock()
+        self.station: Station = make_station(side, self.config, epoch=secrets.randbits(52) | 1)
+        self.link = ZenohLink(self.clock, self.config.link, "s2m" if side == "master" else "m2s",
+                              make_door(side, self.config, self.station), self.config.seed)
+        self.mailbox = Mailbox()
         self.stop_event = threading.Event()
         self.request_drops: collections.Counter[str] = collections.Counter()
         self.requests_ok = 0
@@ -106,6 +176,54 @@ class StationRuntime:
         self.recorder: Recorder | None = None
         self.ticklog = TickLog()
         self._events_pub: Any = None
+        self._announce: Callable[[], None] | None = None  # declares the queryables and liveliness
+
+    # ----- what a request handler reads (services.requests.StationView) -----
+    def coupling_state(self) -> tuple[dict[str, float], bool]:
+        """The coupling's energies and whether the peer's samples say it runs another."""
+        return self.station.coupling.energy.as_dict(), self.station.coupling_mismatch
+
+    def header(self) -> dict[str, Any]:
+        """The recording header of this station as it runs now."""
+        return header([self.side], as_dict(self.config), self.period_s, "station", self.rig)
+
+    # ----- changes (loop thread) -----
+    def apply(self, change: Change, now: float) -> dict[str, Any]:
+        """(Loop) apply one validated change at this tick boundary: the journaled operations, the
+        next running configuration, an event. What it returns is the request's reply data."""
+        if isinstance(change, SetSide):
+            self.perform("apply_side", {"side": as_dict(change.side)})
+            config = (dataclasses.replace(self.config, master=change.side) if self.side == "master"
+                      else dataclasses.replace(self.config, slave=change.side))
+            if change.impedance is not None:
+                self.perform("set_impedance", {"params": as_dict(change.impedance), "dt": self.period_s})
+                config = dataclasses.replace(config, impedance=change.impedance)
+            self.config = config
+            self.event(change.event, change.detail, now)
+            warning = observer_warning(change.side.controller, change.side.observer)
+            return {**change.detail, **({"warning": warning} if warning and change.event == "laws" else {})}
+        if isinstance(change, SetLink):
+            self.link.configure(change.link)
+            self.config = dataclasses.replace(self.config, link=change.link)
+            self.event("delay", link_dict(change.link), now)
+            return link_dict(change.link)
+        if isinstance(change, StartScenario):
+            return self.start_scenario(change.name, change.wall, now)
+        if isinstance(change, SetCoupling):
+            self.perform("set_coupling", {"params": as_dict(change.params), "now_s": now})
+            self.config = dataclasses.replace(self.config, coupling=change.params)
+            self.event("coupling", {"coupling": change.params.kind, "params": as_dict(change.params)}, now)
+            return coupling_dict(change.params, self.station.coupling.energy.as_dict(), False)
+        if isinstance(change, MoveHand):
+            world = self.plant.world
+            if world is None:
+                raise ConfigError("hand", "on a real rig the operator's hand is their own")
+            try:
+                world.move_hand(change.angle_rad)
+            except ValueError as err:
+                raise ConfigError("hand", str(err)) from None
+            return {"angle_deg": math.degrees(change.angle_rad)}
+        raise TypeError(f"{change!r} is not a change")
 
     # ----- scenario handling (loop thread) -----
     def start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
@@ -116,6 +234,7 @@ class StationRuntime:
         if self.plant.world is not None:  # a simulated arm: its wall or operator's hand changes too
             self.plant.world.start(scn, self.side)
         self.scenario_name = name
+        self.config = dataclasses.replace(self.config, scenario=name)
         self.wall_name = wall or ("" if scn.wall is None else next(
             (k for k, v in WALL_PRESETS.items() if v == scn.wall), "custom"))
         self.scenario_t0 = now
@@ -130,12 +249,12 @@ class StationRuntime:
 
     def event(self, kind: str, detail: dict[str, Any], now: float | None = None) -> None:
         """Publish an event (and record it). Never raises."""
-        msg = {"side": self.side, "kind": kind, "t_s": self.clock.now() if now is None else now, "detail": detail}
+        ev = Event(self.side, kind, self.clock.now() if now is None else now, detail)
         try:
             if self.recorder is not None:
-                self.recorder.put("/events", int(msg["t_s"] * 1e9), msg)
+                self.recorder.put("/events", int(ev.t_s * 1e9), ev.as_dict())
             if self._events_pub is not None:
-                self._events_pub.put(encode(msg))
+                self._events_pub.put(ev.encode())
         except Exception as err:
             log.debug("event %s not published: %r", kind, err)
 
@@ -164,18 +283,6 @@ class StationRuntime:
         if busy:  # the cheapest answer under a flood: none (the asker's query ends with no reply)
             return
 
-    def post(self, apply: Callable[[], dict[str, Any]], timeout: float = 2.0) -> Reply:
-        """(Control thread) hand a complete change to the loop; its reply once applied."""
-        change = Change(apply)
-        with self._mail_lock:  # one change in flight at a time
-            self.mailbox = change
-            if not change.done.wait(timeout):
-                self.mailbox = None
-                return Reply(False, error="the control loop did not take the change in time; nothing applied")
-        if change.error:
-            return Reply(False, error=change.error)
-        return Reply(True, data=change.result or {})
-
     def _control_thread(self) -> None:
         while True:
             prio, _, query, req = self._queries.get()  # blocks without holding the interpreter lock
@@ -194,7 +301,8 @@ class StationRuntime:
                     reply = Reply(False, error=f"{req.op}: {key} serves read-only requests; a change goes to "
                                                f"{keys.control(self.rig, self.side)}; nothing changed")
                 else:
-                    reply = self.requests.handle(req)
+                    answer = self.requests.handle(req)
+                    reply = answer if isinstance(answer, Reply) else self.mailbox.post(answer)
                     if reply.ok:
                         self.requests_ok += 1
                     else:
@@ -213,13 +321,14 @@ class StationRuntime:
             who = query.attachment.to_bytes().decode(errors="replace") if query.attachment is not None else "unknown"
         except Exception:
             who = "unknown"
-        msg = {"side": self.side, "op": req.op, "args": req.args, "from": who, "ok": reply.ok, "error": reply.error,
-               "data": {} if req.op.endswith(".show") else reply.data, "t_s": self.clock.now()}
+        detail = {"op": req.op, "args": req.args, "from": who, "ok": reply.ok, "error": reply.error,
+                  "data": {} if req.op.endswith(".show") else reply.data}
+        now = self.clock.now()
         if self.recorder is not None:
-            self.recorder.put("/requests", int(msg["t_s"] * 1e9), msg)
+            self.recorder.put("/requests", int(now * 1e9), {"side": self.side, **detail, "t_s": now})
         if self._events_pub is not None:
             try:
-                self._events_pub.put(encode({**msg, "kind": "request"}))
+                self._events_pub.put(Event(self.side, "request", now, detail).encode())
             except Exception:
                 pass
 
@@ -238,36 +347,29 @@ class StationRuntime:
     # ----- the loop -----
     def _status(self, now: float) -> dict[str, Any]:
         st = self.station
-        own_err = st.ref[0] - st.theta_rad
         rx = self.link.line.latest()
         peer = rx.sample if rx is not None else None
-        pair_err = ((st.theta_rad - peer.theta_rad) if self.side == "master" else (peer.theta_rad - st.theta_rad)) \
+        pair = ((st.theta_rad - peer.theta_rad) if self.side == "master" else (peer.theta_rad - st.theta_rad)) \
             if peer is not None else math.nan
-        return {
-            "side": self.side, "rig": self.rig, "online": True, "uptime_s": now - self.t_start,
-            "t_start_mono": self.t_start,  # telemetry t_s is relative to this (same-host alignment)
-            "rate_target_hz": 1.0 / self.period_s,
-            "rtt_ms": st.rtt_s * 1e3, "link": st.link if st.link != "waiting" else "lost", "link_state": st.link,
-            "link_out": st.link_out, "ref_limited": st.ref_limited,
-            "link_trips": st.link_trips, "delay_ms": delay_dict(self.link_params),
-            "tracking_error_deg": own_err * RAD2DEG, "pair_error_deg": pair_err * RAD2DEG,
-            "theta_deg": st.theta_rad * RAD2DEG, "tau_hat_nm": st.tau_hat_nm,
-            "estimates_nm": dict(st.bank.estimates), "delta_p_bar": st.delta_p_bar,
-            "controller": st.side.controller, "observer": st.side.observer,
-            "scenario": self.scenario_name, "wall": self.wall_name,
-            "scenario_time_s": now - self.scenario_t0,
-            "scenario_remaining_s": (self.scenario_duration - (now - self.scenario_t0))
+        return StationStatus(
+            online=True, side=self.side, rig=self.rig, uptime_s=now - self.t_start, t_start_mono=self.t_start,
+            rate_target_hz=1.0 / self.period_s, scheduling=self.scheduling,
+            rtt_s=st.rtt_s, link=st.link if st.link != "waiting" else "lost", link_state=st.link,
+            link_out=st.link_out, link_trips=st.link_trips, delay_s=link_dict(self.config.link),
+            theta_rad=st.theta_rad, tracking_error_rad=st.ref[0] - st.theta_rad, pair_error_rad=pair,
+            tau_hat_nm=st.tau_hat_nm, estimates_nm=dict(st.bank.estimates), delta_p_bar=st.delta_p_bar,
+            fade=st.fade, controller=st.side.controller, observer=st.side.observer,
+            scenario=self.scenario_name, wall=self.wall_name, scenario_time_s=now - self.scenario_t0,
+            scenario_remaining_s=(self.scenario_duration - (now - self.scenario_t0))
             if math.isfinite(self.scenario_duration) else None,
-            "samples_received": self.link.received, "sample_drops": dict(self.link.drops),
-            "samples_lost_emulated": self.link.line.lost,
-            "requests_ok": self.requests_ok, "request_drops": dict(self.request_drops),
-            "fade": st.fade, "scheduling": self.scheduling, "observer_resets": st.observer_resets,
-            "catch_ups": st.catch_ups,
-            "coupling": st.coupling_params.kind, "energy": st.coupling.energy.as_dict(),
-            "peer_coupling": COUPLINGS[st.peer_coupling] if 0 <= st.peer_coupling < len(COUPLINGS) else None,
-            "coupling_mismatch": st.coupling_mismatch, "refused": self.link.refused,
-            "recording": self.recorder.status() if self.recorder is not None else None,
-        }
+            samples_received=self.link.received, sample_drops=dict(self.link.drops),
+            samples_lost_emulated=self.link.line.lost, requests_ok=self.requests_ok,
+            request_drops=dict(self.request_drops), observer_resets=st.observer_resets, catch_ups=st.catch_ups,
+            ref_limited=st.ref_limited, coupling=st.coupling_params.kind, energy=st.coupling.energy.as_dict(),
+            peer_coupling=COUPLINGS[st.peer_coupling] if 0 <= st.peer_coupling < len(COUPLINGS) else None,
+            coupling_mismatch=st.coupling_mismatch, refused=self.link.refused,
+            recording=self.recorder.status() if self.recorder is not None else None,
+        ).to_wire()
 
     def run(self) -> int:
         """Open the session, run until SIGINT/SIGTERM or :attr:`stop_event`, close everything."""
@@ -284,9 +386,13 @@ class StationRuntime:
                                         congestion_control=zenoh.CongestionControl.DROP)
         tpub = session.declare_publisher(keys.telemetry(rig, side), congestion_control=zenoh.CongestionControl.DROP)
         sub = session.declare_subscriber(keys.inbound(rig, side), self.link.on_sample)
-        qbl = session.declare_queryable(keys.control(rig, side), self._on_query)
-        info = session.declare_queryable(keys.info(rig, side), self._on_query)
-        token = session.liveliness().declare_token(keys.alive(rig, side))
+        announced: list[Any] = []
+
+        def announce() -> None:  # (loop, after its first tick: a status query then has every key)
+            announced.append(session.declare_queryable(keys.control(rig, side), self._on_query))
+            announced.append(session.declare_queryable(keys.info(rig, side), self._on_query))
+            announced.append(session.liveliness().declare_token(keys.alive(rig, side)))
+        self._announce = announce
         self._events_pub = session.declare_publisher(keys.events(rig, side))
         if self.record_path:
             self.recorder = Recorder(self.record_path, header([side], as_dict(self.config), self.period_s, "station",
@@ -309,7 +415,7 @@ class StationRuntime:
                 self.recorder.close()
                 if self.recorder.error:
                     log.warning("teleop %s: %s", side, self.recorder.error)
-            for entity in (token, qbl, info, sub, tpub, pub, self._events_pub):
+            for entity in (*announced, sub, tpub, pub, self._events_pub):
                 try:
                     entity.undeclare()
                 except Exception:
@@ -371,16 +477,9 @@ class StationRuntime:
                 self.perform("on_stall", {"now_s": now})  # samples meanwhile are not fresh: nothing may jump
                 self.event("watchdog", {"stalled_s": now - last_now}, now)
             last_now = now
-            change = self.mailbox
-            if change is not None:
-                self.mailbox = None
-                try:
-                    change.result = change.apply()
-                except ConfigError as err:
-                    change.error = f"{err}; nothing changed"
-                except Exception as err:  # a change must never kill the loop
-                    change.error = f"{type(err).__name__}: {err}; nothing changed"
-                change.done.set()
+            letter = self.mailbox.take()
+            if letter is not None:
+                letter.deliver(self.apply, now)
             if now - self.scenario_t0 > self.scenario_duration:
                 self.start_scenario("manual", self.wall_name or None, now)
             driver.tick(n, now, dt, now - self.t_start)
@@ -399,6 +498,9 @@ class StationRuntime:
                 gc.collect(0)
             if n % status_every == 0 or not self.status:
                 self.status = self._status(now)
+            if self._announce is not None:  # the first tick is done: now answer and be seen
+                self._announce()
+                self._announce = None
             if n % batch == 0:
                 ticks = record.take()
                 self._telemetry_q.put((ticks, late, compute))

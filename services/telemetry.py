@@ -60,15 +60,15 @@ def publish_telemetry(side: str, period_s: float, rows_q: queue.SimpleQueue[Batc
         now = time.monotonic()
         if now - last_summary >= 0.5:
             last_summary = now
-            lat, cmp_ = np.asarray(late) * 1e3, np.asarray(comp) * 1e3
+            lat, cmp_ = np.asarray(late), np.asarray(comp)
             span = starts[-1] - starts[0] if len(starts) > 1 else 0.0
             set_timing({
                 "rate_hz": (len(starts) - 1) / span if span > 0 else 0.0,
-                "period_error_p50_ms": float(np.percentile(lat, 50)),
-                "period_error_p99_ms": float(np.percentile(lat, 99)),
-                "period_error_max_ms": float(lat.max()),
-                "compute_p50_ms": float(np.percentile(cmp_, 50)),
-                "compute_max_ms": float(cmp_.max()),
+                "period_error_p50_s": float(np.percentile(lat, 50)),
+                "period_error_p99_s": float(np.percentile(lat, 99)),
+                "period_error_max_s": float(lat.max()),
+                "compute_p50_s": float(np.percentile(cmp_, 50)),
+                "compute_max_s": float(cmp_.max()),
             })
         msg = Telemetry(side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()},
                         snapshot())

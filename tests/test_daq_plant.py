@@ -59,8 +59,8 @@ def test_a_station_process_runs_on_the_driver_with_plant_option() -> None:
             assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
         st = wait_until(lambda: (d := ask(s, rig.name, "slave", "status").data).get("scenario_time_s", 0) > 3.0 and d,
                         10.0, 0.2, "3 s of free space")
-        assert st["link"] == "ok" and abs(st["pair_error_deg"]) < 3.0  # tracking the 12.6 deg chirp
-        assert abs(ask(s, rig.name, "master", "status").data["theta_deg"]) > 0.5  # the master moves
+        assert st["link"] == "ok" and abs(math.degrees(st["pair_error_rad"])) < 3.0  # tracking the 12.6 deg chirp
+        assert abs(ask(s, rig.name, "master", "status").data["theta_rad"]) > math.radians(0.5)  # the master moves
         rep = ask(s, rig.name, "slave", "hand", {"angle_deg": 5.0})
         assert not rep.ok  # the slave has no hand; and a real rig's hand would be the operator's own
 

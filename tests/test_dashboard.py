@@ -82,8 +82,8 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         page.get_by_label("m2s delay [ms]").fill("40")
         page.get_by_role("button", name="Apply delay").click()
         page.get_by_text("delay applied").first.wait_for(timeout=10_000)
-        assert ask(s, rig.name, "slave", "delay.show").data["m2s"] == 40.0
-        assert ask(s, rig.name, "master", "delay.show").data["m2s"] == 40.0
+        assert ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.04
+        assert ask(s, rig.name, "master", "delay.show").data["m2s_s"] == 0.04
 
         # the coupling through the page: both stations switch together
         page.get_by_label("coupling", exact=True).click()

@@ -161,9 +161,9 @@ def test_two_browsers_have_their_own_inputs() -> None:
         assert b.get_by_label("m2s delay [ms]").input_value() == "45"
         a.get_by_role("button", name="Apply delay").click()
         a.get_by_text("delay applied").first.wait_for(timeout=10_000)
-        assert ask(s, rig.name, "slave", "delay.show").data["m2s"] == 123.0
+        assert ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.123
         b.get_by_role("button", name="Apply delay").click()
-        wait_until(lambda: ask(s, rig.name, "slave", "delay.show").data["m2s"] == 45.0, 10.0, 0.2, "b's own value")
+        wait_until(lambda: ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.045, 10.0, 0.2, "b's own value")
 
 
 def rogue_station(rig: str) -> tuple[Any, str, Any]:
@@ -188,7 +188,7 @@ def test_forged_station_strings_are_shown_as_text_and_unknown_channels_allocate_
             status = {"scenario": '<img src=x onerror="document.title=\'pwned\'">',
                       "refused": "<iframe srcdoc=\"<script>parent.document.title='pwned2'</script>\"></iframe>",
                       "wall": "**bold** [link](javascript:alert(1))", "coupling": "<script>x</script>",
-                      "rtt_ms": "not a number", "sample_drops": {"a": "b"}}
+                      "rtt_s": "not a number", "sample_drops": {"a": "b"}}
             page = browser.new_page()
             page.goto(f"http://127.0.0.1:{port}/")
             for k in range(60):

@@ -79,22 +79,22 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
 
 def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # type: ignore[no-untyped-def]
     r, s = rig
-    base = wait_until(lambda: ask(s, r.name, "master", "status").data.get("rtt_ms"), 5.0, what="an RTT")
+    base = wait_until(lambda: ask(s, r.name, "master", "status").data.get("rtt_s"), 5.0, what="an RTT")
     proc = teleop("delay", "set", "--m2s", "100ms", "--s2m", "100ms", *r.tool_args())
     t_set = time.monotonic()
     assert proc.returncode == 0, proc.stderr
     assert "m2s 100 ms, s2m 100 ms" in proc.stdout
     try:
-        rtt = wait_until(lambda: (v := ask(s, r.name, "master", "status").data.get("rtt_ms")) and v > base + 150 and v,
+        rtt = wait_until(lambda: (v := ask(s, r.name, "master", "status").data.get("rtt_s")) and v > base + 0.150 and v,
                          5.0, 0.02, "RTT to rise")
         took = time.monotonic() - t_set
         # 2 x 100 ms added; allowed +-10 ms (tick quantisation at 5 ms on each side)
-        assert rtt - base == pytest.approx(200.0, abs=10.0)
+        assert rtt - base == pytest.approx(0.200, abs=0.010)
         # "within a second": delay applies at the next tick and the first delayed echo returns 200 ms
         # later; status refreshes at 10 Hz. (A functional bound with a wide margin, not a benchmark.)
         assert took < 1.0 + 0.5
         shown = json.loads(teleop("delay", "show", "--json", *r.tool_args()).stdout)
-        assert shown["master"]["m2s"] == 100.0 and shown["slave"]["s2m"] == 100.0
+        assert shown["master"]["m2s_s"] == 0.1 and shown["slave"]["s2m_s"] == 0.1
         st = ask(s, r.name, "slave", "status").data
         assert st["link"] == "ok" and st["link_trips"] == 0  # raising the delay is not a link loss
     finally:
@@ -126,22 +126,25 @@ def test_invalid_gain_and_delay_requests_are_rejected_naming_the_field(rig) -> N
     assert proc.returncode == 2 and "m2s: -5ms is negative" in proc.stderr
     proc = teleop("delay", "set", "--loss", "150%", *r.tool_args())
     assert proc.returncode == 2 and "loss: 150% is more than 100%" in proc.stderr
-    # the station checks again, and answers in the units of the request (ms, and % for loss)
-    rep = ask(s, r.name, "master", "delay.set", {"m2s_ms": 20000})
-    assert not rep.ok and rep.error == "m2s: 20000 ms is out of range (allowed 0 to 10000 ms); nothing changed"
+    # the station checks again, and answers in the units of the request (s, and a fraction for loss)
+    rep = ask(s, r.name, "master", "delay.set", {"m2s_s": 20.0})
+    assert not rep.ok and rep.error == "m2s_s: 20 s is out of range (allowed 0 to 10 s); nothing changed"
     rep = ask(s, r.name, "slave", "delay.set", {"loss": 1.5})
-    assert not rep.ok and rep.error == "loss: 150% is out of range (allowed 0% to 100%); nothing changed"
+    assert not rep.ok and rep.error == "loss: 1.5 is out of range (allowed 0 to 1); nothing changed"
     rep = ask(s, r.name, "slave", "gains.set", {"values": {"j_d": 0.02}})
     assert not rep.ok and "j_d" in rep.error and "master" in rep.error
     # nothing changed: the half-valid request above (lambda bad, rho1 good) left rho1 alone
     fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
     assert fields["rho1"] == 10.0 and fields["lambda"] == 8.0 and fields["alpha"] == pytest.approx(5 / 7)
-    assert ask(s, r.name, "master", "delay.show").data["m2s"] == 0.0
+    assert ask(s, r.name, "master", "delay.show").data["m2s_s"] == 0.0
     # and a valid one is applied and reported
     proc = teleop("gains", "set", "--side", "slave", "lambda=7.5", "rho1=11", *r.tool_args())
     assert proc.returncode == 0 and "lambda=7.5" in proc.stdout
     fields = {f["name"]: f["value"] for f in ask(s, r.name, "slave", "gains.show").data["fields"]}
     assert fields["lambda"] == 7.5 and fields["rho1"] == 11.0
+    # the configuration it reports (the header every recorder writes) is the one it runs: it said 8 here
+    shown = ask(s, r.name, "slave", "config.show").data
+    assert shown["config"]["slave"]["gains"]["fntsmc"]["lambda"] == 7.5 and shown["dt_s"] == shown["config"]["dt_s"]
     assert teleop("gains", "set", "--side", "slave", "lambda=8", "rho1=10", *r.tool_args()).returncode == 0
 
 
@@ -209,7 +212,7 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
                                        "args": {"values": {"lambda": float("nan")}}}),
                         msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set",
                                        "args": {"values": {"lambda": 1e9}}}),
-                        Request("delay.set", {"m2s_ms": "fast"}).encode(), b"\x00" * 70_000]
+                        Request("delay.set", {"m2s_s": "fast"}).encode(), b"\x00" * 70_000]
         for payload in bad_requests:
             for rep in s.get(keys.control(r.name, "slave"), payload=payload, timeout=3.0):
                 assert rep.ok is not None  # answered, with an error reply

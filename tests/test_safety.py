@@ -157,7 +157,7 @@ def test_physically_impossible_samples_are_dropped_and_move_nothing() -> None:
     assert dm.get("implausible_torque", 0) > 0 and ds.get("implausible_theta", 0) > 0
     assert m["link"] == "ok" and sl["link"] == "ok"
     assert np.nanmax(np.abs(ms["peer_tau_nm"])) < 1.0  # the master never reflected the forged force
-    assert abs(sl["theta_deg"]) < 1.0 and abs(m["theta_deg"]) < 1.0  # both held home
+    assert abs(sl["theta_rad"]) < math.radians(1.0) and abs(m["theta_rad"]) < math.radians(1.0)  # both held home
 
 
 def test_stop_always_passes_under_a_request_flood() -> None:

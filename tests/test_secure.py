@@ -87,7 +87,7 @@ def test_stations_run_over_tls_with_passwords(secure) -> None:  # type: ignore[n
     assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 11.0}}).ok  # an operator may steer
     assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.0}}).ok
     st = ask(cli, RIG, "master", "status").data
-    assert st["rtt_ms"] is not None and st["rtt_ms"] > 0
+    assert st["rtt_s"] is not None and st["rtt_s"] > 0
 
 
 def test_observer_reads_telemetry_but_cannot_steer(secure) -> None:  # type: ignore[no-untyped-def]
@@ -104,7 +104,7 @@ def test_observer_reads_telemetry_but_cannot_steer(secure) -> None:  # type: ign
         r = ask(obs, RIG, "slave", "gains.set", {"values": {"lambda": 3.0}}, timeout_s=1.5)
         # the router denies the query, so Zenoh answers at once that nothing serves the key
         assert not r.ok and ("no station answers" in r.error or "no reply" in r.error), r.error
-        r = ask(obs, RIG, "master", "delay.set", {"m2s_ms": 500.0}, timeout_s=1.5)
+        r = ask(obs, RIG, "master", "delay.set", {"m2s_s": 0.5}, timeout_s=1.5)
         assert not r.ok
         pub = obs.declare_publisher(keys.samples(RIG, "m2s"))
         for _ in range(200):
@@ -115,7 +115,7 @@ def test_observer_reads_telemetry_but_cannot_steer(secure) -> None:  # type: ign
         obs.close()
     after = {x: ask(cli, RIG, x, "status").data for x in ("master", "slave")}
     assert ask(cli, RIG, "slave", "gains.show").data == gains
-    assert after["master"]["delay_ms"] == before["master"]["delay_ms"]
+    assert after["master"]["delay_s"] == before["master"]["delay_s"]
     assert after["slave"]["sample_drops"] == before["slave"]["sample_drops"]  # the puts never arrived
     assert after["slave"]["link"] == "ok"
 

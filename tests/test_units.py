@@ -151,5 +151,17 @@ def test_status_json_offline_has_every_documented_key() -> None:
         assert snap[side]["online"] is False
         assert all(snap[side][k] is None for k in STATUS_KEYS if k not in ("online", "link", "disagreements"))
         assert snap[side]["disagreements"] == []  # nothing to compare with
-    for key in ("rate_hz", "period_error_p99_ms", "sample_drops", "link_trips", "scenario_remaining_s"):
+    for key in ("rate_hz", "period_error_p99_s", "sample_drops", "link_trips", "scenario_remaining_s", "recording"):
         assert key in STATUS_KEYS
+
+
+def test_the_readme_documents_every_status_key_and_no_other() -> None:
+    """The README's table, not the code compared with itself (it lacked ``recording`` once)."""
+    import re
+
+    from protocol.status import KEYS
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("### `teleop status --json`"):text.index("### Control requests")]
+    documented = re.findall(r"^\| `([a-z0-9_]+)` \|", section, flags=re.M)
+    assert sorted(documented) == sorted(KEYS)

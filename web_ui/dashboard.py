@@ -38,7 +38,7 @@ import numpy as np
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from protocol import keys
-from protocol.client import ask, disagreements, online, switch_coupling
+from protocol.client import ask, disagreements, online, set_delay, switch_coupling
 from protocol.gains import FieldSpec
 from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
@@ -58,6 +58,12 @@ def num(x: Any) -> float:
 def count(x: Any) -> int:
     """The sum of a status counter mapping (anything else counts 0)."""
     return int(sum(v for v in x.values() if isinstance(v, int))) if isinstance(x, dict) else 0
+
+
+def show_delay(page: Page, d: dict[str, Any]) -> None:
+    """The page's network inputs from a station's emulation (seconds, loss a fraction), in ms and %."""
+    page.m2s.value, page.s2m.value = num(d.get("m2s_s")) * 1e3, num(d.get("s2m_s")) * 1e3
+    page.jitter.value, page.loss.value = num(d.get("jitter_s")) * 1e3, num(d.get("loss")) * 100.0
 
 
 class Dashboard:
@@ -95,6 +101,10 @@ class Dashboard:
             page.build_gains(side, specs)
             law, obs = self.laws[side]
             page.sides[side].law.value, page.sides[side].obs.value = law, obs
+        with self._lock:  # the network inputs start from what the stations run, not from zero
+            delay = self.buffers["master"].status.get("delay_s")
+        if isinstance(delay, dict):
+            show_delay(page, delay)
         with self._pages_lock:
             self.pages[client.client_id] = page
 
@@ -162,19 +172,21 @@ class Dashboard:
             self.hand(page, angle)
 
     def apply_delay(self, page: Page) -> None:
-        args = {"m2s_ms": float(page.m2s.value), "s2m_ms": float(page.s2m.value),
-                "jitter_ms": float(page.jitter.value), "loss": float(page.loss.value) / 100.0}
+        link = {"m2s_s": float(page.m2s.value) / 1e3, "s2m_s": float(page.s2m.value) / 1e3,
+                "jitter_s": float(page.jitter.value) / 1e3, "loss": float(page.loss.value) / 100.0}
 
         def job() -> None:
-            replies = {s: ask(self.session, self.rig, s, "delay.set", args) for s in SIDES}
+            notes: list[str] = []
+            replies = set_delay(self.session, self.rig, link, notes=notes)  # the CLI's policy (direct -> mmt)
             self._show(page, replies, "delay")
+            if notes:
+                page.reply_md.content += " · " + " · ".join(esc(n) for n in notes)
             shown = next((r.data for r in replies.values() if r.ok), None)
             if shown is None:  # rejected: put the station's values back in the inputs
                 d = ask(self.session, self.rig, "master", "delay.show")
                 shown = d.data if d.ok else None
             if shown:
-                page.m2s.value, page.s2m.value = num(shown.get("m2s")), num(shown.get("s2m"))
-                page.jitter.value, page.loss.value = num(shown.get("jitter")), num(shown.get("loss")) * 100.0
+                show_delay(page, shown)
         self._enqueue(page, job)
 
     def apply_coupling(self, page: Page) -> None:
@@ -291,8 +303,8 @@ class Dashboard:
         differ = disagreements({**st_m, "online": "master" in self.alive}, {**st_s, "online": "slave" in self.alive})
         online_text = "**stations:** " + " · ".join(lines) + "".join(
             f"\n\n⚠ **the stations disagree** on the {esc(d)}" for d in differ)
-        conf = st_m.get("delay_ms") if isinstance(st_m.get("delay_ms"), dict) else {}
-        configured = num(conf.get("m2s")) + num(conf.get("s2m"))
+        conf = st_m.get("delay_s") if isinstance(st_m.get("delay_s"), dict) else {}
+        configured = (num(conf.get("m2s_s")) + num(conf.get("s2m_s"))) * 1e3
         pages = self._all_pages()
         by_window: dict[float, Any] = {}
         for page in pages:
@@ -383,7 +395,7 @@ class Dashboard:
         def field(st: dict[str, Any], key: str) -> str:
             v = num(st.get(key))
             return f"{v:.0f}" if math.isfinite(v) else "–"
-        rtt = num(st_m.get("rtt_ms"))
+        rtt = num(st_m.get("rtt_s")) * 1e3
         return (f"deadline misses: master {field(st_m, 'deadline_misses')}, slave {field(st_s, 'deadline_misses')} · "
                 f"RTT {rtt:.1f} ms · sample drops: master {count(st_m.get('sample_drops'))}, slave "
                 f"{count(st_s.get('sample_drops'))} · link trips: master {field(st_m, 'link_trips')}, slave "

@@ -94,7 +94,9 @@ def report(replies: dict[str, Any], as_json: bool, show: Any) -> int:
 
 
 def fmt_delay(d: dict[str, Any]) -> str:
-    return (f"m2s {d['m2s']:g} ms, s2m {d['s2m']:g} ms, jitter {d['jitter']:g} ms, loss {d['loss'] * 100:g} %")
+    """The network emulation as the wire carries it (seconds, loss a fraction), read in ms and %."""
+    return (f"m2s {d['m2s_s'] * 1e3:g} ms, s2m {d['s2m_s'] * 1e3:g} ms, jitter {d['jitter_s'] * 1e3:g} ms, "
+            f"loss {d['loss'] * 100:g} %")
 
 
 #: What a station's loop runs at: the paper's 200 Hz by default, up to 1 kHz.

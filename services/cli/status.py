@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from typing import Any
 
+from protocol.status import KEYS, StationStatus
 from services.cli.common import (
     fmt_delay,
     print_json,
@@ -13,15 +15,8 @@ from services.cli.common import (
 )
 from services.zenoh_setup import add_zenoh_arguments
 
-STATUS_KEYS = (
-    "online", "rate_hz", "rate_target_hz", "deadline_misses", "ticks", "period_error_p50_ms",
-    "period_error_p99_ms", "period_error_max_ms", "compute_p50_ms", "compute_max_ms", "rtt_ms", "link",
-    "link_state", "link_trips", "delay_ms", "tracking_error_deg", "pair_error_deg", "theta_deg", "tau_hat_nm",
-    "estimates_nm", "scenario", "scenario_time_s", "scenario_remaining_s", "wall", "controller", "observer",
-    "samples_received", "sample_drops", "samples_lost_emulated", "requests_ok", "request_drops",
-    "observer_resets", "catch_ups", "disagreements", "coupling", "energy", "peer_coupling", "coupling_mismatch",
-    "refused", "recording", "link_out", "ref_limited",
-)
+#: Every key of a station's status (protocol/status.py; an offline station has them all, null).
+STATUS_KEYS = KEYS
 
 
 def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str, dict[str, Any]]:
@@ -39,8 +34,7 @@ def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str,
             out[side] = {"online": True, "error": r.error}
         else:
             out[side] = {"online": False}
-        for k in STATUS_KEYS:
-            out[side].setdefault(k, None)
+        out[side] = {**StationStatus.offline(), **out[side]}
         out[side]["link"] = out[side]["link"] or "lost"
     differ = disagreements(out["master"], out["slave"])
     for side in out:
@@ -60,19 +54,19 @@ def run(args: argparse.Namespace) -> int:
                     if not st["online"]:
                         print(f"{side:<6}  OFFLINE")
                         continue
-                    if "error" in st:
+                    if st.get("error"):
                         print(f"{side:<6}  online, but: {st['error']}")
                         continue
-                    rtt = st["rtt_ms"]
-                    print(f"{side:<6}  online  {st['rate_hz']:7.1f} Hz  misses {st['deadline_misses']:<5} "
-                          f"rtt {'-' if rtt is None else f'{rtt:.1f} ms':<9} link {st['link']:<5} "
-                          f"delay {fmt_delay(st['delay_ms'])}")
+                    rtt = st["rtt_s"]
+                    print(f"{side:<6}  online  {st['rate_hz'] or 0.0:7.1f} Hz  misses {st['deadline_misses']:<5} "
+                          f"rtt {'-' if rtt is None else f'{rtt * 1e3:.1f} ms':<9} link {st['link']:<5} "
+                          f"delay {fmt_delay(st['delay_s'])}")
                     left = st.get("scenario_remaining_s")
                     print(f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s"
                           + (f", {max(left, 0.0):.1f} s left" if left is not None else "")
                           + f"), link trips {st.get('link_trips', 0)}, {st['controller']}+"
-                          f"{st['observer']}, θ {st['theta_deg']:+.2f} deg, tracking error "
-                          f"{st['tracking_error_deg']:+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
+                          f"{st['observer']}, θ {math.degrees(st['theta_rad']):+.2f} deg, tracking error "
+                          f"{math.degrees(st['tracking_error_rad']):+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
                           f"drops {sum(st['sample_drops'].values())}")
                     e = st.get("energy") or {}
                     print(f"        coupling {st.get('coupling')}"

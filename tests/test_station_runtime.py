@@ -1,0 +1,78 @@
+"""The station runtime's own state: the mailbox between the control thread and the loop, the
+running configuration, the recorded period, and a station that answers only once it has ticked."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from support.harness import Rig, wait_until
+
+from bilateral.config import SimConfig
+from bilateral.params import as_dict
+from services.requests import SetLink
+from services.station import Mailbox
+
+
+def _loop(box: Mailbox, take_after_s: float, apply_s: float, applied: list[object]) -> threading.Thread:
+    """A loop that takes the waiting change after ``take_after_s`` and spends ``apply_s`` applying it."""
+
+    def run() -> None:
+        time.sleep(take_after_s)
+        letter = box.take()
+        if letter is not None:
+            def slow(change: object, now: float) -> dict[str, object]:
+                time.sleep(apply_s)
+                applied.append(change)
+                return {"applied": True}
+            letter.deliver(slow, 0.0)  # type: ignore[arg-type]
+    th = threading.Thread(target=run)
+    th.start()
+    return th
+
+
+def test_a_change_the_loop_took_at_the_timeout_is_reported_applied_not_withdrawn() -> None:
+    """The old runtime replied "nothing applied" and the loop applied it anyway."""
+    box, applied = Mailbox(), []
+    change = SetLink(SimConfig().link)
+    th = _loop(box, take_after_s=0.18, apply_s=0.3, applied=applied)
+    reply = box.post(change, timeout=0.2)  # the loop takes it just before the timeout, and is slow
+    th.join()
+    assert applied == [change] and reply.ok and reply.data == {"applied": True}
+
+
+def test_a_change_the_loop_never_took_is_withdrawn_and_never_applied() -> None:
+    box, applied = Mailbox(), []
+    th = _loop(box, take_after_s=0.3, apply_s=0.0, applied=applied)
+    reply = box.post(SetLink(SimConfig().link), timeout=0.1)
+    th.join()
+    assert not reply.ok and "nothing applied" in reply.error and applied == []
+    assert box.take() is None
+
+
+def test_a_recording_s_period_is_its_header_s() -> None:
+    """A 1 kHz station's recording (header dt_s 0.001) replayed and reported at 5 ms before."""
+    from services.recording import config_of
+
+    head = {"software_version": "x", "host": "h", "sides": ["slave"], "mode": "station", "dt_s": 0.001,
+            "config": as_dict(SimConfig())}
+    assert config_of({"/config": [head]}).dt_s == 0.001
+
+
+@pytest.mark.network
+def test_a_station_is_seen_only_once_it_has_ticked_and_its_status_then_has_every_key() -> None:
+    from protocol.client import ask, online
+    from protocol.status import KEYS
+
+    rig = Rig()
+    rig.start("slave")
+    s = rig.session()
+    try:
+        wait_until(lambda: "slave" in online(s, rig.name, timeout_s=0.2), 30.0, 0.01, "the slave's liveliness")
+        st = ask(s, rig.name, "slave", "status").data  # the first query once it appears
+        assert set(KEYS) - {"error", "disagreements", "replay"} <= set(st), set(KEYS) - set(st)
+        assert st["online"] is True and st["scenario"] == "manual" and st["rate_target_hz"] == 200.0
+    finally:
+        s.close()
+        rig.stop_all()
