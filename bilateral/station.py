@@ -27,6 +27,9 @@ from . import coupling as couplings
 from .controllers import CONTROLLERS, ControlInput, ControllerParams, make_controller
 from .filters import ImpedanceFilter, ReferenceFilter, VelocityEstimator
 from .link import Received
+from .linkstate import LOST as LINK_LOST
+from .linkstate import OK as LINK_OK
+from .linkstate import LinkMachine
 from .model import NominalParams
 from .observers import OBSERVERS, JointSample, ObserverBank, ObserverParams, afob_stability
 from .params import Params, choice, param
@@ -138,7 +141,6 @@ def side_problems(side: SideParams, nominal: NominalParams, dt: float) -> list[t
     return out
 
 
-LINK_WAITING, LINK_OK, LINK_LOST = "waiting", "ok", "lost"
 
 
 _RING = 4096  # sent-time ring for RTT: covers 4 s of delay at 1 kHz
@@ -166,6 +168,7 @@ class Station:
         self._ci = ControlInput(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._sent_seq = [-1] * _RING
         self._sent_t = [0.0] * _RING
+        self.machine = LinkMachine()  # the link's state: the one owner
         self.reset_link()
         self.theta_rad = self.omega_rad_s = self.tau_meas_nm = self.tau_hat_nm = 0.0
         self.tau_cmd_nm = self.delta_p_bar = 0.0
@@ -187,12 +190,21 @@ class Station:
     def reset_link(self) -> None:
         """Forget the peer (sequence numbers, RTT, link state)."""
         self.seq = 0
-        self.link = LINK_WAITING
+        self.machine.reset()
         self.rtt_s = math.nan
         self.peer_seq = -1
         self.peer_rx_ok = False  # the peer says it receives this station's samples fresh
         self._peer_released_s = 0.0
-        self.link_trips = 0
+
+    @property
+    def link(self) -> str:
+        """The link's state (:mod:`bilateral.linkstate`): ``waiting``, ``ok`` or ``lost``."""
+        return self.machine.state
+
+    @property
+    def link_trips(self) -> int:
+        """How often the link went from ``ok`` to ``lost``."""
+        return self.machine.trips
 
     def prepare(self, dt: float) -> None:
         """Do the one-off work (filter discretisation) before the first real-time tick."""
@@ -201,9 +213,7 @@ class Station:
         """The station's own loop did not run for longer than the link timeout (its process was
         stopped or starved): whatever the peer sent meanwhile is not fresh, so it is a link loss,
         and the station resumes as after any loss (gliding, never jumping)."""
-        if self.link == LINK_OK:
-            self.link = LINK_LOST
-            self.link_trips += 1
+        self.machine.stall(now_s)
 
     def start_task(self, scenario: Scenario, now_s: float) -> None:
         """A scenario starts (the master follows its theta_d; the slave has no task of its own)."""
@@ -275,6 +285,7 @@ class Station:
     def _link(self, rx: Received[Sample] | None, now_s: float) -> bool:
         """Update link state and RTT from the newest peer sample; True while the link is fresh."""
         if rx is None:
+            self.machine.idle()
             return False
         s = rx.sample
         if s.seq != self.peer_seq:
@@ -290,12 +301,7 @@ class Station:
         # resuming after a loss takes a live sample (not the tail of a backlog): a tighter margin
         margin = self.watchdog.timeout_margin_s if self.link == LINK_OK else self.watchdog.resume_margin_s
         fresh = -margin <= now_s - rx.arrived_s <= rx.budget_s + margin  # (arrived "later": a clock stepped)
-        if fresh:
-            self.link = LINK_OK
-        elif self.link == LINK_OK:
-            self.link = LINK_LOST
-            self.link_trips += 1
-        return fresh
+        return self.machine.sample(fresh, now_s)
 
     def _limit(self, target: float, rate: float, step: float) -> tuple[float, float]:
         """The position reference moves at most ``step`` from where it was and stays inside the
@@ -481,7 +487,6 @@ class SlaveStation(Station):
         self.svf = ReferenceFilter(reference_filter.omega_rad_s, reference_filter.velocity)
         self.held_rad: float | None = None
         self.glide = Glide(watchdog.resume_rate_deg_s * math.pi / 180.0)
-        self._was_fresh = False
         self._catch_up_rate = math.radians(watchdog.resume_rate_deg_s)
 
     def _make_coupling(self, params: couplings.CouplingParams) -> couplings.SlaveCoupling:
@@ -491,14 +496,10 @@ class SlaveStation(Station):
 
     def set_coupling(self, params: couplings.CouplingParams, now_s: float) -> None:
         super().set_coupling(params, now_s)
-        self._was_fresh = False  # the new coupling's reference is glided onto, never jumped to
+        self.machine.rejoin()  # the new coupling's reference is glided onto, never jumped to
 
     def prepare(self, dt: float) -> None:
         self.svf.prepare(dt)
-
-    def on_stall(self, now_s: float) -> None:
-        super().on_stall(now_s)
-        self._was_fresh = False  # the next fresh sample is glided onto, as after any loss
 
     def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
              rx: Received[Sample] | None, now_s: float, dt: float) -> StepOutput:
@@ -516,7 +517,7 @@ class SlaveStation(Station):
             sample = rx.sample
             th_c, w_c = self.coupling.reference(sample, new, theta_rad, self.omega_rad_s, self.tau_hat_nm, dt)
             self._window = self.coupling.torque_window(theta_rad, self.omega_rad_s)
-            if not self._was_fresh:
+            if self.machine.joined:  # entering ``ok`` (or a new coupling): glide onto the master
                 self.glide.start(self.held_rad - th_c, now_s)
             g, dg = self.glide.value(now_s)
             target = th_c + g
@@ -537,5 +538,4 @@ class SlaveStation(Station):
                 self.ref_limited += 1
             self.held_rad = target
             rate = w_c + dg
-        self._was_fresh = fresh
         return self._output(self._actuate(self.svf.step(self.held_rad, rate, dt), dt), now_s)

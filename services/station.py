@@ -458,7 +458,6 @@ class StationRuntime:
         st = self.station
         self.perform("prepare", {"dt": dt})
         ticklog = self.ticklog if self.recorder is not None else None
-        link_state = st.link
         drops_seen = 0
         record = Record()
         self.link.publisher = pub
@@ -483,9 +482,8 @@ class StationRuntime:
             if now - self.scenario_t0 > self.scenario_duration:
                 self.start_scenario("manual", self.wall_name or None, now)
             driver.tick(n, now, dt, now - self.t_start)
-            if st.link != link_state:
-                self.event("link", {"from": link_state, "to": st.link, "trips": st.link_trips}, now)
-                link_state = st.link
+            for change in st.machine.take():  # the link's transitions, each one event
+                self.event("link", change.as_dict(), now)
             if self.link.door.events:  # a clock re-learnt, a restarted peer: one line each
                 for line in self.link.door.events:
                     log.warning("teleop %s: %s", self.side, line)
