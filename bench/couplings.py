@@ -31,8 +31,22 @@ def per_tick_us(kind: str, n: int = 40000) -> tuple[float, float]:
     samples = []
     for i in range(n):
         t = i * 0.005
-        x = Sample(i, t, 0.1 * math.sin(t), 0.1 * math.cos(t), 0.5 + 0.2 * math.sin(3 * t), i - 1, 0.0, code,
-                   1e-3 * i, 5e-4 * i, 0.2 * math.sin(2 * t), 0.4, 0.087, 28.0 if i % 400 > 100 else 0.0)
+        x = Sample(
+            i,
+            t,
+            0.1 * math.sin(t),
+            0.1 * math.cos(t),
+            0.5 + 0.2 * math.sin(3 * t),
+            i - 1,
+            0.0,
+            code,
+            1e-3 * i,
+            5e-4 * i,
+            0.2 * math.sin(2 * t),
+            0.4,
+            0.087,
+            28.0 if i % 400 > 100 else 0.0,
+        )
         samples.append(x)
     t0 = time.perf_counter()
     for x in samples:
@@ -47,8 +61,10 @@ def per_tick_us(kind: str, n: int = 40000) -> tuple[float, float]:
 
 
 def whole_run(kind: str) -> tuple[float, float]:
-    cfg = apply(SimConfig(), {"scenario": "contact-stiff", "coupling": {"kind": kind},
-                              "link": {"m2s_delay_s": 0.5, "s2m_delay_s": 0.5}})
+    cfg = apply(
+        SimConfig(),
+        {"scenario": "contact-stiff", "coupling": {"kind": kind}, "link": {"m2s_delay_s": 0.5, "s2m_delay_s": 0.5}},
+    )
     t0 = time.perf_counter()
     r = simulate(cfg)
     wall = time.perf_counter() - t0
@@ -56,14 +72,27 @@ def whole_run(kind: str) -> tuple[float, float]:
 
 
 def delay_map(quick: bool) -> dict[str, float]:
-    cmd = [sys.executable, "-m", "services.cli", "experiment", "delay", "--json", "--quiet",
-           *(["--quick"] if quick else [])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "services.cli",
+        "experiment",
+        "delay",
+        "--json",
+        "--quiet",
+        *(["--quick"] if quick else []),
+    ]
     t0 = time.perf_counter()
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     total = time.perf_counter() - t0
     d = json.loads(out.stdout)
-    return {"runs": len(d["runs"]), "wall_s": d["wall_s"], "total_s": total, "runs_per_s": d["runs_per_s"],
-            "jobs": d["jobs"]}
+    return {
+        "runs": len(d["runs"]),
+        "wall_s": d["wall_s"],
+        "total_s": total,
+        "runs_per_s": d["runs_per_s"],
+        "jobs": d["jobs"],
+    }
 
 
 def main(quick: bool = False) -> int:
@@ -80,11 +109,13 @@ def main(quick: bool = False) -> int:
         print(f"| {kind}{' (baseline)' if kind == 'direct' else ''} | {wall:.2f} | {rtf:.0f}x |")
     print("\n| stability map | runs | processes | map wall s | incl. start-up s | runs/s |")
     print("|---|---:|---:|---:|---:|---:|")
-    for q in ((True,) if quick else (True, False)):
+    for q in (True,) if quick else (True, False):
         d = delay_map(q)
         label = "--quick (3 s holds; goal < 60 s on 2 cores)" if q else "full (27 s holds)"
-        print(f"| {label} | {d['runs']:.0f} | {d['jobs']:.0f} | {d['wall_s']:.1f} | {d['total_s']:.1f} | "
-              f"{d['runs_per_s']:.2f} |")
+        print(
+            f"| {label} | {d['runs']:.0f} | {d['jobs']:.0f} | {d['wall_s']:.1f} | {d['total_s']:.1f} | "
+            f"{d['runs_per_s']:.2f} |"
+        )
     return 0
 
 

@@ -20,8 +20,15 @@ from protocol.client import ask
 from tests.support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync"]
+FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 class Pages:
@@ -62,8 +69,11 @@ def main(quick: bool = False) -> int:
     print("# teleop bench dashboard: stations' loops with and without the dashboard\n")
     bandwidth = []
     normal = ("--rt-priority", "0")
-    runs = ((200.0, 6.0 if quick else 20.0, normal), (1000.0, 4.0 if quick else 10.0, normal),
-            (1000.0, 4.0 if quick else 10.0, ("--rt-priority", "50")))
+    runs = (
+        (200.0, 6.0 if quick else 20.0, normal),
+        (1000.0, 4.0 if quick else 10.0, normal),
+        (1000.0, 4.0 if quick else 10.0, ("--rt-priority", "50")),
+    )
     for rate, secs, extra in runs:
         rows: list[dict[str, Any]] = []
         with running_rig("--rate-hz", str(rate), *extra) as (rig, s), sync_playwright() as pw:
@@ -79,18 +89,27 @@ def main(quick: bool = False) -> int:
             print(f"{rate:g} Hz: dashboard closed ...", file=sys.stderr, flush=True)
             rows += label(timing(rig, s, rate, secs), "dashboard closed")
             port = free_port()
-            dash = subprocess.Popen([sys.executable, "-m", "services.cli", "dashboard", "--port", str(port),
-                                     *rig.tool_args()], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            dash = subprocess.Popen(
+                [sys.executable, "-m", "services.cli", "dashboard", "--port", str(port), *rig.tool_args()],
+                cwd=ROOT,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
             try:
                 wait_until(lambda port=port: http_ok(port), 30.0, 0.2, "dashboard")
-                for n, reload_every, what in ((1, 0.0, "1 browser"), (3, 0.0, "3 browsers"),
-                                              (1, 2.0, "1 browser reloading every 2 s")):
+                for n, reload_every, what in (
+                    (1, 0.0, "1 browser"),
+                    (3, 0.0, "3 browsers"),
+                    (1, 2.0, "1 browser reloading every 2 s"),
+                ):
                     print(f"{rate:g} Hz: {what} ...", file=sys.stderr, flush=True)
                     pages = Pages(pw, port, n)
                     pages.pump(3.0)  # connected and streaming
                     b0 = pages.bytes
+
                     def pump(t: float, pages: Pages = pages, every: float = reload_every) -> None:
                         pages.pump(t, every)
+
                     rows += label(timing(rig, s, rate, secs, pump), what)
                     if extra == normal:
                         bandwidth.append((rate, what, (pages.bytes - b0) / 1e3 / secs / n))
@@ -103,6 +122,7 @@ def main(quick: bool = False) -> int:
                     pages.pump(t / 2)
                     os.kill(pid, signal.SIGKILL)
                     time.sleep(t / 2)
+
                 rows += label(timing(rig, s, rate, secs, kill_midway), "dashboard SIGKILLed")
                 pages.close()
             finally:

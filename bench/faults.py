@@ -54,10 +54,12 @@ def baseline() -> dict[str, Any]:
 
 def stall(side: str, seconds: float) -> dict[str, Any]:
     with running_rig() as (rig, s):
+
         def fault() -> None:
             os.kill(rig.procs[side].pid, signal.SIGSTOP)
             time.sleep(seconds)
             os.kill(rig.procs[side].pid, signal.SIGCONT)
+
         return _with_log(rig, s, side, fault)
 
 
@@ -74,6 +76,7 @@ def flood(rate_hz: float = 20_000.0, seconds: float = 2.0) -> dict[str, Any]:
                     pub.put(junk[k % 256])
                     k += 1
                 time.sleep(0.001)
+
         try:
             return _with_log(rig, s, "slave", fault)
         finally:
@@ -85,8 +88,13 @@ def router_restart() -> dict[str, Any]:
     endpoint = f"tcp/127.0.0.1:{port}"
 
     def start_router() -> subprocess.Popen[str]:
-        return subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--listen", endpoint], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+        return subprocess.Popen(
+            [sys.executable, "-m", "services.cli", "router", "--listen", endpoint],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
 
     router = start_router()
     rig = Rig()
@@ -94,8 +102,23 @@ def router_restart() -> dict[str, Any]:
         time.sleep(1.0)
         for side in ("master", "slave"):
             rig.procs[side] = subprocess.Popen(
-                [sys.executable, "-m", "services.cli", side, "--rig", rig.name, "--mode", "client", "--connect",
-                 endpoint], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
+                [
+                    sys.executable,
+                    "-m",
+                    "services.cli",
+                    side,
+                    "--rig",
+                    rig.name,
+                    "--mode",
+                    "client",
+                    "--connect",
+                    endpoint,
+                ],
+                cwd=ROOT,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                text=True,
+            )
         import zenoh
 
         conf = zenoh.Config()
@@ -103,8 +126,12 @@ def router_restart() -> dict[str, Any]:
         conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
         s = zenoh.open(conf)
         try:
-            wait_until(lambda: all(ask(s, rig.name, x, "status").data.get("link") == "ok"
-                                   for x in ("master", "slave")), 30.0, 0.2, "both links ok via the router")
+            wait_until(
+                lambda: all(ask(s, rig.name, x, "status").data.get("link") == "ok" for x in ("master", "slave")),
+                30.0,
+                0.2,
+                "both links ok via the router",
+            )
 
             def fault() -> None:
                 nonlocal router
@@ -112,6 +139,7 @@ def router_restart() -> dict[str, Any]:
                 router.wait()
                 time.sleep(1.0)
                 router = start_router()
+
             # the tool's own session goes through the router too: what it misses is not telemetry
             # lost by the stations, so the slave's figures are read after the router is back
             return _with_log(rig, s, "slave", fault, rows_may_be_missed=True)
@@ -140,42 +168,60 @@ def hostile() -> int:
     out: list[tuple[str, dict[str, Any]]] = []
     with running_rig("--coupling", "wave") as (rig, s):
         for direction in ("s2m", "m2s"):
-            out.append((f"wave = 1e4 on {direction} (wave coupling, at rest)",
-                        attacks.one_forgery(s, rig, direction, wave=1e4)))
+            out.append(
+                (
+                    f"wave = 1e4 on {direction} (wave coupling, at rest)",
+                    attacks.one_forgery(s, rig, direction, wave=1e4),
+                )
+            )
         out.append(("wave = 9 on s2m (in the port's range: accepted)", attacks.one_forgery(s, rig, "s2m", wave=9.0)))
     with running_rig() as (rig, s):
         _free_space(rig, s)
-        for label, direction, fields in (("stamp 150 ms ahead", "m2s", {"ahead_s": 0.15}),
-                                         ("stamp 150 ms ahead", "s2m", {"ahead_s": 0.15}),
-                                         ("sequence + 1e9", "m2s", {"seq_step": 10**9}),
-                                         ("tau_hat = 13 N m, copied 3 samples ahead (its energies then lag)", "s2m",
-                                          {"tau_hat_nm": 13.0})):
+        for label, direction, fields in (
+            ("stamp 150 ms ahead", "m2s", {"ahead_s": 0.15}),
+            ("stamp 150 ms ahead", "s2m", {"ahead_s": 0.15}),
+            ("sequence + 1e9", "m2s", {"seq_step": 10**9}),
+            ("tau_hat = 13 N m, copied 3 samples ahead (its energies then lag)", "s2m", {"tau_hat_nm": 13.0}),
+        ):
             out.append((f"{label} on {direction}", attacks.one_forgery(s, rig, direction, **fields)))
         out.append(("4 s of m2s replayed 10 s later", attacks.replay(s, rig)))
         for side in ("master", "slave"):
             ask(s, rig.name, side, "scenario.stop", {})
-        out.append(("fake master, +-0.4 deg at the loop's rate (real one killed)",
-                    attacks.fake_master(s, rig, math.radians(0.4), 3.0, True, 4)))
-        out.append(("fake master, +-0.1 deg at the loop's rate", attacks.fake_master(s, rig, math.radians(0.1), 3.0,
-                                                                                     False, 1)))
+        out.append(
+            (
+                "fake master, +-0.4 deg at the loop's rate (real one killed)",
+                attacks.fake_master(s, rig, math.radians(0.4), 3.0, True, 4),
+            )
+        )
+        out.append(
+            ("fake master, +-0.1 deg at the loop's rate", attacks.fake_master(s, rig, math.radians(0.1), 3.0, False, 1))
+        )
     print("# teleop bench faults --hostile: one forged sample (or stream) each, forged on top of the live stream\n")
-    print("| attack | door | reflected torque max / steady (N m) | travel after / steady span (deg) | "
-          "ΔP step after / steady (bar) | outage (s) |")
+    print(
+        "| attack | door | reflected torque max / steady (N m) | travel after / steady span (deg) | "
+        "ΔP step after / steady (bar) | outage (s) |"
+    )
     print("|---|---|---:|---:|---:|---:|")
     for label, d in out:
         if "sign_changes_per_s_attack" in d:
-            print(f"| {label} | {d['door']} | – | reference p-p {d['ref_pp_attack_deg']:.2f} | "
-                  f"{d['dp_step_attack_bar']:.3f} / {d['dp_step_steady_bar']:.3f}; p-p {d['dp_pp_attack_bar']:.3f} / "
-                  f"{d['dp_pp_steady_bar']:.3f}; sign changes {d['sign_changes_per_s_attack']:.0f} / "
-                  f"{d['sign_changes_per_s_steady']:.0f} per s | – |")
+            print(
+                f"| {label} | {d['door']} | – | reference p-p {d['ref_pp_attack_deg']:.2f} | "
+                f"{d['dp_step_attack_bar']:.3f} / {d['dp_step_steady_bar']:.3f}; p-p {d['dp_pp_attack_bar']:.3f} / "
+                f"{d['dp_pp_steady_bar']:.3f}; sign changes {d['sign_changes_per_s_attack']:.0f} / "
+                f"{d['sign_changes_per_s_steady']:.0f} per s | – |"
+            )
             continue
-        print(f"| {label} | {d['door']} | {d['reflected_max_nm']:.3f} / {d['reflected_steady_nm']:.3f} | "
-              f"{d['travel_deg']:.2f} / {d['travel_steady_deg']:.2f} | {d['dp_step_after_bar']:.3f} / "
-              f"{d['dp_step_steady_bar']:.3f} | "
-              f"{d['outage_s']:.3f} |")
-    print("\n(door: what each station's door said of the forgery; steady: the same station over the same span "
-          "before it. The dashboard's, certificates' and files' attacks are tests: tests/test_dashboard_guard.py, "
-          "tests/test_secure.py, tests/test_hostile_files.py.)")
+        print(
+            f"| {label} | {d['door']} | {d['reflected_max_nm']:.3f} / {d['reflected_steady_nm']:.3f} | "
+            f"{d['travel_deg']:.2f} / {d['travel_steady_deg']:.2f} | {d['dp_step_after_bar']:.3f} / "
+            f"{d['dp_step_steady_bar']:.3f} | "
+            f"{d['outage_s']:.3f} |"
+        )
+    print(
+        "\n(door: what each station's door said of the forgery; steady: the same station over the same span "
+        "before it. The dashboard's, certificates' and files' attacks are tests: tests/test_dashboard_guard.py, "
+        "tests/test_secure.py, tests/test_hostile_files.py.)"
+    )
     return 0
 
 
@@ -185,17 +231,21 @@ def main(quick: bool = False, hostile_only: bool = False) -> int:
         return hostile()
     rows = [_row("no fault (baseline)", baseline)]
     for side in ("slave", "master"):
-        for secs in ((2.0,) if quick else (0.5, 2.0, 5.0)):
+        for secs in (2.0,) if quick else (0.5, 2.0, 5.0):
             rows.append(_row(f"{side} stalled {secs:g} s (SIGSTOP)", lambda side=side, secs=secs: stall(side, secs)))
     reason = why_not()
-    for secs in ((3.0,) if quick else (3.0, 10.0)):
-        rows.append((f"partition {secs:g} s (veth down)", f"did not run: {reason}") if reason else
-                    _row(f"partition {secs:g} s (veth down)", lambda secs=secs: partition(secs)))
+    for secs in (3.0,) if quick else (3.0, 10.0):
+        rows.append(
+            (f"partition {secs:g} s (veth down)", f"did not run: {reason}")
+            if reason
+            else _row(f"partition {secs:g} s (veth down)", lambda secs=secs: partition(secs))
+        )
     rows.append(_row("router killed, restarted after 1 s", router_restart))
     rows.append(_row("flood: 20k garbage samples/s for 2 s", flood))
     print("# teleop bench faults: free space, figures of the slave (of the stalled station for stalls)\n")
-    print("| fault | detection (ms) | ΔP step before / after (bar) | reference step before / after (deg) | "
-          "relink (ms) |")
+    print(
+        "| fault | detection (ms) | ΔP step before / after (bar) | reference step before / after (deg) | relink (ms) |"
+    )
     print("|---|---:|---:|---:|---:|")
     for label, r in rows:
         if isinstance(r, str):
@@ -205,12 +255,16 @@ def main(quick: bool = False, hostile_only: bool = False) -> int:
         if r.get("rows_may_be_missed") and r["rows_missing_s"] > 0.1:  # rows the watcher missed: an upper bound
             det = f"≤ {det} (telemetry missing {r['rows_missing_s']:.1f} s)"
         rel = "–" if r["relink_s"] is None else f"{r['relink_s'] * 1e3:.0f}"
-        print(f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "
-              f"{r['ref_step_before_deg']:.3f} / {r['ref_step_after_deg']:.3f} | {rel} |")
-    print("\n(detection: from the fault to the watchdog's first 'lost' (a stalled station notices at its resume); "
-          "'–' where the link never dropped. "
-          "Relink: from the end of the fault to 'ok' again. Steps: the largest change per tick in the 3 s "
-          "before the fault and from the fault to 3 s after its end; across a stall, the change from the last tick "
-          "before it to the first after it counts (the valves see it). The router row's watcher reaches the "
-          "stations through that router: the rows it missed are not a step, and its detection is an upper bound.)")
+        print(
+            f"| {label} | {det} | {r['dp_step_before_bar']:.3f} / {r['dp_step_after_bar']:.3f} | "
+            f"{r['ref_step_before_deg']:.3f} / {r['ref_step_after_deg']:.3f} | {rel} |"
+        )
+    print(
+        "\n(detection: from the fault to the watchdog's first 'lost' (a stalled station notices at its resume); "
+        "'–' where the link never dropped. "
+        "Relink: from the end of the fault to 'ok' again. Steps: the largest change per tick in the 3 s "
+        "before the fault and from the fault to 3 s after its end; across a stall, the change from the last tick "
+        "before it to the first after it counts (the valves see it). The router row's watcher reaches the "
+        "stations through that router: the rows it missed are not a step, and its detection is an upper bound.)"
+    )
     return 0

@@ -46,11 +46,13 @@ def _receiver(kind: str, port: int, n: int, ready: Any, out: Any) -> None:
 
         session = zenoh.open(_zenoh_config([f"tcp/127.0.0.1:{port}"], [], kind == "zenoh-lowlatency"))
         try:
+
             def on(s: Any) -> None:
                 now = time.monotonic()
                 c = ControlSample.decode(s.payload.to_bytes())
                 arrivals.append(now)
                 sent.append(c.t_s)
+
             sub = session.declare_subscriber("bench/link", on)
             ready.set()
             end = time.monotonic() + 60
@@ -95,8 +97,12 @@ def _sender(kind: str, port: int, n: int, rate_hz: float, ready: Any) -> None:
 
         session = zenoh.open(_zenoh_config([], [f"tcp/127.0.0.1:{port}"], kind == "zenoh-lowlatency"))
         try:
-            pub = session.declare_publisher("bench/link", express=True, priority=zenoh.Priority.REAL_TIME,
-                                            congestion_control=zenoh.CongestionControl.DROP)
+            pub = session.declare_publisher(
+                "bench/link",
+                express=True,
+                priority=zenoh.Priority.REAL_TIME,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
             time.sleep(1.0)  # let the route settle
             paced_samples(n + 50, rate_hz, pub.put)
             time.sleep(0.5)
@@ -137,8 +143,11 @@ def codec_cost(n: int = 50000) -> tuple[float, float]:
     return (t1 - t0) / n * 1e6, (t2 - t1) / n * 1e6
 
 
-KINDS = {"udp": "raw UDP socket (the floor)", "zenoh": "Zenoh TCP, station settings (express, real-time priority)",
-         "zenoh-lowlatency": "Zenoh TCP, lowlatency transport (deploy option)"}
+KINDS = {
+    "udp": "raw UDP socket (the floor)",
+    "zenoh": "Zenoh TCP, station settings (express, real-time priority)",
+    "zenoh-lowlatency": "Zenoh TCP, lowlatency transport (deploy option)",
+}
 
 
 def main(quick: bool = False) -> int:
@@ -154,9 +163,11 @@ def main(quick: bool = False) -> int:
         base = np.percentile(res["udp"], 50)
         for kind in KINDS:
             lat = res[kind]
-            print(f"| {KINDS[kind]} | {rate:g} | "
-                  f"{np.percentile(lat, 50):.0f} | {np.percentile(lat, 99):.0f} | {lat.max():.0f} | "
-                  f"{np.percentile(lat, 50) / base:.2f} |")
+            print(
+                f"| {KINDS[kind]} | {rate:g} | "
+                f"{np.percentile(lat, 50):.0f} | {np.percentile(lat, 99):.0f} | {lat.max():.0f} | "
+                f"{np.percentile(lat, 50) / base:.2f} |"
+            )
     enc, dec = codec_cost(10000 if quick else 50000)
     print(f"\n| codec (ControlSample, {len(ControlSample.encode(Sample(1, 1.0, 0.1, 0.0, 0.0, 0, 0.0)))} bytes) | µs |")
     print("|---|---:|")

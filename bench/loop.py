@@ -42,22 +42,35 @@ def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None)
         comp = ser["compute_s"] * 1e3
         ticks = after[side]["ticks"] - before[side]["ticks"]
         misses = after[side]["deadline_misses"] - before[side]["deadline_misses"]
-        out.append({"side": side, "rate": rate_hz, "ticks": len(late),
-                    "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                    "max": float(late.max()), "misses_per_10k": misses / max(ticks, 1) * 1e4,
-                    "comp_p50": float(np.percentile(comp, 50)), "comp_p99": float(np.percentile(comp, 99)),
-                    "achieved": after[side]["rate_hz"]})
+        out.append(
+            {
+                "side": side,
+                "rate": rate_hz,
+                "ticks": len(late),
+                "p50": float(np.percentile(late, 50)),
+                "p99": float(np.percentile(late, 99)),
+                "max": float(late.max()),
+                "misses_per_10k": misses / max(ticks, 1) * 1e4,
+                "comp_p50": float(np.percentile(comp, 50)),
+                "comp_p99": float(np.percentile(comp, 99)),
+                "achieved": after[side]["rate_hz"],
+            }
+        )
     return out
 
 
 def print_table(rows: list[dict[str, float]], title: str) -> None:
     print(f"## {title}\n")
-    print("| station | rate (Hz) | achieved | ticks | period error p50 (ms) | p99 (ms) | max (ms) | "
-          "misses / 10k ticks | compute p50 (ms) | compute p99 (ms) |")
+    print(
+        "| station | rate (Hz) | achieved | ticks | period error p50 (ms) | p99 (ms) | max (ms) | "
+        "misses / 10k ticks | compute p50 (ms) | compute p99 (ms) |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['side']} | {r['rate']:g} | {r['achieved']:.1f} | {r['ticks']} | {r['p50']:.3f} | {r['p99']:.3f} | "
-              f"{r['max']:.3f} | {r['misses_per_10k']:.1f} | {r['comp_p50']:.3f} | {r['comp_p99']:.3f} |")
+        print(
+            f"| {r['side']} | {r['rate']:g} | {r['achieved']:.1f} | {r['ticks']} | {r['p50']:.3f} | {r['p99']:.3f} | "
+            f"{r['max']:.3f} | {r['misses_per_10k']:.1f} | {r['comp_p50']:.3f} | {r['comp_p99']:.3f} |"
+        )
     print()
 
 
@@ -80,24 +93,40 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
     """The floor: two bare Python loops (same timer, no Zenoh, no control law) side by side."""
     import subprocess
 
-    procs = [subprocess.Popen([sys.executable, "-c", BARE, str(rate_hz), sched, str(ticks)], stdout=subprocess.PIPE,
-                              text=True) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", BARE, str(rate_hz), sched, str(ticks)], stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
     rows = []
     for i, p in enumerate(procs):
         out, _ = p.communicate(timeout=ticks / rate_hz + 60)
         misses, *vals = out.split()
         late = np.array([float(v) for v in vals]) * 1e3
-        rows.append({"side": f"bare loop {i + 1}", "rate": rate_hz, "ticks": len(late),
-                     "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                     "max": float(late.max()), "misses_per_10k": int(misses) / len(late) * 1e4,
-                     "comp_p50": float("nan"), "comp_p99": float("nan"), "achieved": rate_hz})
+        rows.append(
+            {
+                "side": f"bare loop {i + 1}",
+                "rate": rate_hz,
+                "ticks": len(late),
+                "p50": float(np.percentile(late, 50)),
+                "p99": float(np.percentile(late, 99)),
+                "max": float(late.max()),
+                "misses_per_10k": int(misses) / len(late) * 1e4,
+                "comp_p50": float("nan"),
+                "comp_p99": float("nan"),
+                "achieved": rate_hz,
+            }
+        )
     return rows
 
 
 def main(quick: bool = False) -> int:
     print("# teleop bench loop: master and slave together on this machine\n")
-    setups = (("normal scheduling", ()),
-              ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50")))
+    setups = (
+        ("normal scheduling", ()),
+        ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50")),
+    )
     for title, extra in setups:
         rows = []
         for rate, secs in ((200.0, 10.0 if quick else 50.0), (1000.0, 4.0 if quick else 10.0)):
@@ -105,8 +134,10 @@ def main(quick: bool = False) -> int:
             rows += measure(rate, secs, extra)
             rows += bare_loops(rate, int(rate * secs), "fifo" if extra else "normal")
         print_table(rows, title)
-    print("(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
-          "machine's scheduler allows)")
+    print(
+        "(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
+        "machine's scheduler allows)"
+    )
     return 0
 
 

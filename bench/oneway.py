@@ -45,14 +45,16 @@ def main(argv: list[str] | None = None) -> int:
                 lat.append(now - ControlSample.decode(s.payload.to_bytes()).t_s)
                 if len(lat) >= args.n:
                     done.set()
+
             sub = session.declare_subscriber(key, on)
             print("ready", file=sys.stderr, flush=True)
             done.wait(args.timeout)
             sub.undeclare()
             print(json.dumps(lat[: args.n]))
         else:
-            pub = session.declare_publisher(key, express=True, priority=zenoh.Priority.REAL_TIME,
-                                            congestion_control=zenoh.CongestionControl.DROP)
+            pub = session.declare_publisher(
+                key, express=True, priority=zenoh.Priority.REAL_TIME, congestion_control=zenoh.CongestionControl.DROP
+            )
             time.sleep(1.5)  # routes settle
             paced_samples(args.n + 200, args.rate_hz, pub.put)
             pub.undeclare()

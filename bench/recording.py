@@ -39,9 +39,15 @@ def run(rate_hz: float, seconds: float, record_dir: Path | None) -> tuple[list[d
         rows = timing(rig, s, rate_hz, seconds)
         span = time.monotonic() - t0
         after = {side: ask(s, rig.name, side, "status").data["recording"] for side in ("master", "slave")}
-    rec = {side: {"bytes_per_min": (after[side]["bytes"] - before[side]["bytes"]) / span * 60.0,
-                  "high_water": after[side]["queue_high_water"], "dropped": after[side]["dropped"],
-                  "error": after[side]["error"]} for side in ("master", "slave")}
+    rec = {
+        side: {
+            "bytes_per_min": (after[side]["bytes"] - before[side]["bytes"]) / span * 60.0,
+            "high_water": after[side]["queue_high_water"],
+            "dropped": after[side]["dropped"],
+            "error": after[side]["error"],
+        }
+        for side in ("master", "slave")
+    }
     return rows, rec
 
 

@@ -30,8 +30,6 @@ from bilateral.simulator import SimResult, simulate, simulated_plant
 RAD2DEG = 180.0 / math.pi
 
 
-
-
 def _timed(fn: Callable[[], SimResult]) -> tuple[SimResult, float]:
     t0 = time.perf_counter()
     r = fn()
@@ -39,8 +37,10 @@ def _timed(fn: Callable[[], SimResult]) -> tuple[SimResult, float]:
 
 
 def _max_diff_deg(a: SimResult, b: SimResult) -> float:
-    d = max(np.max(np.abs(a.master["theta_rad"] - b.master["theta_rad"])),
-            np.max(np.abs(a.slave["theta_rad"] - b.slave["theta_rad"])))
+    d = max(
+        np.max(np.abs(a.master["theta_rad"] - b.master["theta_rad"])),
+        np.max(np.abs(a.slave["theta_rad"] - b.slave["theta_rad"])),
+    )
     return float(d) * RAD2DEG
 
 
@@ -77,6 +77,7 @@ def per_step_costs(n: int = 20000) -> list[tuple[str, float]]:
         plant.command(0.1 * math.sin(i * 0.01))
         clock.t_s += dt
         plant.read()
+
     cost("rig tick (command + read: RK4 over 5 ms)", rig_tick)
     return out
 
@@ -91,15 +92,28 @@ def main(quick: bool = False) -> int:
         rk4, t_rk4 = min((_timed(lambda cfg=cfg: simulate(cfg)) for _ in range(3)), key=lambda x: x[1])
         ivp, t_ivp = _timed(lambda cfg=cfg: simulate(cfg, plant_factory=IvpAPAM.factory()))
         ref, _ = _timed(lambda cfg=cfg: simulate(cfg, plant_factory=IvpAPAM.factory("LSODA", 1e-10, 1e-13)))
-        rows.append((scn, duration / t_rk4, duration / t_ivp, t_ivp / t_rk4,
-                     _max_diff_deg(rk4, ivp), _max_diff_deg(rk4, ref), _max_diff_deg(ivp, ref)))
-    print("| scenario | RK4 rig (x real time) | solve_ivp LSODA (x real time) | speed-up | "
-          "max |Δθ| RK4 vs LSODA (deg) | RK4 vs tight (deg) | LSODA vs tight (deg) |")
+        rows.append(
+            (
+                scn,
+                duration / t_rk4,
+                duration / t_ivp,
+                t_ivp / t_rk4,
+                _max_diff_deg(rk4, ivp),
+                _max_diff_deg(rk4, ref),
+                _max_diff_deg(ivp, ref),
+            )
+        )
+    print(
+        "| scenario | RK4 rig (x real time) | solve_ivp LSODA (x real time) | speed-up | "
+        "max |Δθ| RK4 vs LSODA (deg) | RK4 vs tight (deg) | LSODA vs tight (deg) |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|")
     for scn, a, b, sp, d1, d2, d3 in rows:
         print(f"| {scn} | {a:.0f} | {b:.1f} | {sp:.0f}x | {d1:.2e} | {d2:.2e} | {d3:.2e} |")
-    print("\n(closed loop: angle differences include controller reactions to encoder counts that"
-          " flip differently; 'tight' is LSODA with rtol 1e-10, atol 1e-13)\n")
+    print(
+        "\n(closed loop: angle differences include controller reactions to encoder counts that"
+        " flip differently; 'tight' is LSODA with rtol 1e-10, atol 1e-13)\n"
+    )
     print("| per-step cost | µs |")
     print("|---|---:|")
     for name, us in per_step_costs(4000 if quick else 20000):

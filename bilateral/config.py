@@ -38,9 +38,14 @@ class LinkParams(Params):
     s2m_delay_s: float = param(0.0, 0, 10, unit="s", doc="slave -> master one-way delay")
     jitter_s: float = param(0.0, 0, 10, unit="s", doc="uniform +- jitter on each delay")
     loss: float = param(0.0, 0, 1, unit="", doc="probability that a sample is dropped")
-    transport_s: float = param(0.0, 0, 1, unit="s",
-                               doc="wire latency added before the emulated delay; 0 = the ideal rig "
-                                    "(the delay set is the delay the samples see)")
+    transport_s: float = param(
+        0.0,
+        0,
+        1,
+        unit="s",
+        doc="wire latency added before the emulated delay; 0 = the ideal rig "
+        "(the delay set is the delay the samples see)",
+    )
 
     def emulation(self) -> dict[str, float]:
         """What the emulation is, as requests, replies, the status and ``teleop sim --json`` carry it:
@@ -54,8 +59,9 @@ class SimConfig(Params):
 
     scenario: str = choice("free-space", SCENARIOS, doc="which experiment")
     duration_s: float = param(0.0, 0, 1e5, unit="s", doc="run length; 0 = the scenario's own")
-    dt_s: float = param(0.005, 1e-4, 1.0, unit="s", doc="control period, paper Sec. IV (5 ms); a station's is its "
-                                                         "--rate-hz")
+    dt_s: float = param(
+        0.005, 1e-4, 1.0, unit="s", doc="control period, paper Sec. IV (5 ms); a station's is its --rate-hz"
+    )
     seed: int = param(0, 0, 2**31 - 1, integer=True, unit="", doc="seeds the link's jitter and loss")
     wall: str = choice("scenario", ("scenario", *WALL_PRESETS), doc="override the scenario's wall preset")
     nominal: NominalParams = NominalParams()

@@ -67,15 +67,34 @@ def sign(x: float) -> float:
 class SmcParams(Params):
     """Fast nonsingular terminal sliding-mode gains, paper Sec. IV-B."""
 
-    lambda_: float = param(8.0, 0, 1e4, lo_open=True, unit="1/s^(1-alpha)", doc="surface gain, paper Sec. IV-B", live="lambda")
-    alpha: float = param(5 / 7, 0.5, 1, lo_open=True, hi_open=True, unit="",
-                         doc="terminal exponent p/q = 5/7; (1/2, 1) avoids the singularity (Remark 1)", live="alpha")
-    varsigma: float = param(1e-4, 0, 1, lo_open=True, unit="rad",
-                            doc="switch to the quadratic branch below |e| = varsigma, eq. 36", live="varsigma")
+    lambda_: float = param(
+        8.0, 0, 1e4, lo_open=True, unit="1/s^(1-alpha)", doc="surface gain, paper Sec. IV-B", live="lambda"
+    )
+    alpha: float = param(
+        5 / 7,
+        0.5,
+        1,
+        lo_open=True,
+        hi_open=True,
+        unit="",
+        doc="terminal exponent p/q = 5/7; (1/2, 1) avoids the singularity (Remark 1)",
+        live="alpha",
+    )
+    varsigma: float = param(
+        1e-4,
+        0,
+        1,
+        lo_open=True,
+        unit="rad",
+        doc="switch to the quadratic branch below |e| = varsigma, eq. 36",
+        live="varsigma",
+    )
     nu: float = param(9 / 11, 0, 1, lo_open=True, hi_open=True, unit="", doc="reaching exponent, eq. 27", live="nu")
     epsilon: float = param(0.1, 0, 100, unit="N m", doc="disturbance bound of the switching term", live="epsilon")
     rho1: float = param(10.0, 0, 1e4, unit="1/s", doc="linear reaching gain, acceleration units (times M)", live="rho1")
-    rho2: float = param(2.0, 0, 1e4, unit="(rad/s)^(1-nu)/s", doc="power reaching gain, acceleration units (times M)", live="rho2")
+    rho2: float = param(
+        2.0, 0, 1e4, unit="(rad/s)^(1-nu)/s", doc="power reaching gain, acceleration units (times M)", live="rho2"
+    )
 
 
 class Fntsmc:
@@ -89,8 +108,13 @@ class Fntsmc:
     With ``use_observer=False`` and rho1 = rho2 = 0 it is the TSMC baseline.
     """
 
-    def __init__(self, params: SmcParams = SmcParams(), nominal: NominalParams = NominalParams(),
-                 use_observer: bool = True, reaching: bool = True) -> None:
+    def __init__(
+        self,
+        params: SmcParams = SmcParams(),
+        nominal: NominalParams = NominalParams(),
+        use_observer: bool = True,
+        reaching: bool = True,
+    ) -> None:
         self.p = params
         self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
         self.use_observer = use_observer

@@ -50,85 +50,157 @@ CODE = {name: i for i, name in enumerate(COUPLINGS)}
 class TdpaParams(Params):
     """Time-domain passivity: which ports are observed, how hard the controllers may act."""
 
-    ports: str = choice("channel", ("channel", "ends"),
-                        doc="observe the channel's ports, or the operator's hand and the contact")
-    pc_limit: float = param(1.0, 0, 1, lo_open=True, unit="",
-                            doc="largest part of the port's force (master) or velocity (slave) a PC may take out "
-                                "in one tick: 1 = down to zero, so W never goes negative; below 1 the leftover "
-                                "is carried to the next tick. The PC's action is bounded by the signal itself: "
-                                "it shrinks toward zero, never spikes (omega -> 0 included)")
-    force_deadband_nm: float = param(0.08, 0, 10, unit="N m",
-                                     doc="|tau_hat_sd| below this carries no energy: the books and the PCs ignore it "
-                                         "(the observer's free-space error times the velocity is not energy, and "
-                                         "spending it on PC action costs free-space tracking); the force itself is "
-                                         "reflected as direct reflects it, so the approach is direct's")
-    drift_gain_per_s: float = param(10.0, 0, 100, unit="1/s",
-                                    doc="drift compensator: pulls the slave's reference back to theta_m(t - D), "
-                                        "paid only from surplus energy")
+    ports: str = choice(
+        "channel", ("channel", "ends"), doc="observe the channel's ports, or the operator's hand and the contact"
+    )
+    pc_limit: float = param(
+        1.0,
+        0,
+        1,
+        lo_open=True,
+        unit="",
+        doc="largest part of the port's force (master) or velocity (slave) a PC may take out "
+        "in one tick: 1 = down to zero, so W never goes negative; below 1 the leftover "
+        "is carried to the next tick. The PC's action is bounded by the signal itself: "
+        "it shrinks toward zero, never spikes (omega -> 0 included)",
+    )
+    force_deadband_nm: float = param(
+        0.08,
+        0,
+        10,
+        unit="N m",
+        doc="|tau_hat_sd| below this carries no energy: the books and the PCs ignore it "
+        "(the observer's free-space error times the velocity is not energy, and "
+        "spending it on PC action costs free-space tracking); the force itself is "
+        "reflected as direct reflects it, so the approach is direct's",
+    )
+    drift_gain_per_s: float = param(
+        10.0,
+        0,
+        100,
+        unit="1/s",
+        doc="drift compensator: pulls the slave's reference back to theta_m(t - D), paid only from surplus energy",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class WaveParams(Params):
     """Wave variables: impedance, filter on received waves, drift correction."""
 
-    b_nms_rad: float = param(5.0, 2.0, 10.0, unit="N m s/rad",
-                             doc="wave impedance; below 2 the local loop tau_sd -> omega_sd -> observer "
-                                 "diverges from 250 ms (design); above 10 the damper's loop through the "
-                                 "master's filter, servo and encoder rings (measured: 10 quiet in every "
-                                 "contact run at 0 and 100 ms, 15 sustains an oscillation on the stiff wall "
-                                 "at 0 ms; a servo that tracked at once would put the edge at 5.5)")
-    filter_hz: float = param(5.0, 0.0, 100.0, lo_open=True, unit="Hz",
-                             doc="first-order low-pass on the waves the master receives (passive: it only "
-                                 "absorbs); below half the control rate (wave_problems). Off was allowed and "
-                                 "diverged at 100 ms")
-    drift_gain_per_s: float = param(2.0, 0, 100, unit="1/s",
-                                    doc="drift correction toward theta_m(t - D), applied only where it dissipates")
-    max_offset_deg: float = param(3.0, 0.1, 20.0, unit="deg",
-                                  doc="the slave's reference stays within this of theta_m(t - D): unbounded, the "
-                                      "wave's drift let the slave swing past 30 deg (divergent) from 500 ms")
+    b_nms_rad: float = param(
+        5.0,
+        2.0,
+        10.0,
+        unit="N m s/rad",
+        doc="wave impedance; below 2 the local loop tau_sd -> omega_sd -> observer "
+        "diverges from 250 ms (design); above 10 the damper's loop through the "
+        "master's filter, servo and encoder rings (measured: 10 quiet in every "
+        "contact run at 0 and 100 ms, 15 sustains an oscillation on the stiff wall "
+        "at 0 ms; a servo that tracked at once would put the edge at 5.5)",
+    )
+    filter_hz: float = param(
+        5.0,
+        0.0,
+        100.0,
+        lo_open=True,
+        unit="Hz",
+        doc="first-order low-pass on the waves the master receives (passive: it only "
+        "absorbs); below half the control rate (wave_problems). Off was allowed and "
+        "diverged at 100 ms",
+    )
+    drift_gain_per_s: float = param(
+        2.0, 0, 100, unit="1/s", doc="drift correction toward theta_m(t - D), applied only where it dissipates"
+    )
+    max_offset_deg: float = param(
+        3.0,
+        0.1,
+        20.0,
+        unit="deg",
+        doc="the slave's reference stays within this of theta_m(t - D): unbounded, the "
+        "wave's drift let the slave swing past 30 deg (divergent) from 500 ms",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class MmtParams(Params):
     """Model-mediated teleoperation: the slave's wall fit, the master's rendering."""
 
-    forgetting: float = param(0.9999, 0.9, 1.0, unit="",
-                              doc="RLS forgetting factor per tick (0.9999: ~20 s memory at 200 Hz: the hold "
-                                  "excites the fit little, a short memory lets it wander)")
+    forgetting: float = param(
+        0.9999,
+        0.9,
+        1.0,
+        unit="",
+        doc="RLS forgetting factor per tick (0.9999: ~20 s memory at 200 Hz: the hold "
+        "excites the fit little, a short memory lets it wander)",
+    )
     contact_on_nm: float = param(0.1, 0.01, 10, unit="N m", doc="|tau_hat_sd| above which the slave is in contact")
     contact_off_nm: float = param(0.05, 0.0, 10, unit="N m", doc="|tau_hat_sd| below which contact ends (hysteresis)")
-    k_max_nm_rad: float = param(10000.0, 1, 1e6, unit="N m/rad",
-                                doc="stiffest wall the master renders, and how it renders a rigid one (teleop "
-                                    "experiment zwidth, 27 s holds: every wall to 3000 N m/rad is stable at any "
-                                    "damping to 2, 10000 with 2; the operator feels at most ~1100 of it)")
-    k_onset_nm_rad: float = param(10.0, 0.1, 1e4, unit="N m/rad",
-                                  doc="the wall rendered from the slave's contact angle until its stiffness is "
-                                      "identified: conservative, as stiff as the impedance filter's own spring (a "
-                                      "few counts of a force-capped push read far stiffer than the wall is)")
-    probe_nm: float = param(0.3, 0.0, 10, unit="N m",
-                                doc="slave: how hard it may push a wall not yet identified, whatever the operator is "
-                                    "shown (7 counts into the 28 N m/rad wall; a wall that gives less than one count "
-                                    "under it is at least 195 N m/rad: rigid for this master)")
-    b_max_nms_rad: float = param(2.0, 0, 1e4, unit="N m s/rad",
-                                 doc="most damping the master renders (the Z-width map's damping axis); a rigid "
-                                     "wall, whose damping cannot be identified, is rendered with this much")
-    excursion_counts: int = param(4, 1, 1000, integer=True, unit="",
-                                  doc="penetration (encoder counts) below which K_e is unidentifiable: rigid")
-    force_rate_nm_s: float = param(3.0, 0.01, 1e5, unit="N m/s",
-                                   doc="master: fastest the rendered force changes (0.015 N m per 5 ms tick): a model "
-                                       "that changes or appears moves the force without a jump, and slowly enough "
-                                       "that a master that traveled on during the round trip is eased back out "
-                                       "(the impedance filter's B_d sets how fast) rather than thrown")
-    force_margin_nm: float = param(0.05, 0, 10, unit="N m",
-                                   doc="slave in contact: push at most the force shown to the operator (+ 10 %) + this")
-    tank_max_j: float = param(0.05, 0, 10, unit="J",
-                              doc="master: the most energy the rendered wall may give back beyond what the port put "
-                                  "in, saved from the impedance filter's own damping")
+    k_max_nm_rad: float = param(
+        10000.0,
+        1,
+        1e6,
+        unit="N m/rad",
+        doc="stiffest wall the master renders, and how it renders a rigid one (teleop "
+        "experiment zwidth, 27 s holds: every wall to 3000 N m/rad is stable at any "
+        "damping to 2, 10000 with 2; the operator feels at most ~1100 of it)",
+    )
+    k_onset_nm_rad: float = param(
+        10.0,
+        0.1,
+        1e4,
+        unit="N m/rad",
+        doc="the wall rendered from the slave's contact angle until its stiffness is "
+        "identified: conservative, as stiff as the impedance filter's own spring (a "
+        "few counts of a force-capped push read far stiffer than the wall is)",
+    )
+    probe_nm: float = param(
+        0.3,
+        0.0,
+        10,
+        unit="N m",
+        doc="slave: how hard it may push a wall not yet identified, whatever the operator is "
+        "shown (7 counts into the 28 N m/rad wall; a wall that gives less than one count "
+        "under it is at least 195 N m/rad: rigid for this master)",
+    )
+    b_max_nms_rad: float = param(
+        2.0,
+        0,
+        1e4,
+        unit="N m s/rad",
+        doc="most damping the master renders (the Z-width map's damping axis); a rigid "
+        "wall, whose damping cannot be identified, is rendered with this much",
+    )
+    excursion_counts: int = param(
+        4, 1, 1000, integer=True, unit="", doc="penetration (encoder counts) below which K_e is unidentifiable: rigid"
+    )
+    force_rate_nm_s: float = param(
+        3.0,
+        0.01,
+        1e5,
+        unit="N m/s",
+        doc="master: fastest the rendered force changes (0.015 N m per 5 ms tick): a model "
+        "that changes or appears moves the force without a jump, and slowly enough "
+        "that a master that traveled on during the round trip is eased back out "
+        "(the impedance filter's B_d sets how fast) rather than thrown",
+    )
+    force_margin_nm: float = param(
+        0.05, 0, 10, unit="N m", doc="slave in contact: push at most the force shown to the operator (+ 10 %) + this"
+    )
+    tank_max_j: float = param(
+        0.05,
+        0,
+        10,
+        unit="J",
+        doc="master: the most energy the rendered wall may give back beyond what the port put "
+        "in, saved from the impedance filter's own damping",
+    )
 
     def check(self) -> None:
         if self.contact_off_nm >= self.contact_on_nm:
-            raise ConfigError("contact_off_nm", f"{self.contact_off_nm!r} must be below contact_on_nm "
-                              f"({self.contact_on_nm!r}) for the hysteresis")
+            raise ConfigError(
+                "contact_off_nm",
+                f"{self.contact_off_nm!r} must be below contact_on_nm ({self.contact_on_nm!r}) for the hysteresis",
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,8 +230,12 @@ def coupling_problems(params: CouplingParams, dt: float) -> list[tuple[str, str]
     out: list[tuple[str, str]] = []
     nyquist = 0.5 / dt
     if params.kind == "wave" and params.wave.filter_hz >= nyquist:
-        out.append(("wave.filter_hz", f"{params.wave.filter_hz:g} Hz is not below half the control rate "
-                                      f"({nyquist:g} Hz at {dt * 1e3:g} ms)"))
+        out.append(
+            (
+                "wave.filter_hz",
+                f"{params.wave.filter_hz:g} Hz is not below half the control rate ({nyquist:g} Hz at {dt * 1e3:g} ms)",
+            )
+        )
     return out
 
 
@@ -218,8 +294,17 @@ class MasterCoupling:
         self.model_k = 0.0  # the rendered wall model's stiffness (mmt)
         self.model_theta = 0.0  # and its angle
 
-    def reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
-                tau_md: float, dt: float, pred: tuple[float, float, float, float] | None = None) -> float:
+    def reflect(
+        self,
+        s: Sample | None,
+        new: bool,
+        fade: float,
+        theta: float,
+        omega: float,
+        tau_md: float,
+        dt: float,
+        pred: tuple[float, float, float, float] | None = None,
+    ) -> float:
         """tau_r this tick (``theta``, ``omega``: the master's port).
 
         ``pred``: where the port (the impedance filter's output) ends this step without a reflected
@@ -251,8 +336,9 @@ class MasterCoupling:
         self.energy = old.energy
         self.tau_r = old.tau_r
 
-    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
-                 tau_md: float, dt: float) -> float:
+    def _reflect(
+        self, s: Sample | None, new: bool, fade: float, theta: float, omega: float, tau_md: float, dt: float
+    ) -> float:
         self.tau_r = tau = self.bound(self.received_tau(s) * fade, dt)
         self.energy.flow(tau * omega, dt)
         self.energy.w_j = self.energy.observe(s.e_in_j if s is not None else None)
@@ -280,15 +366,17 @@ class SlaveCoupling:
         self.model = (0.0, 0.0)  # (theta_w, signed K): no contact model
         self.quantum = quantum_rad
 
-    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
-                   dt: float) -> tuple[float, float]:
+    def _reference(
+        self, s: Sample, new: bool, theta: float, omega: float, tau_s: float, dt: float
+    ) -> tuple[float, float]:
         self.omega_sd = s.omega_rad_s
         self.energy.flow(-tau_s * s.omega_rad_s, dt)
         self.energy.w_j = self.energy.observe(s.e_in_j)
         return s.theta_rad, s.omega_rad_s
 
-    def reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
-                  dt: float) -> tuple[float, float]:
+    def reference(
+        self, s: Sample, new: bool, theta: float, omega: float, tau_s: float, dt: float
+    ) -> tuple[float, float]:
         """(theta, omega) reference from the newest master sample ``s`` (``new``: first seen this
         tick); ``theta``, ``omega`` are the slave's own, ``tau_s`` its tau_hat_sd."""
         return self._reference(s, new, theta, omega, tau_s, dt)
@@ -357,8 +445,9 @@ class TdpaMaster(MasterCoupling):
     name = "tdpa"
     filter_port = False  # the slave's omega_sd starts from the omega_m this side sends: the same signal
 
-    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
-                 tau_md: float, dt: float) -> float:
+    def _reflect(
+        self, s: Sample | None, new: bool, fade: float, theta: float, omega: float, tau_md: float, dt: float
+    ) -> float:
         p, e = self.params.tdpa, self.energy
         tau = self.bound(self.received_tau(s) * fade, dt)
         # the deadband is the energy books' and the PC's, not the operator's: below it the force
@@ -393,8 +482,9 @@ class TdpaSlave(SlaveCoupling):
         super().__init__(params, quantum_rad)
         self.drift = _Drift(params.tdpa.drift_gain_per_s)
 
-    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
-                   dt: float) -> tuple[float, float]:
+    def _reference(
+        self, s: Sample, new: bool, theta: float, omega: float, tau_s: float, dt: float
+    ) -> tuple[float, float]:
         p, e, d = self.params.tdpa, self.energy, self.drift
         if abs(tau_s) < p.force_deadband_nm:
             tau_s = 0.0
@@ -440,8 +530,9 @@ class WaveMaster(MasterCoupling):
         super().__init__(params, nominal_tau_max, rate_nm_s)
         self.v = 0.0  # filtered received wave
 
-    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
-                 tau_md: float, dt: float) -> float:
+    def _reflect(
+        self, s: Sample | None, new: bool, fade: float, theta: float, omega: float, tau_md: float, dt: float
+    ) -> float:
         p = self.params.wave
         b, r = p.b_nms_rad, math.sqrt(2.0 * p.b_nms_rad)
         v_in = s.wave if (s is not None and new and s.coupling == CODE["wave"]) else 0.0  # missing: zero
@@ -471,8 +562,9 @@ class WaveSlave(SlaveCoupling):
         super().__init__(params, quantum_rad)
         self.drift = _Drift(params.wave.drift_gain_per_s, math.radians(params.wave.max_offset_deg))
 
-    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
-                   dt: float) -> tuple[float, float]:
+    def _reference(
+        self, s: Sample, new: bool, theta: float, omega: float, tau_s: float, dt: float
+    ) -> tuple[float, float]:
         p, e = self.params.wave, self.energy
         b = p.b_nms_rad
         u = s.wave if (new and s.coupling == CODE["wave"]) else 0.0
@@ -507,8 +599,9 @@ class MmtMaster(MasterCoupling):
 
     name = "mmt"
 
-    def __init__(self, params: CouplingParams, nominal_tau_max: float, damping_nms_rad: float = 0.0,
-                 rate_nm_s: float = math.inf) -> None:
+    def __init__(
+        self, params: CouplingParams, nominal_tau_max: float, damping_nms_rad: float = 0.0, rate_nm_s: float = math.inf
+    ) -> None:
         super().__init__(params, nominal_tau_max, rate_nm_s)
         self.k = self.b = 0.0  # the rendered model (signed k: the wall's side)
         self.theta_w = 0.0
@@ -516,8 +609,9 @@ class MmtMaster(MasterCoupling):
         self.tank_j = 0.0  # energy the wall may give back: what the port put in, and the filter's damping
         self.damping = damping_nms_rad  # the impedance filter's own B_d: it dissipates B_d omega^2, the tank's income
 
-    def _reflect(self, s: Sample | None, new: bool, fade: float, theta: float, omega: float,
-                 tau_md: float, dt: float) -> float:
+    def _reflect(
+        self, s: Sample | None, new: bool, fade: float, theta: float, omega: float, tau_md: float, dt: float
+    ) -> float:
         p, e = self.params.mmt, self.energy
         if s is not None and s.coupling == CODE["mmt"] and math.isfinite(s.model_k_nm_rad + s.model_theta_rad):
             k = math.copysign(min(abs(s.model_k_nm_rad), p.k_max_nm_rad), s.model_k_nm_rad)
@@ -591,8 +685,9 @@ class MmtSlave(SlaveCoupling):
         self.force_max = 0.0  # the most force felt in this contact
         self.identified = False  # the model is a fit or rigid (not the onset's conservative one)
 
-    def _reference(self, s: Sample, new: bool, theta: float, omega: float, tau_s: float,
-                   dt: float) -> tuple[float, float]:
+    def _reference(
+        self, s: Sample, new: bool, theta: float, omega: float, tau_s: float, dt: float
+    ) -> tuple[float, float]:
         p = self.params.mmt
         self.tau_shown = s.tau_r_nm if s.coupling == CODE["mmt"] and math.isfinite(s.tau_r_nm) else 0.0
         # the fit starts where the estimate first rises above its noise (the hysteresis' lower

@@ -30,9 +30,19 @@ IMPAIRED_WALLS = WALLS
 PRICE_SCENARIO = "free-space-held"
 PRICE_DELAYS_MS = (0, 100)
 
-KEYS = ("verdict", "verdict_margins", "transparency", "hold_pp_nm", "contact_episodes",
-        "channel_energy_generated_j", "pc_dissipated_j", "drift_after_release_deg", "force_reflection_rms_nm",
-        "max_abs_delta_p_bar", "l2_ms_deg")
+KEYS = (
+    "verdict",
+    "verdict_margins",
+    "transparency",
+    "hold_pp_nm",
+    "contact_episodes",
+    "channel_energy_generated_j",
+    "pc_dissipated_j",
+    "drift_after_release_deg",
+    "force_reflection_rms_nm",
+    "max_abs_delta_p_bar",
+    "l2_ms_deg",
+)
 #: The margins a map row keeps (the verdict's full margins list every separation).
 MARGIN_KEYS = ("pp_ratio", "pp_over_bound", "dp_at_limit_pct", "max_angle_deg", "episodes")
 
@@ -50,8 +60,10 @@ STIFFNESS_GOAL = "felt stiffness within 30 %"
 LITERAL_GOAL = "master <= 0.3 deg past the wall"
 
 #: How :func:`best` ranks the couplings of one cell, in words (printed with the table).
-BEST_RULE = ("stable first (a coupling that is not stable is never best); among the stable ones, the most "
-             "transparency goals met, then the smallest steady force error; none stable: none")
+BEST_RULE = (
+    "stable first (a coupling that is not stable is never best); among the stable ones, the most "
+    "transparency goals met, then the smallest steady force error; none stable: none"
+)
 
 
 def goals(r: dict[str, Any]) -> dict[str, bool]:
@@ -67,8 +79,13 @@ def goals(r: dict[str, Any]) -> dict[str, bool]:
         out[LITERAL_GOAL] = ok("master_past_wall_deg", lambda x: abs(x) <= 0.3)
     else:
         kf, kt = t.get("k_felt_nm_rad"), t.get("k_true_nm_rad")
-        out[STIFFNESS_GOAL] = (isinstance(kf, float) and isinstance(kt, float) and math.isfinite(kf / kt)
-                               and kt > 0.0 and abs(kf / kt - 1.0) <= 0.3)
+        out[STIFFNESS_GOAL] = (
+            isinstance(kf, float)
+            and isinstance(kt, float)
+            and math.isfinite(kf / kt)
+            and kt > 0.0
+            and abs(kf / kt - 1.0) <= 0.3
+        )
     return out
 
 
@@ -100,13 +117,21 @@ class Cell:
         return apply(base, over)
 
 
-def cells(quick: bool = False, couplings: tuple[str, ...] = COUPLINGS, walls: tuple[str, ...] = WALLS,
-          delays_ms: tuple[float, ...] = DELAYS_MS) -> list[Cell]:
+def cells(
+    quick: bool = False,
+    couplings: tuple[str, ...] = COUPLINGS,
+    walls: tuple[str, ...] = WALLS,
+    delays_ms: tuple[float, ...] = DELAYS_MS,
+) -> list[Cell]:
     """Every run of the map, in the order the tables list them (a test may take a corner of it)."""
     hold = QUICK_HOLD_S if quick else HOLD_S
     out = [Cell(c, f"contact-{w}", d, hold_s=hold) for c in couplings for w in walls for d in delays_ms]
-    out += [Cell(c, f"contact-{w}", IMPAIRED["delay_ms"], IMPAIRED["loss"], IMPAIRED["jitter_ms"], hold)
-            for c in couplings for w in walls if w in IMPAIRED_WALLS]
+    out += [
+        Cell(c, f"contact-{w}", IMPAIRED["delay_ms"], IMPAIRED["loss"], IMPAIRED["jitter_ms"], hold)
+        for c in couplings
+        for w in walls
+        if w in IMPAIRED_WALLS
+    ]
     out += [Cell(c, PRICE_SCENARIO, d) for c in couplings for d in PRICE_DELAYS_MS]
     return out
 
@@ -117,9 +142,12 @@ def row(c: Cell, metrics: dict[str, Any]) -> dict[str, Any]:
     if isinstance(out["verdict_margins"], dict):
         m = out["verdict_margins"]
         seps = m.get("separations", [])
-        out["verdict_margins"] = {**{k: m[k] for k in MARGIN_KEYS if k in m}, "separations": len(seps),
-                                  "deepest_separation_deg": max((s["depth_deg"] for s in seps), default=0.0),
-                                  "longest_separation_s": max((s["duration_s"] for s in seps), default=0.0)}
+        out["verdict_margins"] = {
+            **{k: m[k] for k in MARGIN_KEYS if k in m},
+            "separations": len(seps),
+            "deepest_separation_deg": max((s["depth_deg"] for s in seps), default=0.0),
+            "longest_separation_s": max((s["duration_s"] for s in seps), default=0.0),
+        }
     return out
 
 
@@ -199,18 +227,26 @@ def render_markdown(rows: list[dict[str, Any]]) -> str:
         return f"{r.get('verdict')} {_f((r.get('verdict_margins') or {}).get('pp_ratio'), '{:.2f}')}"
 
     head = " | ".join(f"{d} ms" for d in delays)
-    lines = ["Verdict per cell, with the hold's pp₂/pp₁ (sustained at ≥ 0.8 with pp₂ above its bound)", "",
-             f"| coupling | wall | {head} | 1000 ms, 10 % loss, 20 ms jitter |",
-             "|---|---|" + "---|" * (len(delays) + 1)]
+    lines = [
+        "Verdict per cell, with the hold's pp₂/pp₁ (sustained at ≥ 0.8 with pp₂ above its bound)",
+        "",
+        f"| coupling | wall | {head} | 1000 ms, 10 % loss, 20 ms jitter |",
+        "|---|---|" + "---|" * (len(delays) + 1),
+    ]
     for c in couplings:
         for w in walls:
             scn = f"contact-{w}"
             vals = [verdict(by.get((c, scn, d, 0.0))) for d in delays]
             lines.append(f"| {c} | {w} | " + " | ".join(vals) + f" | {verdict(by.get((c, scn, imp_d, imp_l)))} |")
     top = best(rows)
-    lines += ["", f"Best coupling per cell ({BEST_RULE}), with the goals it meets and its steady force error. "
-              f"Goals: {'; '.join(GOALS)}; and {STIFFNESS_GOAL}, or on a literal wall {LITERAL_GOAL}", "",
-              f"| wall | {head} | 1000 ms, 10 % loss, 20 ms jitter |", "|---|" + "---|" * (len(delays) + 1)]
+    lines += [
+        "",
+        f"Best coupling per cell ({BEST_RULE}), with the goals it meets and its steady force error. "
+        f"Goals: {'; '.join(GOALS)}; and {STIFFNESS_GOAL}, or on a literal wall {LITERAL_GOAL}",
+        "",
+        f"| wall | {head} | 1000 ms, 10 % loss, 20 ms jitter |",
+        "|---|" + "---|" * (len(delays) + 1),
+    ]
     for w in walls:
         scn = f"contact-{w}"
         vals = []
@@ -220,17 +256,24 @@ def render_markdown(rows: list[dict[str, Any]]) -> str:
                 continue
             b = top[(scn, d, loss)]
             met = goals(b) if b else {}
-            vals.append("none stable" if b is None else
-                        f"{b['coupling']} ({sum(met.values())}/{len(met)}, {_f(_force_error(b), '{:.1f}')} %)")
+            vals.append(
+                "none stable"
+                if b is None
+                else f"{b['coupling']} ({sum(met.values())}/{len(met)}, {_f(_force_error(b), '{:.1f}')} %)"
+            )
         lines.append(f"| {w} | " + " | ".join(vals) + " |")
-    lines += ["", "Per contact run. Margins: pp₂/pp₁, pp₂ over its bound, |ΔP| at its limit [% of the hold], "
-              "episodes, separations (deepest [deg] / longest [s]). Transparency (over the hold's second half): "
-              "steady force error [%], shown-force peak over the true peak, the largest one-tick change of the "
-              "shown force [N m], felt / true stiffness [N m/rad], master past the slave [deg], the slave's wall "
-              "force over direct's at 0 ms, onset [s] and the master's travel meanwhile [deg], goals met", "",
-              "| run | verdict | pp₂/pp₁ | pp₂/bound | ΔP lim % | ep | sep deep/long | force err % | peak | "
-              "step | K felt / true | m−s | F/F₀ | onset / travel | goals |",
-              "|---|---|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---|---:|"]
+    lines += [
+        "",
+        "Per contact run. Margins: pp₂/pp₁, pp₂ over its bound, |ΔP| at its limit [% of the hold], "
+        "episodes, separations (deepest [deg] / longest [s]). Transparency (over the hold's second half): "
+        "steady force error [%], shown-force peak over the true peak, the largest one-tick change of the "
+        "shown force [N m], felt / true stiffness [N m/rad], master past the slave [deg], the slave's wall "
+        "force over direct's at 0 ms, onset [s] and the master's travel meanwhile [deg], goals met",
+        "",
+        "| run | verdict | pp₂/pp₁ | pp₂/bound | ΔP lim % | ep | sep deep/long | force err % | peak | "
+        "step | K felt / true | m−s | F/F₀ | onset / travel | goals |",
+        "|---|---|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---|---:|",
+    ]
     for r in rows:
         if not r["scenario"].startswith("contact-"):
             continue
@@ -247,17 +290,24 @@ def render_markdown(rows: list[dict[str, Any]]) -> str:
             f" | {_f(t.get('k_felt_nm_rad'), '{:.0f}')} / {_f(t.get('k_true_nm_rad'), '{:.0f}')}"
             f" | {_f(t.get('master_offset_deg'), '{:.3f}')} | {_f(t.get('slave_force_ratio'), '{:.2f}')}"
             f" | {_f(t.get('onset_s'), '{:.2f}')} / {_f(t.get('onset_travel_deg'), '{:.2f}')}"
-            f" | {sum(goals(r).values())}/{len(goals(r))} |")
+            f" | {sum(goals(r).values())}/{len(goals(r))} |"
+        )
     price = [r for r in rows if r["scenario"] == PRICE_SCENARIO]
     if price:
-        lines += ["", "Free-space price, the hand holding the master (free-space-held): L2(θm−θs) [deg], the "
-                  "operator's effort (the hand's torque on the master, RMS [N m]), the force shown where there is "
-                  "none (RMS [N m]); each with its ratio to direct at the same delay", "",
-                  "| coupling | delay | L2 | ×direct | effort | ×direct | shown |",
-                  "|---|---:|---:|---:|---:|---:|---:|"]
+        lines += [
+            "",
+            "Free-space price, the hand holding the master (free-space-held): L2(θm−θs) [deg], the "
+            "operator's effort (the hand's torque on the master, RMS [N m]), the force shown where there is "
+            "none (RMS [N m]); each with its ratio to direct at the same delay",
+            "",
+            "| coupling | delay | L2 | ×direct | effort | ×direct | shown |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
         for r in price:
             t, p = r.get("transparency") or {}, r.get("price") or {}
-            lines.append(f"| {r['coupling']} | {r['delay_ms']:g} ms | {_f(r.get('l2_ms_deg'), '{:.3f}')} | "
-                         f"{_f(p.get('l2_ms_deg'), '{:.2f}')} | {_f(t.get('effort_rms_nm'), '{:.3f}')} | "
-                         f"{_f(p.get('effort_rms_nm'), '{:.2f}')} | {_f(t.get('shown_rms_nm'), '{:.3f}')} |")
+            lines.append(
+                f"| {r['coupling']} | {r['delay_ms']:g} ms | {_f(r.get('l2_ms_deg'), '{:.3f}')} | "
+                f"{_f(p.get('l2_ms_deg'), '{:.2f}')} | {_f(t.get('effort_rms_nm'), '{:.3f}')} | "
+                f"{_f(p.get('effort_rms_nm'), '{:.2f}')} | {_f(t.get('shown_rms_nm'), '{:.3f}')} |"
+            )
     return "\n".join(lines)

@@ -45,8 +45,9 @@ class Load(Protocol):
 class WallParams(Params):
     """Unilateral spring-damper wall: tau_sd = max(0, Ke pen + Be pen'), pen = theta - theta_w > 0."""
 
-    theta_w_deg: float = param(5.0, -90, 90, unit="deg",
-                               doc="wall position: the slave meets it at about 12-13 s of a contact run")
+    theta_w_deg: float = param(
+        5.0, -90, 90, unit="deg", doc="wall position: the slave meets it at about 12-13 s of a contact run"
+    )
     ke_nm_rad: float = param(5.0, 0, 1e6, unit="N m/rad", doc="wall stiffness (soft preset)")
     be_nms_rad: float = param(0.04, 0, 1e4, unit="N m s/rad", doc="wall damping (soft preset)")
 
@@ -148,8 +149,11 @@ class PushIntent(Params):
 
     def check(self) -> None:
         if self.down_s < self.up_s + self.ramp_s:
-            raise ConfigError("down_s", f"{self.down_s!r} starts before the ramp up ends "
-                              f"(needs >= up_s + ramp_s = {self.up_s + self.ramp_s:g})")
+            raise ConfigError(
+                "down_s",
+                f"{self.down_s!r} starts before the ramp up ends "
+                f"(needs >= up_s + ramp_s = {self.up_s + self.ramp_s:g})",
+            )
 
     def __call__(self, t_s: float) -> tuple[float, float]:
         peak = self.peak_deg * DEG

@@ -30,9 +30,12 @@ PAPER_CONTACT = {"contact-soft": (12.0, 18.0), "contact-stiff": (13.0, 19.0)}
 
 CONTROLLER_LABEL = {"pid": "PID", "tsmc": "TSMC", "fntsmc": "FNTSMC+AFOB"}
 INDEX_LABEL = {
-    "l2_ms_deg": "θm−θs  L2[e]", "emax_ms_deg": "θm−θs  e_max",
-    "l2_ds_deg": "θd−θs  L2[e]", "emax_ds_deg": "θd−θs  e_max",
-    "l2_dm_deg": "θd−θm  L2[e]", "emax_dm_deg": "θd−θm  e_max",
+    "l2_ms_deg": "θm−θs  L2[e]",
+    "emax_ms_deg": "θm−θs  e_max",
+    "l2_ds_deg": "θd−θs  L2[e]",
+    "emax_ds_deg": "θd−θs  e_max",
+    "l2_dm_deg": "θd−θm  L2[e]",
+    "emax_dm_deg": "θd−θm  e_max",
 }
 
 
@@ -64,15 +67,19 @@ def paper_configs(base: SimConfig = SimConfig()) -> dict[str, SimConfig]:
     for ctl in ("pid", "tsmc", "fntsmc"):
         side = {"controller": ctl, "observer": "afob"}
         out[f"free-space-received/{ctl}"] = base.replace(
-            scenario="free-space", master=side, slave=side, reference_filter={"velocity": "received"})
+            scenario="free-space", master=side, slave=side, reference_filter={"velocity": "received"}
+        )
     side = {"controller": "fntsmc", "observer": "afob"}
     for scn in ("contact-soft", "contact-stiff"):
         out[scn] = base.replace(scenario=scn, master=side, slave=side)
     return out
 
 
-def run_paper(base: SimConfig = SimConfig(),
-              progress: Callable[[str, int, int, float], None] | None = None, keep_log: bool = False) -> PaperRuns:
+def run_paper(
+    base: SimConfig = SimConfig(),
+    progress: Callable[[str, int, int, float], None] | None = None,
+    keep_log: bool = False,
+) -> PaperRuns:
     """Simulate every run; ``progress(label, index, count, fraction)`` reports as it goes."""
     configs = paper_configs(base)
     results: dict[str, SimResult] = {}
@@ -102,22 +109,38 @@ def claims(runs: PaperRuns) -> list[Claim]:
     for idx in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg"):
         vals = [f[c][idx] for c in ("pid", "tsmc", "fntsmc")]
         ok = vals[0] > vals[1] > vals[2]
-        out.append(Claim(
-            f"Table 3 ordering PID > TSMC > FNTSMC+AFOB for {INDEX_LABEL[idx].strip()}", ok,
-            " > ".join(f"{v:.3f}" for v in vals) if ok else "simulated: " + ", ".join(
-                f"{CONTROLLER_LABEL[c]} {v:.3f}" for c, v in zip(("pid", "tsmc", "fntsmc"), vals, strict=True))))
+        out.append(
+            Claim(
+                f"Table 3 ordering PID > TSMC > FNTSMC+AFOB for {INDEX_LABEL[idx].strip()}",
+                ok,
+                " > ".join(f"{v:.3f}" for v in vals)
+                if ok
+                else "simulated: "
+                + ", ".join(
+                    f"{CONTROLLER_LABEL[c]} {v:.3f}" for c, v in zip(("pid", "tsmc", "fntsmc"), vals, strict=True)
+                ),
+            )
+        )
     for c in ("pid", "tsmc", "fntsmc"):
         ratios = [f[c][k] / PAPER_TABLE3[c][k] for k in PAPER_TABLE3[c]]
         ok = all(0.5 <= r <= 2.0 for r in ratios)
-        out.append(Claim(
-            f"{CONTROLLER_LABEL[c]} free-space errors within a factor 2 of Table 3", ok,
-            "simulated / published = " + ", ".join(f"{r:.2f}" for r in ratios)))
+        out.append(
+            Claim(
+                f"{CONTROLLER_LABEL[c]} free-space errors within a factor 2 of Table 3",
+                ok,
+                "simulated / published = " + ", ".join(f"{r:.2f}" for r in ratios),
+            )
+        )
     for scn, r in runs.contact.items():
         obs = r.metrics["observers"]
         best = min(obs, key=lambda n: obs[n]["rmse_slave_nm"])
-        out.append(Claim(
-            f"AFOB has the smallest slave force-estimation RMSE ({scn})", best == "afob",
-            ", ".join(f"{n.upper()} {obs[n]['rmse_slave_nm']:.4f}" for n in ("ndo", "rtob", "afob")) + " N m"))
+        out.append(
+            Claim(
+                f"AFOB has the smallest slave force-estimation RMSE ({scn})",
+                best == "afob",
+                ", ".join(f"{n.upper()} {obs[n]['rmse_slave_nm']:.4f}" for n in ("ndo", "rtob", "afob")) + " N m",
+            )
+        )
         intervals = r.metrics["contact_intervals_s"]
         lo, hi = PAPER_CONTACT[scn]
         if intervals:
@@ -132,8 +155,10 @@ def claims(runs: PaperRuns) -> list[Claim]:
             err = float(np.mean(np.abs(r.master["tau_hat_nm"][hold] + r.slave["tau_hat_nm"][hold])))
             sd = float(np.mean(np.abs(r.slave["tau_hat_nm"][hold])))
             ok = err < 0.25 * sd
-            ev = (f"mean |τ̂md+τ̂sd| = {err:.3f} N m against mean |τ̂sd| = {sd:.3f} N m while holding "
-                  f"(the impedance spring K_d θm accounts for the difference)")
+            ev = (
+                f"mean |τ̂md+τ̂sd| = {err:.3f} N m against mean |τ̂sd| = {sd:.3f} N m while holding "
+                f"(the impedance spring K_d θm accounts for the difference)"
+            )
         else:
             ok, ev = False, "no steady contact phase"
         out.append(Claim(f"{scn}: τ̂md ≈ −τ̂sd in steady contact (sum small)", ok, ev))
@@ -156,19 +181,24 @@ def render_markdown(runs: PaperRuns) -> str:
             cells += [_cell(runs.free[c].metrics[idx]), _cell(paper) if paper is not None else "–"]
         lines.append(f"| {INDEX_LABEL[idx]} | " + " | ".join(cells) + " |")
     if runs.free_received:
-        lines += ["", "## Free space with the slave's θ'sd from the received ω_m (option), beside the default "
-                  "(θ'sd from the reference filter), degrees", ""]
+        lines += [
+            "",
+            "## Free space with the slave's θ'sd from the received ω_m (option), beside the default "
+            "(θ'sd from the reference filter), degrees",
+            "",
+        ]
         cols = " | ".join(f"{CONTROLLER_LABEL[c]} received | filter" for c in ("pid", "tsmc", "fntsmc"))
-        lines += ["| index | " + cols
-                  + " |", "|---|" + "---:|---:|" * 3]
+        lines += ["| index | " + cols + " |", "|---|" + "---:|---:|" * 3]
         for idx in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg"):
             cells = []
             for c in ("pid", "tsmc", "fntsmc"):
                 cells += [_cell(runs.free_received[c].metrics[idx]), _cell(runs.free[c].metrics[idx])]
             lines.append(f"| {INDEX_LABEL[idx]} | " + " | ".join(cells) + " |")
     lines += ["", "## Force estimation: RMSE against the true external torque (N m), FNTSMC+AFOB loop", ""]
-    lines += ["| observer | soft slave | soft master | stiff slave | stiff master | paper (Fig. 4b) |",
-              "|---|---:|---:|---:|---:|---:|"]
+    lines += [
+        "| observer | soft slave | soft master | stiff slave | stiff master | paper (Fig. 4b) |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for n in ("ndo", "rtob", "afob"):
         cells = []
         for scn in ("contact-soft", "contact-stiff"):
@@ -176,34 +206,48 @@ def render_markdown(runs: PaperRuns) -> str:
             cells += [_cell(o["rmse_slave_nm"]), _cell(o["rmse_master_nm"])]
         lines.append(f"| {n.upper()} | " + " | ".join(cells) + f" | {PAPER_RMSE[n]:.3f} |")
     lines += ["", "## Contact and recovery, FNTSMC+AFOB", ""]
-    lines += ["| scenario | contact (s) | max penetration (deg) | θm−θs L2 (deg) | θm−θs e_max (deg) | "
-              "transparency RMS (N m) | in contact (N m) |", "|---|---|---:|---:|---:|---:|---:|"]
+    lines += [
+        "| scenario | contact (s) | max penetration (deg) | θm−θs L2 (deg) | θm−θs e_max (deg) | "
+        "transparency RMS (N m) | in contact (N m) |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
     for scn, r in runs.contact.items():
         m = r.metrics
         iv = ", ".join(f"{a:.2f}–{b:.2f}" for a, b in m["contact_intervals_s"]) or "none"
-        lines.append(f"| {scn} | {iv} | {m['max_penetration_deg']:.3f} | {m['l2_ms_deg']:.4f} | "
-                     f"{m['emax_ms_deg']:.4f} | {m['transparency_rms_nm']:.4f} | "
-                     f"{m['transparency_contact_rms_nm']:.4f} |")
+        lines.append(
+            f"| {scn} | {iv} | {m['max_penetration_deg']:.3f} | {m['l2_ms_deg']:.4f} | "
+            f"{m['emax_ms_deg']:.4f} | {m['transparency_rms_nm']:.4f} | "
+            f"{m['transparency_contact_rms_nm']:.4f} |"
+        )
     lines += ["", "## The paper's claims against this simulation", ""]
     for claim in claims(runs):
         mark = "reproduced" if claim.reproduced else "**NOT reproduced**"
         lines.append(f"- {claim.text}: {mark} ({claim.evidence})")
-    lines += ["", "Notes: the paper's RMSE figures carry no unit or condition detail; ours are N m on the "
-              "slave (wall) and master (operator) sides over the whole run. The slave tracks the received "
-              "θm itself; zero delay is the ideal rig (the slave uses the master's sample of the same tick)."]
+    lines += [
+        "",
+        "Notes: the paper's RMSE figures carry no unit or condition detail; ours are N m on the "
+        "slave (wall) and master (operator) sides over the whole run. The slave tracks the received "
+        "θm itself; zero delay is the ideal rig (the slave uses the master's sample of the same tick).",
+    ]
     return "\n".join(lines) + "\n"
 
 
 def as_json(runs: PaperRuns) -> dict[str, object]:
     """Machine-readable form of the experiment."""
     return {
-        "table3": {c: {"simulated": {k: runs.free[c].metrics[k] for k in INDEX_LABEL},
-                       "simulated_received_velocity": {k: runs.free_received[c].metrics[k] for k in INDEX_LABEL}
-                       if c in runs.free_received else None,
-                       "paper": PAPER_TABLE3[c]} for c in ("pid", "tsmc", "fntsmc")},
-        "force_estimation": {scn: {"simulated": r.metrics["observers"], "paper": PAPER_RMSE}
-                             for scn, r in runs.contact.items()},
-        "contact": {scn: {k: v for k, v in r.metrics.items() if k != "observers"}
-                    for scn, r in runs.contact.items()},
+        "table3": {
+            c: {
+                "simulated": {k: runs.free[c].metrics[k] for k in INDEX_LABEL},
+                "simulated_received_velocity": {k: runs.free_received[c].metrics[k] for k in INDEX_LABEL}
+                if c in runs.free_received
+                else None,
+                "paper": PAPER_TABLE3[c],
+            }
+            for c in ("pid", "tsmc", "fntsmc")
+        },
+        "force_estimation": {
+            scn: {"simulated": r.metrics["observers"], "paper": PAPER_RMSE} for scn, r in runs.contact.items()
+        },
+        "contact": {scn: {k: v for k, v in r.metrics.items() if k != "observers"} for scn, r in runs.contact.items()},
         "claims": [dataclasses.asdict(c) for c in claims(runs)],
     }

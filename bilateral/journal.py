@@ -24,8 +24,9 @@ Entry = tuple[str, dict[str, Any]]
 OPS = ("start_task", "prepare", "on_stall", "apply_side", "set_impedance", "set_coupling")
 
 
-def perform(station: Station, op: str, args: dict[str, Any], scenarios: ScenarioParams,
-            journal: list[Entry] | None = None) -> None:
+def perform(
+    station: Station, op: str, args: dict[str, Any], scenarios: ScenarioParams, journal: list[Entry] | None = None
+) -> None:
     """Do ``op`` to ``station`` (and append it to ``journal``).
 
     Args:

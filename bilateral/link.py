@@ -74,8 +74,9 @@ class DelayLine(Generic[T]):
     simulation is reproducible.
     """
 
-    def __init__(self, clock: Clock, delay_s: float = 0.0, jitter_s: float = 0.0,
-                 loss: float = 0.0, seed: int = 0) -> None:
+    def __init__(
+        self, clock: Clock, delay_s: float = 0.0, jitter_s: float = 0.0, loss: float = 0.0, seed: int = 0
+    ) -> None:
         self.clock = clock
         self._rng = random.Random(seed)
         self._queue: collections.deque[tuple[float, float, T]] = collections.deque()
@@ -204,4 +205,3 @@ class Freshness:
         self._t_last = arrived_s
         self.arrival_s = sent_s + self.offset_s
         return "stale" if offset - self.offset_s > self.max_late_s else None
-

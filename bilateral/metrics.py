@@ -58,9 +58,17 @@ def on_grid(t: np.ndarray, t_other: np.ndarray, values: np.ndarray) -> np.ndarra
 VERDICTS = ("stable", "sustained", "bouncing", "divergent")
 
 
-def verdict(t: np.ndarray, tau_sd: np.ndarray, theta_s: np.ndarray, wall_theta_rad: float, down_s: float,
-            delta_p: np.ndarray, dp_max_bar: float, theta_m: np.ndarray | None = None,
-            quantum_rad: float = 0.0) -> tuple[str, list[float], dict[str, Any]]:
+def verdict(
+    t: np.ndarray,
+    tau_sd: np.ndarray,
+    theta_s: np.ndarray,
+    wall_theta_rad: float,
+    down_s: float,
+    delta_p: np.ndarray,
+    dp_max_bar: float,
+    theta_m: np.ndarray | None = None,
+    quantum_rad: float = 0.0,
+) -> tuple[str, list[float], dict[str, Any]]:
     """The verdict of a contact run (docs/design.md, delay couplings), the hold's peak-to-peak
     [first half, second half], and the margins of every test (:func:`bilateral.transparency.margins`).
 
@@ -98,10 +106,16 @@ def _shift(x: np.ndarray, ticks: int) -> np.ndarray:
     return np.concatenate((np.full(min(ticks, x.size), x[0] if x.size else 0.0), x[:-ticks]))
 
 
-def coupling_metrics(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
-                     wall_theta_rad: float | None, dt: float, delay_s: tuple[float, float],
-                     push: tuple[float, float] | None, dp_max_bar: float, quantum_rad: float = 0.0
-                     ) -> dict[str, Any]:
+def coupling_metrics(
+    master: Mapping[str, np.ndarray],
+    slave: Mapping[str, np.ndarray],
+    wall_theta_rad: float | None,
+    dt: float,
+    delay_s: tuple[float, float],
+    push: tuple[float, float] | None,
+    dp_max_bar: float,
+    quantum_rad: float = 0.0,
+) -> dict[str, Any]:
     """The delay couplings' metrics (docs/design.md): verdict with its margins, hold p-p, channel
     energy, drift, force-reflection error, and the transparency (:mod:`bilateral.transparency`).
 
@@ -124,9 +138,17 @@ def coupling_metrics(master: Mapping[str, np.ndarray], slave: Mapping[str, np.nd
         return out
     down_s, ramp_s = push
     tau_sd = slave["tau_ext_nm"]
-    v, pp, marg = verdict(t, tau_sd, slave["theta_rad"], wall_theta_rad, down_s,
-                          np.vstack((master["delta_p_bar"], slave["delta_p_bar"])), dp_max_bar, master["theta_rad"],
-                          quantum_rad)
+    v, pp, marg = verdict(
+        t,
+        tau_sd,
+        slave["theta_rad"],
+        wall_theta_rad,
+        down_s,
+        np.vstack((master["delta_p_bar"], slave["delta_p_bar"])),
+        dp_max_bar,
+        master["theta_rad"],
+        quantum_rad,
+    )
     out["verdict"] = v
     out["hold_pp_nm"] = pp
     out["verdict_margins"] = marg
@@ -148,8 +170,12 @@ def coupling_metrics(master: Mapping[str, np.ndarray], slave: Mapping[str, np.nd
     return out
 
 
-def compute(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
-            wall_theta_rad: float | None, quantum_rad: float = 0.0) -> dict[str, Any]:
+def compute(
+    master: Mapping[str, np.ndarray],
+    slave: Mapping[str, np.ndarray],
+    wall_theta_rad: float | None,
+    quantum_rad: float = 0.0,
+) -> dict[str, Any]:
     """All metrics of one run, from both stations' records on a shared grid (the simulator's).
 
     Args:
@@ -165,8 +191,10 @@ def compute(master: Mapping[str, np.ndarray], slave: Mapping[str, np.ndarray],
     transparency = master["tau_hat_nm"] + slave["tau_hat_nm"]
     out["transparency_rms_nm"] = l2(transparency)
     out["observers"] = {
-        name: {"rmse_slave_nm": l2(slave[f"est_{name}_nm"] - slave["tau_ext_nm"]),
-               "rmse_master_nm": l2(master[f"est_{name}_nm"] - master["tau_ext_nm"])}
+        name: {
+            "rmse_slave_nm": l2(slave[f"est_{name}_nm"] - slave["tau_ext_nm"]),
+            "rmse_master_nm": l2(master[f"est_{name}_nm"] - master["tau_ext_nm"]),
+        }
         for name in OBSERVERS
     }
     if wall_theta_rad is None:

@@ -37,8 +37,9 @@ class NominalParams(Params):
     r_m: float = param(0.025, 0, 1, lo_open=True, unit="m", doc="pulley radius, paper Sec. II")
     zeta_nms: float = param(0.052, 0, unit="N m s/rad", doc="joint viscous damping, paper eq. 5")
     j_kgm2: float = param(0.032, 0, 10, lo_open=True, unit="kg m^2", doc="link inertia from CAD, used directly")
-    dp_max_bar: float = param(3.0, 0, 8, lo_open=True, unit="bar",
-                              doc="antagonistic command limit |delta P| (P0 +- dP stays in 0..6 bar)")
+    dp_max_bar: float = param(
+        3.0, 0, 8, lo_open=True, unit="bar", doc="antagonistic command limit |delta P| (P0 +- dP stays in 0..6 bar)"
+    )
     p_min_bar: float = param(0.0, 0, 10, unit="bar", doc="valve command floor")
     p_max_bar: float = param(8.0, 0, 10, lo_open=True, unit="bar", doc="valve maximum, Festo VPPM (Table 2)")
 

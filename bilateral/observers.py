@@ -50,12 +50,21 @@ class Observer(Protocol):
 class AfobParams(Params):
     """Adaptive force observer, paper eqs. 8-22 and Sec. IV-A."""
 
-    m: float = param(0.1, 0, 10, lo_open=True, unit="s", doc="filter constant of eq. 11, paper Sec. IV-A", live="afob.m")
+    m: float = param(
+        0.1, 0, 10, lo_open=True, unit="s", doc="filter constant of eq. 11, paper Sec. IV-A", live="afob.m"
+    )
     a: float = param(10.0, 0, 1e4, lo_open=True, unit="1/s", doc="forgetting rate of eqs. 15-18", live="afob.a")
     kappa0: float = param(0.1, 0, 1e6, lo_open=True, unit="", doc="initial adaptive gain kappa(0)", live="afob.kappa0")
     eta: float = param(0.0, 0, 1e3, unit="", doc="weight of Gamma_2 in eq. 22 (paper uses 0)", live="afob.eta")
-    delta: float = param(10.0, 0, 1e4, lo_open=True, unit="1/s",
-                         doc="adaptation gain of eq. 22 (the paper's lambda_i = 10)", live="afob.delta")
+    delta: float = param(
+        10.0,
+        0,
+        1e4,
+        lo_open=True,
+        unit="1/s",
+        doc="adaptation gain of eq. 22 (the paper's lambda_i = 10)",
+        live="afob.delta",
+    )
 
 
 #: The bounds :func:`afob_stability` checks, per field, in words (shown beside the gains).
@@ -89,8 +98,13 @@ def afob_stability(p: AfobParams, dt: float) -> list[tuple[str, str]]:
         out.append(("a", f"{p.a:g} 1/s is too fast for {ms} (need a < {1.0 / dt:g})"))
     gain = dt * p.delta * (1.0 + p.eta * p.a)
     if gain > 1.0:
-        out.append(("delta", f"{p.delta:g} with eta {p.eta:g} gives an adaptation gain {gain:.3g} per step at {ms} "
-                             f"(at most 1: delta <= {1.0 / (dt * (1.0 + p.eta * p.a)):.4g} here)"))
+        out.append(
+            (
+                "delta",
+                f"{p.delta:g} with eta {p.eta:g} gives an adaptation gain {gain:.3g} per step at {ms} "
+                f"(at most 1: delta <= {1.0 / (dt * (1.0 + p.eta * p.a)):.4g} here)",
+            )
+        )
     return out
 
 
@@ -179,7 +193,9 @@ class InverseModelLowPass:
 class NdoParams(Params):
     """Nonlinear disturbance observer (Chen), paper ref. [33]."""
 
-    gain: float = param(10.0, 0, 1e4, lo_open=True, unit="1/s", doc="observer gain L_h = L_e, paper Sec. IV-A", live="ndo.gain")
+    gain: float = param(
+        10.0, 0, 1e4, lo_open=True, unit="1/s", doc="observer gain L_h = L_e, paper Sec. IV-A", live="ndo.gain"
+    )
 
 
 class Ndo:
@@ -208,9 +224,12 @@ class Ndo:
 class RtobParams(Params):
     """Reaction-torque observer with a Kalman velocity, paper ref. [35]."""
 
-    cutoff_rad_s: float = param(350.0, 0, 1e5, lo_open=True, unit="rad/s", doc="observer cut-off beta, paper Sec. IV-A", live="rtob.cutoff")
-    sigma_a_rad_s2: float = param(1.0, 0, 1e5, lo_open=True, unit="rad/s^2",
-                                  doc="Kalman process noise (white acceleration)", live="rtob.sigma_a")
+    cutoff_rad_s: float = param(
+        350.0, 0, 1e5, lo_open=True, unit="rad/s", doc="observer cut-off beta, paper Sec. IV-A", live="rtob.cutoff"
+    )
+    sigma_a_rad_s2: float = param(
+        1.0, 0, 1e5, lo_open=True, unit="rad/s^2", doc="Kalman process noise (white acceleration)", live="rtob.sigma_a"
+    )
 
 
 class Rtob:
@@ -253,8 +272,10 @@ def observer_warning(controller: str, observer: str) -> str | None:
     slave bounces off the wall about a hundred times. It stays selectable, as a comparison.
     """
     if observer == "rtob" and controller == "fntsmc":
-        return ("warning: the RTOB (350 rad/s) driving FNTSMC is unstable in the loop with these plants "
-                "(expect oscillation and repeated wall contacts); it is meant as an estimator to compare")
+        return (
+            "warning: the RTOB (350 rad/s) driving FNTSMC is unstable in the loop with these plants "
+            "(expect oscillation and repeated wall contacts); it is meant as an estimator to compare"
+        )
     return None
 
 

@@ -30,21 +30,30 @@ from .scenarios import Scenario
 class RigParams(Params):
     """How the simulated rig differs from the nominal model."""
 
-    inertia_factor: float = param(1.0, 0.1, 10, unit="",
-                                  doc="actual / nominal inertia (+10 % master, -10 % slave by default)")
+    inertia_factor: float = param(
+        1.0, 0.1, 10, unit="", doc="actual / nominal inertia (+10 % master, -10 % slave by default)"
+    )
     t_fill_s: float = param(0.027, 0, 1, lo_open=True, unit="s", doc="regulator lag while filling, VPPM step response")
     t_exhaust_s: float = param(0.033, 0, 1, lo_open=True, unit="s", doc="regulator lag while exhausting")
     coulomb_nm: float = param(0.05, 0, 10, unit="N m", doc="Coulomb friction the model leaves out")
     coulomb_v_rad_s: float = param(0.02, 0, 10, lo_open=True, unit="rad/s", doc="tanh smoothing speed of the friction")
-    encoder_counts: int = param(4096, 0, 1 << 24, integer=True, unit="counts/rev",
-                                doc="1024 pulses x4 quadrature (E40H12-1024); 0 = no quantisation")
+    encoder_counts: int = param(
+        4096,
+        0,
+        1 << 24,
+        integer=True,
+        unit="counts/rev",
+        doc="1024 pulses x4 quadrature (E40H12-1024); 0 = no quantisation",
+    )
     pressure_bits: int = param(12, 0, 24, integer=True, unit="bit", doc="PCI-1711 12-bit inputs; 0 = no quantisation")
     pressure_span_bar: float = param(10.0, 0, 100, lo_open=True, unit="bar", doc="pressure sensor span 0..10 bar")
     h_max_s: float = param(0.0025, 1e-7, 0.1, unit="s", doc="largest RK4 substep in free motion")
-    h_contact_s: float = param(0.001, 1e-7, 0.1, unit="s",
-                               doc="largest RK4 substep while a contact load may be engaged (its branch switches)")
-    contact_steps_per_period: float = param(0.2, 1e-3, 1, unit="",
-                                            doc="RK4 substep x fastest load rate while a load is engaged")
+    h_contact_s: float = param(
+        0.001, 1e-7, 0.1, unit="s", doc="largest RK4 substep while a contact load may be engaged (its branch switches)"
+    )
+    contact_steps_per_period: float = param(
+        0.2, 1e-3, 1, unit="", doc="RK4 substep x fastest load rate while a load is engaged"
+    )
 
 
 class Measurement:
@@ -302,11 +311,11 @@ class SimulatedAPAM:
         k3v = acc(t0 + tm, th + 0.5 * h * k2x, k3x, p1m, p2m, tau_c)
         k4x = om + h * k3v
         k4v = acc(t0 + te, th + h * k3x, k4x, p1e, p2e, tau_c)
-        return (th + h / 6.0 * (om + 2.0 * k2x + 2.0 * k3x + k4x),
-                om + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
+        return (th + h / 6.0 * (om + 2.0 * k2x + 2.0 * k3x + k4x), om + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
 
-    def _across(self, switch: Callable[[float, float], float], ti: float, h: float, th: float, om: float,
-                s0: float, s1: float) -> tuple[float, float]:
+    def _across(
+        self, switch: Callable[[float, float], float], ti: float, h: float, th: float, om: float, s0: float, s1: float
+    ) -> tuple[float, float]:
         """Integrate a substep in which the load switches branch (e.g. touches the wall).
 
         RK4 loses its order across a kink, so the switching instant is located (regula falsi

@@ -40,7 +40,7 @@ FIELDS: dict[str, str] = {
     "rtt_s": "measured round-trip time (NaN before the first echo)",
     "link_ok": "1 while the peer's samples are fresh, else 0",
     "port_omega_rad_s": "the coupling's port velocity (master: its impedance filter's or sensor's; slave: "
-                        "the velocity reference omega_sd the channel hands it)",
+    "the velocity reference omega_sd the channel hands it)",
     "e_in_j": "cumulative energy into the channel at this station's port",
     "e_out_j": "cumulative energy out of the channel at this station's port",
     "w_j": "the passivity observer W (newest peer E_in - own E_out)",
@@ -72,20 +72,53 @@ class Record:
     def __init__(self) -> None:
         self._ticks: list[list[float]] = []
 
-    def add(self, t_s: float, meas: Measurement, truth: Truth | None, rx: Received[Sample] | None,
-            out: StepOutput, applied_bar: float = math.nan, intent_rad: float = math.nan) -> None:
+    def add(
+        self,
+        t_s: float,
+        meas: Measurement,
+        truth: Truth | None,
+        rx: Received[Sample] | None,
+        out: StepOutput,
+        applied_bar: float = math.nan,
+        intent_rad: float = math.nan,
+    ) -> None:
         """Append one tick: the plant's reading (``truth`` None on a real rig), the newest received
         sample, the station's output, what the plant applied and the simulated hand's intent."""
         peer = rx.sample if rx is not None else None
         state = truth if truth is not None else meas  # the true state where the rig knows it
-        self._ticks.append([
-            t_s, state.theta_rad, meas.theta_rad, out.omega_rad_s, out.ref_rad, out.theta_d_rad, intent_rad,
-            out.tau_hat_nm, out.est_afob_nm, out.est_ndo_nm, out.est_rtob_nm,
-            truth.tau_ext_nm if truth is not None else math.nan, out.tau_cmd_nm, out.delta_p_bar,
-            state.p1_bar, state.p2_bar, peer.theta_rad if peer is not None else math.nan, out.peer_tau_nm,
-            out.fade, out.rtt_s, out.link_ok, out.port_omega_rad_s, out.e_in_j, out.e_out_j, out.w_j, out.pc_j,
-            out.model_k_nm_rad, out.model_theta_rad, applied_bar,
-        ])
+        self._ticks.append(
+            [
+                t_s,
+                state.theta_rad,
+                meas.theta_rad,
+                out.omega_rad_s,
+                out.ref_rad,
+                out.theta_d_rad,
+                intent_rad,
+                out.tau_hat_nm,
+                out.est_afob_nm,
+                out.est_ndo_nm,
+                out.est_rtob_nm,
+                truth.tau_ext_nm if truth is not None else math.nan,
+                out.tau_cmd_nm,
+                out.delta_p_bar,
+                state.p1_bar,
+                state.p2_bar,
+                peer.theta_rad if peer is not None else math.nan,
+                out.peer_tau_nm,
+                out.fade,
+                out.rtt_s,
+                out.link_ok,
+                out.port_omega_rad_s,
+                out.e_in_j,
+                out.e_out_j,
+                out.w_j,
+                out.pc_j,
+                out.model_k_nm_rad,
+                out.model_theta_rad,
+                applied_bar,
+            ]
+        )
 
     @property
     def rows(self) -> dict[str, list[float]]:
@@ -139,20 +172,25 @@ class TickLog:
             self.ops.extend((tick, op, args) for op, args in self.journal)
             self.journal.clear()
 
-    def add(self, tick: int, now_s: float, dt: float, meas: Measurement, rx: Received[Sample] | None,
-            sent: Sample) -> None:
+    def add(
+        self, tick: int, now_s: float, dt: float, meas: Measurement, rx: Received[Sample] | None, sent: Sample
+    ) -> None:
         """This tick's inputs and output (call after the step)."""
         self.inputs.append((tick, now_s, dt, meas.theta_rad, meas.p1_bar, meas.p2_bar))
         self.sent.append((tick, sent))
         if rx is not None and (self._last is None or self._last[0] is not rx.sample or self._last[1] != rx.budget_s):
             s = rx.sample
-            self.received.append((tick, values(s),
-                                  rx.arrived_s, rx.released_s, rx.budget_s))
+            self.received.append((tick, values(s), rx.arrived_s, rx.released_s, rx.budget_s))
             self._last = (rx.sample, rx.budget_s)
 
-    def take(self) -> tuple[list[tuple[int, float, float, float, float, float]], list[tuple[int, Sample]],
-                            list[tuple[int, tuple[float, ...], float, float, float]],
-                            list[tuple[int, str, dict[str, object]]]]:
+    def take(
+        self,
+    ) -> tuple[
+        list[tuple[int, float, float, float, float, float]],
+        list[tuple[int, Sample]],
+        list[tuple[int, tuple[float, ...], float, float, float]],
+        list[tuple[int, str, dict[str, object]]],
+    ]:
         """(inputs, sent, received, ops) so far; starts empty."""
         out = (self.inputs, self.sent, self.received, self.ops)
         self._clear()

@@ -28,8 +28,15 @@ class IvpAPAM(SimulatedAPAM):
     1.6e-5 rad/s velocity error per touch at rtol 1e-12).
     """
 
-    def __init__(self, nominal: NominalParams, rig: RigParams, method: str = "LSODA", rtol: float = 1e-6,
-                 atol: float = 1e-9, **plant: Any) -> None:
+    def __init__(
+        self,
+        nominal: NominalParams,
+        rig: RigParams,
+        method: str = "LSODA",
+        rtol: float = 1e-6,
+        atol: float = 1e-9,
+        **plant: Any,
+    ) -> None:
         self.contact_load: Load = NoLoad()
         super().__init__(nominal, rig, **plant)
         self.method, self.rtol, self.atol = method, rtol, atol
@@ -48,10 +55,20 @@ class IvpAPAM(SimulatedAPAM):
     @classmethod
     def factory(cls, method: str = "LSODA", rtol: float = 1e-6, atol: float = 1e-9) -> PlantFactory:
         """A plant factory for :func:`simulate` building this rig on both sides."""
+
         def make(side: str, config: SimConfig, clock: Clock, period_s: float) -> Plant:
             rig = config.master_rig if side == "master" else config.slave_rig
-            return cls(config.nominal, rig, method, rtol, atol, clock=clock, max_advance_s=4 * period_s,
-                       operator=config.operator)
+            return cls(
+                config.nominal,
+                rig,
+                method,
+                rtol,
+                atol,
+                clock=clock,
+                max_advance_s=4 * period_s,
+                operator=config.operator,
+            )
+
         return make
 
     def _advance(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> None:
@@ -74,8 +91,10 @@ class IvpAPAM(SimulatedAPAM):
 
             events = []
             if switch is not None:
+
                 def event(tt: float, xx: np.ndarray) -> float:
                     return float(switch(xx[0], xx[1]))
+
                 event.terminal = True  # type: ignore[attr-defined]
                 event.direction = -1.0 if pushing else 1.0  # type: ignore[attr-defined]
                 events = [event]

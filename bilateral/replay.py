@@ -65,8 +65,13 @@ class RecordedLink:
         pass
 
 
-def replay(side: str, config: SimConfig, inputs: Iterable[Mapping[str, Any]],
-           received: Iterable[Mapping[str, Any]], ops: Iterable[Mapping[str, Any]]) -> Iterator[tuple[int, float]]:
+def replay(
+    side: str,
+    config: SimConfig,
+    inputs: Iterable[Mapping[str, Any]],
+    received: Iterable[Mapping[str, Any]],
+    ops: Iterable[Mapping[str, Any]],
+) -> Iterator[tuple[int, float]]:
     """(tick, commanded delta P) for every recorded input, in order: the station built from the
     recorded configuration, driven tick by tick (:class:`bilateral.tick.Driver`) by the recorded
     plant and link, the journaled operations done before the ticks they preceded.
@@ -92,15 +97,22 @@ def replay(side: str, config: SimConfig, inputs: Iterable[Mapping[str, Any]],
         for o in ops_by_tick.get(tick, ()):
             perform(station, o["op"], dict(o["args"]), config.scenarios)
         for r in rx_by_tick.get(tick, ()):
-            link.rx = Received(from_values(r["sample"]), _num(r["arrived_s"]), _num(r["released_s"]),
-                               _num(r["budget_s"]))
+            link.rx = Received(
+                from_values(r["sample"]), _num(r["arrived_s"]), _num(r["released_s"]), _num(r["budget_s"])
+            )
         plant.now = inp
         out = driver.tick(tick, _num(inp["now_s"]), _num(inp["dt_s"]))
         yield tick, out.delta_p_bar
 
 
-def verify(side: str, config: SimConfig, inputs: list[Mapping[str, Any]], received: list[Mapping[str, Any]],
-           ops: list[Mapping[str, Any]], states: list[Mapping[str, Any]]) -> dict[str, Any]:
+def verify(
+    side: str,
+    config: SimConfig,
+    inputs: list[Mapping[str, Any]],
+    received: list[Mapping[str, Any]],
+    ops: list[Mapping[str, Any]],
+    states: list[Mapping[str, Any]],
+) -> dict[str, Any]:
     """Replay ``side`` and compare with the recorded ``delta_p_bar`` of each ``/<side>/state``.
 
     Returns:

@@ -42,15 +42,21 @@ class Sample:
     e_in_j: float = _wire(0.0, 0.0, 1e6, "sender's cumulative energy into the channel at its port", "J")
     e_out_j: float = _wire(0.0, 0.0, 1e6, "sender's cumulative energy out of the channel at its port", "J")
     wave: float = _wire(0.0, -1e4, 1e4, "sender's outgoing wave variable (wave coupling; else 0)", "sqrt(W)")
-    tau_r_nm: float = _wire(0.0, -1e3, 1e3, "master: the torque the channel applies to it (what the operator "
-                            "is shown)", "N m")
+    tau_r_nm: float = _wire(
+        0.0, -1e3, 1e3, "master: the torque the channel applies to it (what the operator is shown)", "N m"
+    )
     model_theta_rad: float = _wire(0.0, -2 * math.pi, 2 * math.pi, "slave (mmt): the wall model's angle", "rad")
-    model_k_nm_rad: float = _wire(0.0, -1e6, 1e6, "slave (mmt): the wall model's stiffness, signed by the wall's "
-                                  "side; 0 = no contact", "N m/rad")
+    model_k_nm_rad: float = _wire(
+        0.0, -1e6, 1e6, "slave (mmt): the wall model's stiffness, signed by the wall's side; 0 = no contact", "N m/rad"
+    )
     model_b_nms_rad: float = _wire(0.0, 0.0, 1e4, "slave (mmt): the wall model's damping", "N m s/rad")
     epoch: int = _wire(0, 0, SEQ_MAX, "the sender's run: a number it draws at start (0: not given)")
-    rx_ok: int = _wire(0, 0, 1, "1 while the sender receives its peer's samples fresh: the other direction's "
-                       "state, as its receiver sees it")
+    rx_ok: int = _wire(
+        0,
+        0,
+        1,
+        "1 while the sender receives its peer's samples fresh: the other direction's state, as its receiver sees it",
+    )
 
 
 #: The fields in wire order.
@@ -58,8 +64,9 @@ FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Sample))
 #: The fields that are integers (the rest are floats).
 INT_FIELDS: frozenset[str] = frozenset(f.name for f in dataclasses.fields(Sample) if f.type in ("int", int))
 #: name -> (lo, hi) accepted on the wire.
-WIRE_RANGE: dict[str, tuple[float, float]] = {f.name: (f.metadata["lo"], f.metadata["hi"])
-                                              for f in dataclasses.fields(Sample)}
+WIRE_RANGE: dict[str, tuple[float, float]] = {
+    f.name: (f.metadata["lo"], f.metadata["hi"]) for f in dataclasses.fields(Sample)
+}
 #: name -> (doc, unit).
 DOCS: dict[str, tuple[str, str]] = {f.name: (f.metadata["doc"], f.metadata["unit"]) for f in dataclasses.fields(Sample)}
 

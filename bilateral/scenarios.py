@@ -54,8 +54,15 @@ def zero_reference(t_s: float) -> tuple[float, float, float]:
     return 0.0, 0.0, 0.0
 
 
-SCENARIOS = ("free-space", "free-space-held", "contact-soft", "contact-stiff", "contact-soft-literal",
-             "contact-stiff-literal", "manual")
+SCENARIOS = (
+    "free-space",
+    "free-space-held",
+    "contact-soft",
+    "contact-stiff",
+    "contact-soft-literal",
+    "contact-stiff-literal",
+    "manual",
+)
 
 
 class ChirpIntent:
@@ -77,11 +84,17 @@ class ScenarioParams(Params):
     push_soft: PushIntent = PushIntent(up_s=10.2, down_s=16.5)
     push_stiff: PushIntent = PushIntent(up_s=11.2, down_s=17.5)
     free_duration_s: float = param(30.0, 0, 1e5, lo_open=True, unit="s", doc="free-space run length, paper Fig. 5")
-    contact_duration_s: float = param(25.0, 0, 1e5, lo_open=True, unit="s",
-                                      doc="contact run length: rest, push, hold, release, rest")
-    hold_s: float = param(0.0, 0, 1e4, unit="s",
-                          doc="contact: the operator holds the push this long before the ramp-down, the run "
-                              "lengthening to fit; 0 = the push's own timing (a hold of 3-4 s)")
+    contact_duration_s: float = param(
+        25.0, 0, 1e5, lo_open=True, unit="s", doc="contact run length: rest, push, hold, release, rest"
+    )
+    hold_s: float = param(
+        0.0,
+        0,
+        1e4,
+        unit="s",
+        doc="contact: the operator holds the push this long before the ramp-down, the run "
+        "lengthening to fit; 0 = the push's own timing (a hold of 3-4 s)",
+    )
 
     def push(self, stiff: bool) -> PushIntent:
         """The contact push, with ``hold_s`` applied."""

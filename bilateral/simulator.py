@@ -35,6 +35,7 @@ from .trust import Door, PeerLimits, Receiver
 #: Builds one side's plant: (side, configuration, clock, control period) -> a :class:`Plant`.
 PlantFactory = Callable[[str, SimConfig, Clock, float], Plant]
 
+
 def simulated_plant(side: str, config: SimConfig, clock: Clock, period_s: float) -> Plant:
     """The project's simulated APAM rig for ``side``: the default plant factory everywhere.
 
@@ -50,10 +51,12 @@ def make_station(side: str, config: SimConfig, epoch: int = 0) -> MasterStation 
     replay all build it here (``epoch``: the run's number its samples carry)."""
     q = config.encoder_quantum(side)
     if side == "master":
-        return MasterStation(config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling,
-                             epoch)
-    return SlaveStation(config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling,
-                        epoch)
+        return MasterStation(
+            config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling, epoch
+        )
+    return SlaveStation(
+        config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling, epoch
+    )
 
 
 def make_door(side: str, config: SimConfig, station: Station) -> Door:
@@ -78,8 +81,13 @@ class SimResult:
         wall_theta_rad: Wall position, None in free space.
     """
 
-    def __init__(self, config: SimConfig, master: dict[str, np.ndarray], slave: dict[str, np.ndarray],
-                 wall_theta_rad: float | None) -> None:
+    def __init__(
+        self,
+        config: SimConfig,
+        master: dict[str, np.ndarray],
+        slave: dict[str, np.ndarray],
+        wall_theta_rad: float | None,
+    ) -> None:
         self.config = config
         self.master = master
         self.slave = slave
@@ -91,9 +99,18 @@ class SimResult:
         intent = config.resolve_scenario().intent
         push = (intent.down_s, intent.ramp_s) if isinstance(intent, PushIntent) else None
         ln = config.link
-        self.metrics.update(metrics.coupling_metrics(master, slave, wall_theta_rad, config.dt_s,
-                                                     (ln.m2s_delay_s, ln.s2m_delay_s), push,
-                                                     config.nominal.dp_max_bar, quantum))
+        self.metrics.update(
+            metrics.coupling_metrics(
+                master,
+                slave,
+                wall_theta_rad,
+                config.dt_s,
+                (ln.m2s_delay_s, ln.s2m_delay_s),
+                push,
+                config.nominal.dp_max_bar,
+                quantum,
+            )
+        )
 
     @property
     def t(self) -> np.ndarray:
@@ -101,9 +118,11 @@ class SimResult:
         return self.master["t_s"]
 
 
-def build(config: SimConfig, plant_factory: PlantFactory | None = None) -> tuple[
-        Scenario, SimClock, MasterStation, SlaveStation, Plant, Plant, DelayLine[Sample], DelayLine[Sample],
-        Wall | None]:
+def build(
+    config: SimConfig, plant_factory: PlantFactory | None = None
+) -> tuple[
+    Scenario, SimClock, MasterStation, SlaveStation, Plant, Plant, DelayLine[Sample], DelayLine[Sample], Wall | None
+]:
     """The two stations, two plants and two delay lines of a run, wired and connected."""
     scn = config.resolve_scenario()
     make = plant_factory or simulated_plant
@@ -136,27 +155,46 @@ class Simulation:
     """
 
     def __init__(self, config: SimConfig, plant_factory: PlantFactory | None = None, keep_log: bool = False) -> None:
-        (self.scenario, self.clock, self.master, self.slave, self.master_plant, self.slave_plant,
-         self.m2s, self.s2m, self.wall) = build(config, plant_factory)
+        (
+            self.scenario,
+            self.clock,
+            self.master,
+            self.slave,
+            self.master_plant,
+            self.slave_plant,
+            self.m2s,
+            self.s2m,
+            self.wall,
+        ) = build(config, plant_factory)
         self.config = config
         self.dt = config.dt_s
         self.n = int(round(config.run_length_s() / self.dt))
         self.k = 0
         self.records = {"master": Record(), "slave": Record()}
         #: each station's receiving end (the door, then the delay line)
-        self.inbound = {"slave": Receiver(self.m2s, make_door("slave", config, self.slave)),
-                        "master": Receiver(self.s2m, make_door("master", config, self.master))}
+        self.inbound = {
+            "slave": Receiver(self.m2s, make_door("slave", config, self.slave)),
+            "master": Receiver(self.s2m, make_door("master", config, self.master)),
+        }
         #: what replay needs of every tick (:class:`bilateral.record.TickLog`), when ``keep_log``
         self.logs = {"master": TickLog(), "slave": TickLog()} if keep_log else {}
         transport = config.link.transport_s
         #: each station's driver, master first (its sample reaches the slave's line in the same tick)
         self.drivers = {
-            "master": Driver(self.master, self.master_plant,
-                             MemoryLink(self.inbound["master"], self.inbound["slave"], transport),
-                             self.records["master"], self.logs.get("master")),
-            "slave": Driver(self.slave, self.slave_plant,
-                            MemoryLink(self.inbound["slave"], self.inbound["master"], transport),
-                            self.records["slave"], self.logs.get("slave")),
+            "master": Driver(
+                self.master,
+                self.master_plant,
+                MemoryLink(self.inbound["master"], self.inbound["slave"], transport),
+                self.records["master"],
+                self.logs.get("master"),
+            ),
+            "slave": Driver(
+                self.slave,
+                self.slave_plant,
+                MemoryLink(self.inbound["slave"], self.inbound["master"], transport),
+                self.records["slave"],
+                self.logs.get("slave"),
+            ),
         }
         wall = None if self.scenario.wall is None else as_dict(self.scenario.wall)
         for side in ("master", "slave"):
@@ -188,8 +226,12 @@ class Simulation:
 
     def result(self) -> SimResult:
         """What has been recorded so far, with its metrics (and the tick logs, if kept)."""
-        r = SimResult(self.config, self.records["master"].arrays(), self.records["slave"].arrays(),
-                      self.wall.theta_w if self.wall is not None else None)
+        r = SimResult(
+            self.config,
+            self.records["master"].arrays(),
+            self.records["slave"].arrays(),
+            self.wall.theta_w if self.wall is not None else None,
+        )
         r.logs = self.logs
         r.drops = {side: dict(rx.drops) for side, rx in self.inbound.items()}
         return r
@@ -229,10 +271,12 @@ def summary(result: SimResult, wall_s: float) -> dict[str, object]:
     cfg = result.config
     return {
         "scenario": cfg.scenario,
-        "controller": cfg.master.controller if cfg.master.controller == cfg.slave.controller else
-        {"master": cfg.master.controller, "slave": cfg.slave.controller},
-        "observer": cfg.master.observer if cfg.master.observer == cfg.slave.observer else
-        {"master": cfg.master.observer, "slave": cfg.slave.observer},
+        "controller": cfg.master.controller
+        if cfg.master.controller == cfg.slave.controller
+        else {"master": cfg.master.controller, "slave": cfg.slave.controller},
+        "observer": cfg.master.observer
+        if cfg.master.observer == cfg.slave.observer
+        else {"master": cfg.master.observer, "slave": cfg.slave.observer},
         "delay_s": cfg.link.emulation(),
         "coupling": cfg.coupling.kind,
         "duration_s": float(len(result.t) * cfg.dt_s),
@@ -240,4 +284,3 @@ def summary(result: SimResult, wall_s: float) -> dict[str, object]:
         "realtime_factor": (len(result.t) * cfg.dt_s) / wall_s if wall_s > 0 else math.inf,
         "metrics": result.metrics,
     }
-

@@ -74,8 +74,14 @@ class SideParams(Params):
     observer: str = choice("afob", OBSERVERS, doc="the estimate fed to the controller (and reflected)")
     gains: ControllerParams = ControllerParams()
     observers: ObserverParams = ObserverParams()
-    velocity_cutoff_rad_s: float = param(200.0, 0, 1e5, lo_open=True, unit="rad/s",
-                                         doc="low-pass on the encoder difference: smooths 4096-count steps, lag 5 ms")
+    velocity_cutoff_rad_s: float = param(
+        200.0,
+        0,
+        1e5,
+        lo_open=True,
+        unit="rad/s",
+        doc="low-pass on the encoder difference: smooths 4096-count steps, lag 5 ms",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,10 +101,14 @@ class ReferenceFilterParams(Params):
     2/40 s = 50 ms, which triples the tracking error); only theta'_sd and theta''_sd come from it.
     """
 
-    omega_rad_s: float = param(40.0, 0, 1e4, lo_open=True, unit="rad/s",
-                               doc="bandwidth of the filter giving theta'_sd, theta''_sd")
-    velocity: str = choice("filter", ("filter", "received"),
-                           doc="theta'_sd from the filter, or the master's sent omega_m (an option to compare)")
+    omega_rad_s: float = param(
+        40.0, 0, 1e4, lo_open=True, unit="rad/s", doc="bandwidth of the filter giving theta'_sd, theta''_sd"
+    )
+    velocity: str = choice(
+        "filter",
+        ("filter", "received"),
+        doc="theta'_sd from the filter, or the master's sent omega_m (an option to compare)",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,21 +117,41 @@ class WatchdogParams(Params):
 
     timeout_margin_s: float = param(0.1, 0.001, 60, unit="s", doc="allowed sample age beyond the configured delay")
     fade_s: float = param(0.2, 0.001, 60, unit="s", doc="master: reflected torque fades out/in over this time")
-    resume_rate_deg_s: float = param(20.0, 0.01, 1e4, unit="deg/s",
-                                     doc="slave: glide speed back onto the live reference")
-    resume_margin_s: float = param(0.02, 0.001, 60, unit="s",
-                                   doc="after a loss, the age a sample may have to resume the link: a live "
-                                       "one, not the tail of a backlog (the loop's phase plus transport)")
-    workspace_deg: float = param(90.0, 1, 180, unit="deg",
-                                 doc="largest |angle| a peer may report (the rig's range); beyond it a sample "
-                                     "is dropped")
-    max_ref_rate_deg_s: float = param(180.0, 1, 1e4, unit="deg/s",
-                                      doc="fastest either station's position reference may move, whatever "
-                                          "arrives (3x the free-space chirp's peak speed)")
-    reflect_rate_nm_s: float = param(100.0, 0.1, 1e5, unit="N m/s",
-                                     doc="master: fastest the torque the channel reflects may change, whatever "
-                                         "arrives (0.5 N m per 5 ms tick; the AFOB's estimate moves at most "
-                                         "0.013, the NDO's 0.10 per tick in contact)")
+    resume_rate_deg_s: float = param(
+        20.0, 0.01, 1e4, unit="deg/s", doc="slave: glide speed back onto the live reference"
+    )
+    resume_margin_s: float = param(
+        0.02,
+        0.001,
+        60,
+        unit="s",
+        doc="after a loss, the age a sample may have to resume the link: a live "
+        "one, not the tail of a backlog (the loop's phase plus transport)",
+    )
+    workspace_deg: float = param(
+        90.0,
+        1,
+        180,
+        unit="deg",
+        doc="largest |angle| a peer may report (the rig's range); beyond it a sample is dropped",
+    )
+    max_ref_rate_deg_s: float = param(
+        180.0,
+        1,
+        1e4,
+        unit="deg/s",
+        doc="fastest either station's position reference may move, whatever "
+        "arrives (3x the free-space chirp's peak speed)",
+    )
+    reflect_rate_nm_s: float = param(
+        100.0,
+        0.1,
+        1e5,
+        unit="N m/s",
+        doc="master: fastest the torque the channel reflects may change, whatever "
+        "arrives (0.5 N m per 5 ms tick; the AFOB's estimate moves at most "
+        "0.013, the NDO's 0.10 per tick in contact)",
+    )
 
 
 def side_problems(side: SideParams, nominal: NominalParams, dt: float) -> list[tuple[str, str]]:
@@ -136,11 +166,10 @@ def side_problems(side: SideParams, nominal: NominalParams, dt: float) -> list[t
         make_controller(side.controller, side.gains, nominal)
         ObserverBank(side.observers, nominal, 2 * math.pi / 4096)
     except (ArithmeticError, ValueError) as err:
-        out.append((f"gains.{side.controller}",
-                    f"cannot build the law with these values ({type(err).__name__}: {err})"))
+        out.append(
+            (f"gains.{side.controller}", f"cannot build the law with these values ({type(err).__name__}: {err})")
+        )
     return out
-
-
 
 
 _RING = 4096  # sent-time ring for RTT: covers 4 s of delay at 1 kHz
@@ -152,8 +181,15 @@ class Station:
 
     coupling: couplings.MasterCoupling | couplings.SlaveCoupling
 
-    def __init__(self, side: SideParams, nominal: NominalParams, watchdog: WatchdogParams,
-                 encoder_quantum_rad: float, coupling: couplings.CouplingParams, epoch: int = 0) -> None:
+    def __init__(
+        self,
+        side: SideParams,
+        nominal: NominalParams,
+        watchdog: WatchdogParams,
+        encoder_quantum_rad: float,
+        coupling: couplings.CouplingParams,
+        epoch: int = 0,
+    ) -> None:
         self.epoch = epoch  # this run's number in every sample (a restart draws another)
         self.nominal = nominal
         self.coupling_params = coupling
@@ -254,8 +290,9 @@ class Station:
     def _make_coupling(self, params: couplings.CouplingParams) -> couplings.MasterCoupling | couplings.SlaveCoupling:
         raise NotImplementedError
 
-    def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
-             rx: Received[Sample] | None, now_s: float, dt: float) -> StepOutput:
+    def step(
+        self, theta_rad: float, p1_bar: float, p2_bar: float, rx: Received[Sample] | None, now_s: float, dt: float
+    ) -> StepOutput:
         """One tick: the measurement, the newest peer sample (None before the first), the time."""
         raise NotImplementedError
 
@@ -344,10 +381,29 @@ class Station:
         """The tick's output, the sample to send made now."""
         est, c = self.bank.estimates, self.coupling
         e = c.energy
-        return StepOutput(delta_p_bar, self._sample(now_s), self.omega_rad_s, self.ref[0], self.theta_d,
-                          self.tau_hat_nm, est["afob"], est["ndo"], est["rtob"], self.tau_cmd_nm, self.peer_tau_nm,
-                          self.fade, self.rtt_s, 1.0 if self.link == LINK_OK else 0.0, c.port_omega, e.e_in_j,
-                          e.e_out_j, e.w_j, e.pc_j, c.model_k, c.model_theta)
+        return StepOutput(
+            delta_p_bar,
+            self._sample(now_s),
+            self.omega_rad_s,
+            self.ref[0],
+            self.theta_d,
+            self.tau_hat_nm,
+            est["afob"],
+            est["ndo"],
+            est["rtob"],
+            self.tau_cmd_nm,
+            self.peer_tau_nm,
+            self.fade,
+            self.rtt_s,
+            1.0 if self.link == LINK_OK else 0.0,
+            c.port_omega,
+            e.e_in_j,
+            e.e_out_j,
+            e.w_j,
+            e.pc_j,
+            c.model_k,
+            c.model_theta,
+        )
 
     def _sample(self, now_s: float) -> Sample:
         seq = self.seq
@@ -356,8 +412,17 @@ class Station:
         self._sent_t[seq % _RING] = now_s
         # (clamped: a sample released a hair after this tick's clock reading must not give < 0)
         hold = max(0.0, now_s - self._peer_released_s) if self.peer_seq >= 0 else 0.0
-        s = Sample(seq, now_s, self.theta_rad, self.omega_rad_s, self.tau_hat_nm, self.peer_seq, hold,
-                   epoch=self.epoch, rx_ok=1 if self.link == LINK_OK else 0)
+        s = Sample(
+            seq,
+            now_s,
+            self.theta_rad,
+            self.omega_rad_s,
+            self.tau_hat_nm,
+            self.peer_seq,
+            hold,
+            epoch=self.epoch,
+            rx_ok=1 if self.link == LINK_OK else 0,
+        )
         self.coupling.fill(s)
         return s
 
@@ -365,10 +430,16 @@ class Station:
 class MasterStation(Station):
     """The operator's side: tracks theta_d, or the impedance filter's theta_mf in contact work."""
 
-    def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
-                 impedance: ImpedanceParams = ImpedanceParams(), watchdog: WatchdogParams = WatchdogParams(),
-                 encoder_quantum_rad: float = 2 * math.pi / 4096,
-                 coupling: couplings.CouplingParams = couplings.CouplingParams(), epoch: int = 0) -> None:
+    def __init__(
+        self,
+        side: SideParams = SideParams(),
+        nominal: NominalParams = NominalParams(),
+        impedance: ImpedanceParams = ImpedanceParams(),
+        watchdog: WatchdogParams = WatchdogParams(),
+        encoder_quantum_rad: float = 2 * math.pi / 4096,
+        coupling: couplings.CouplingParams = couplings.CouplingParams(),
+        epoch: int = 0,
+    ) -> None:
         super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling, epoch)
         self.impedance_params = impedance
         self.coupling: couplings.MasterCoupling = self._make_coupling(coupling)
@@ -384,9 +455,13 @@ class MasterStation(Station):
         self._resume = False  # after a stall of this station: glide from the last reference
 
     def _make_coupling(self, params: couplings.CouplingParams) -> couplings.MasterCoupling:
-        half = couplings.make(params, "master", tau_max_nm=self.nominal.tau_max_nm,
-                              rate_nm_s=self.watchdog.reflect_rate_nm_s,
-                              damping_nms_rad=self.impedance_params.b_d if self.impedance_params else 0.0)
+        half = couplings.make(
+            params,
+            "master",
+            tau_max_nm=self.nominal.tau_max_nm,
+            rate_nm_s=self.watchdog.reflect_rate_nm_s,
+            damping_nms_rad=self.impedance_params.b_d if self.impedance_params else 0.0,
+        )
         assert isinstance(half, couplings.MasterCoupling)
         return half
 
@@ -427,8 +502,9 @@ class MasterStation(Station):
         if dt is not None:
             self.filter.prepare(dt)
 
-    def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
-             rx: Received[Sample] | None, now_s: float, dt: float) -> StepOutput:
+    def step(
+        self, theta_rad: float, p1_bar: float, p2_bar: float, rx: Received[Sample] | None, now_s: float, dt: float
+    ) -> StepOutput:
         """One tick.
 
         Args:
@@ -457,8 +533,9 @@ class MasterStation(Station):
         if filtered:  # where the filter's output ends this step, and how the reflected torque moves it
             y, v, s_y, s_v = self.filter.predict(self.tau_hat_nm, dt)
             pred = (th + y + self.glide.value(now_s)[0], dth + v, s_y, s_v)
-        tau_r = self.coupling.reflect(rx.sample if rx is not None else None, new and fresh, self.fade,
-                                      port[0], port[1], self.tau_hat_nm, dt, pred)
+        tau_r = self.coupling.reflect(
+            rx.sample if rx is not None else None, new and fresh, self.fade, port[0], port[1], self.tau_hat_nm, dt, pred
+        )
         self.tau_sd_hat_nm = self.peer_tau_nm = tau_r
         self._started = True
         self.theta_d = th  # the task's theta_d (before any glide or impedance), for records
@@ -477,11 +554,16 @@ class MasterStation(Station):
 class SlaveStation(Station):
     """The remote side: tracks the received theta_m; rate and acceleration from a filter on it."""
 
-    def __init__(self, side: SideParams = SideParams(), nominal: NominalParams = NominalParams(),
-                 reference_filter: ReferenceFilterParams = ReferenceFilterParams(),
-                 watchdog: WatchdogParams = WatchdogParams(),
-                 encoder_quantum_rad: float = 2 * math.pi / 4096,
-                 coupling: couplings.CouplingParams = couplings.CouplingParams(), epoch: int = 0) -> None:
+    def __init__(
+        self,
+        side: SideParams = SideParams(),
+        nominal: NominalParams = NominalParams(),
+        reference_filter: ReferenceFilterParams = ReferenceFilterParams(),
+        watchdog: WatchdogParams = WatchdogParams(),
+        encoder_quantum_rad: float = 2 * math.pi / 4096,
+        coupling: couplings.CouplingParams = couplings.CouplingParams(),
+        epoch: int = 0,
+    ) -> None:
         super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling, epoch)
         self.coupling: couplings.SlaveCoupling = self._make_coupling(coupling)
         self.svf = ReferenceFilter(reference_filter.omega_rad_s, reference_filter.velocity)
@@ -501,8 +583,9 @@ class SlaveStation(Station):
     def prepare(self, dt: float) -> None:
         self.svf.prepare(dt)
 
-    def step(self, theta_rad: float, p1_bar: float, p2_bar: float,
-             rx: Received[Sample] | None, now_s: float, dt: float) -> StepOutput:
+    def step(
+        self, theta_rad: float, p1_bar: float, p2_bar: float, rx: Received[Sample] | None, now_s: float, dt: float
+    ) -> StepOutput:
         """One tick (arguments as :meth:`MasterStation.step`; ``rx`` comes from the master)."""
         self._sense(theta_rad, p1_bar, p2_bar, dt)
         if self.held_rad is None:  # first tick: hold where the arm is

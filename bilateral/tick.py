@@ -59,8 +59,9 @@ class Driver:
             plant applied of it.
     """
 
-    def __init__(self, station: Station, plant: Plant, link: Link, record: Record | None = None,
-                 log: TickLog | None = None) -> None:
+    def __init__(
+        self, station: Station, plant: Plant, link: Link, record: Record | None = None, log: TickLog | None = None
+    ) -> None:
         self.station, self.plant, self.link = station, plant, link
         self.record, self.log = record, log
         self.last: StepOutput | None = None
@@ -81,8 +82,15 @@ class Driver:
         self.link.send(out.sample, now_s)
         if self.record is not None:
             world = plant.world
-            self.record.add(now_s if t_record_s is None else t_record_s, meas, truth, rx, out, self.applied_bar,
-                            world.intent_rad() if world is not None else math.nan)
+            self.record.add(
+                now_s if t_record_s is None else t_record_s,
+                meas,
+                truth,
+                rx,
+                out,
+                self.applied_bar,
+                world.intent_rad() if world is not None else math.nan,
+            )
         if log is not None:
             log.add(k, now_s, dt, meas, rx, out.sample)
         self.last = out

@@ -34,8 +34,9 @@ RAD2DEG = 180.0 / math.pi
 SEPARATION_S = 0.05
 
 
-def separations(t: np.ndarray, theta_s: np.ndarray, theta_w: float, quantum_rad: float,
-                t_from: float, t_to: float) -> list[dict[str, Any]]:
+def separations(
+    t: np.ndarray, theta_s: np.ndarray, theta_w: float, quantum_rad: float, t_from: float, t_to: float
+) -> list[dict[str, Any]]:
     """Every gap in the slave's contact within [t_from, t_to), after the first contact there:
     ``start_s``, ``duration_s``, ``depth_deg`` (how far it left the wall) and ``counted`` (deeper
     than ``quantum_rad`` or longer than :data:`SEPARATION_S`: the contact episode ended)."""
@@ -58,8 +59,14 @@ def separations(t: np.ndarray, theta_s: np.ndarray, theta_w: float, quantum_rad:
             break  # the run (or window) ends out of contact: no separation, an end
         dur = float(tt[j] - tt[k])
         depth = float(-np.min(pen[k:j]))
-        out.append({"start_s": float(tt[k]), "duration_s": dur, "depth_deg": depth * RAD2DEG,
-                    "counted": depth > quantum_rad or dur > SEPARATION_S})
+        out.append(
+            {
+                "start_s": float(tt[k]),
+                "duration_s": dur,
+                "depth_deg": depth * RAD2DEG,
+                "counted": depth > quantum_rad or dur > SEPARATION_S,
+            }
+        )
         k = j
     return out
 
@@ -73,8 +80,9 @@ def _mean(x: np.ndarray, m: np.ndarray) -> float:
     return float(np.mean(x[m])) if m.any() else math.nan
 
 
-def measure(master: dict[str, np.ndarray], slave: dict[str, np.ndarray], theta_w: float, down_s: float,
-            ramp_s: float) -> dict[str, Any]:
+def measure(
+    master: dict[str, np.ndarray], slave: dict[str, np.ndarray], theta_w: float, down_s: float, ramp_s: float
+) -> dict[str, Any]:
     """The transparency of one contact run (the module's docstring); {} if it never touched. The
     slave's force against ``direct`` at 0 ms needs that run: :func:`relate` adds it."""
     t = slave["t_s"]
@@ -113,11 +121,13 @@ def measure(master: dict[str, np.ndarray], slave: dict[str, np.ndarray], theta_w
     if "model_k_nm_rad" in slave and np.any(slave["model_k_nm_rad"][h2] != 0.0):
         fitted = h2 & (slave["model_k_nm_rad"] != 0.0)
         rendered = h2 & (master["model_k_nm_rad"] != 0.0)
-        out["model"] = {"k_fit_nm_rad": _mean(np.abs(slave["model_k_nm_rad"]), fitted),
-                        "theta_w_fit_deg": _mean(slave["model_theta_rad"], fitted) * RAD2DEG,
-                        "k_rendered_nm_rad": _mean(np.abs(master["model_k_nm_rad"]), rendered),
-                        "theta_w_rendered_deg": _mean(master["model_theta_rad"], rendered) * RAD2DEG,
-                        "theta_w_true_deg": theta_w * RAD2DEG}
+        out["model"] = {
+            "k_fit_nm_rad": _mean(np.abs(slave["model_k_nm_rad"]), fitted),
+            "theta_w_fit_deg": _mean(slave["model_theta_rad"], fitted) * RAD2DEG,
+            "k_rendered_nm_rad": _mean(np.abs(master["model_k_nm_rad"]), rendered),
+            "theta_w_rendered_deg": _mean(master["model_theta_rad"], rendered) * RAD2DEG,
+            "theta_w_true_deg": theta_w * RAD2DEG,
+        }
         # the stiffness felt against the wall the master renders (where it believes the wall is):
         # on a literal wall the gap to k_felt is the wall's angle, known to the slave's encoder count
         past = _mean(th_m - master["model_theta_rad"], rendered)
@@ -136,8 +146,10 @@ def relate(transparency: dict[str, Any], reference: dict[str, Any]) -> None:
 
 #: What turns a run's configuration into its reference for :func:`relate`: the same hand and wall,
 #: the paper's coupling, no delay, no loss.
-REFERENCE_OVERRIDES = {"coupling": {"kind": "direct"},
-                       "link": {"m2s_delay_s": 0.0, "s2m_delay_s": 0.0, "loss": 0.0, "jitter_s": 0.0}}
+REFERENCE_OVERRIDES = {
+    "coupling": {"kind": "direct"},
+    "link": {"m2s_delay_s": 0.0, "s2m_delay_s": 0.0, "loss": 0.0, "jitter_s": 0.0},
+}
 
 
 def free_space(master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -153,12 +165,24 @@ def free_space(master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> d
     def rms(x: np.ndarray) -> float:
         return float(np.sqrt(np.mean(np.square(x[ok]))))
 
-    return {"shown_rms_nm": rms(master["peer_tau_nm"]), "effort_rms_nm": rms(master["tau_ext_nm"]),
-            "hand_lag_deg": rms(master["theta_rad"] - intent) * RAD2DEG}
+    return {
+        "shown_rms_nm": rms(master["peer_tau_nm"]),
+        "effort_rms_nm": rms(master["tau_ext_nm"]),
+        "hand_lag_deg": rms(master["theta_rad"] - intent) * RAD2DEG,
+    }
 
 
-def margins(t: np.ndarray, tau_sd: np.ndarray, theta_s: np.ndarray, theta_w: float, down_s: float,
-            delta_p: np.ndarray, dp_max_bar: float, quantum_rad: float, angles: list[np.ndarray]) -> dict[str, Any]:
+def margins(
+    t: np.ndarray,
+    tau_sd: np.ndarray,
+    theta_s: np.ndarray,
+    theta_w: float,
+    down_s: float,
+    delta_p: np.ndarray,
+    dp_max_bar: float,
+    quantum_rad: float,
+    angles: list[np.ndarray],
+) -> dict[str, Any]:
     """How close each of the verdict's tests came (docs/design.md, the verdict): the hold's
     peak-to-peak ratio and its bound, |delta P| at its limit, the largest angle, and every separation."""
     contact = theta_s > theta_w
@@ -173,11 +197,17 @@ def margins(t: np.ndarray, tau_sd: np.ndarray, theta_s: np.ndarray, theta_w: flo
     bound = max(0.05, 0.5 * mean)
     dp = np.atleast_2d(np.abs(delta_p))
     seps = separations(t, theta_s, theta_w, quantum_rad, t0, down_s)
-    out.update({
-        "pp_nm": pp, "pp_ratio": pp[1] / pp[0] if pp[0] > 0.0 else math.nan, "pp_bound_nm": bound,
-        "pp_over_bound": pp[1] / bound,
-        "dp_at_limit_pct": max(float(np.mean(row[hold] >= 0.999 * dp_max_bar)) * 100.0 for row in dp)
-        if hold.any() else 0.0,
-        "separations": seps, "episodes": episodes(seps, True),
-    })
+    out.update(
+        {
+            "pp_nm": pp,
+            "pp_ratio": pp[1] / pp[0] if pp[0] > 0.0 else math.nan,
+            "pp_bound_nm": bound,
+            "pp_over_bound": pp[1] / bound,
+            "dp_at_limit_pct": max(float(np.mean(row[hold] >= 0.999 * dp_max_bar)) * 100.0 for row in dp)
+            if hold.any()
+            else 0.0,
+            "separations": seps,
+            "episodes": episodes(seps, True),
+        }
+    )
     return out

@@ -86,10 +86,15 @@ class PeerLimits:
         nom = config.nominal
         tau = nom.tau_max_nm
         cutoff = (config.slave if peer == "slave" else config.master).velocity_cutoff_rad_s
-        return cls(theta_max_rad=math.radians(config.watchdog.workspace_deg), tau_max_nm=tau,
-                   omega_max_rad_s=2.0 * tau / nom.c_nms, accel_max_rad_s2=2.0 * tau / nom.j_kgm2,
-                   quantum_rad=config.encoder_quantum(peer) or 2 * math.pi / 4096, lag_s=1.0 / cutoff,
-                   ref_rate_rad_s=math.radians(config.watchdog.max_ref_rate_deg_s))
+        return cls(
+            theta_max_rad=math.radians(config.watchdog.workspace_deg),
+            tau_max_nm=tau,
+            omega_max_rad_s=2.0 * tau / nom.c_nms,
+            accel_max_rad_s2=2.0 * tau / nom.j_kgm2,
+            quantum_rad=config.encoder_quantum(peer) or 2 * math.pi / 4096,
+            lag_s=1.0 / cutoff,
+            ref_rate_rad_s=math.radians(config.watchdog.max_ref_rate_deg_s),
+        )
 
 
 class Freshness:
@@ -292,8 +297,11 @@ class Plausibility:
     def commit(self, s: Sample, arrived_s: float) -> None:
         p = self.prev
         dt = self._elapsed(s, arrived_s) if p is not None else 0.0
-        self._raw_prev = (s.theta_rad - p.theta_rad) / dt if p is not None and s.seq > p.seq and \
-            0.0 < dt <= CONSISTENCY_GAP_S else None
+        self._raw_prev = (
+            (s.theta_rad - p.theta_rad) / dt
+            if p is not None and s.seq > p.seq and 0.0 < dt <= CONSISTENCY_GAP_S
+            else None
+        )
         self.prev = s
         self._prev_arrival = arrived_s
 
@@ -333,8 +341,10 @@ class Door:
         if reason is not None:
             return reason
         if fresh.relearned != relearned:
-            self.events.append(f"the peer's samples arrive {fresh.step_s * 1e3:+.0f} ms from where they did "
-                               "(a clock stepped, or the path changed): offset re-learnt")
+            self.events.append(
+                f"the peer's samples arrive {fresh.step_s * 1e3:+.0f} ms from where they did "
+                "(a clock stepped, or the path changed): offset re-learnt"
+            )
         if new_epoch and self.lineage.epoch is not None:
             self.events.append("the peer restarted (a new epoch): following it")
         self.lineage.commit(s, arrived_s, new_epoch)

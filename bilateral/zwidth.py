@@ -41,8 +41,21 @@ class _WallModel:
 
     def poll(self, now_s: float) -> Received[Sample]:
         self.seq += 1
-        model = Sample(self.seq, now_s, self.theta_w, 0.0, 0.0, -1, 0.0, CODE["mmt"], model_theta_rad=self.theta_w,
-                       model_k_nm_rad=self.k, model_b_nms_rad=self.b, epoch=2, rx_ok=1)
+        model = Sample(
+            self.seq,
+            now_s,
+            self.theta_w,
+            0.0,
+            0.0,
+            -1,
+            0.0,
+            CODE["mmt"],
+            model_theta_rad=self.theta_w,
+            model_k_nm_rad=self.k,
+            model_b_nms_rad=self.b,
+            epoch=2,
+            rx_ok=1,
+        )
         return Received(model, now_s, now_s, 0.0)
 
     def send(self, sample: Sample, now_s: float) -> None:
@@ -51,9 +64,14 @@ class _WallModel:
 
 def render(base: SimConfig, k_nm_rad: float, b_nms_rad: float, hold_s: float = HOLD_S) -> dict[str, Any]:
     """One wall (K, B) at 5 deg on the master alone; its verdict, margins and felt stiffness."""
-    cfg = apply(base, {"scenario": "contact-stiff", "scenarios": {"hold_s": hold_s},
-                       "coupling": {"kind": "mmt", "mmt": {"k_max_nm_rad": max(k_nm_rad, 1.0),
-                                                           "b_max_nms_rad": b_nms_rad}}})
+    cfg = apply(
+        base,
+        {
+            "scenario": "contact-stiff",
+            "scenarios": {"hold_s": hold_s},
+            "coupling": {"kind": "mmt", "mmt": {"k_max_nm_rad": max(k_nm_rad, 1.0), "b_max_nms_rad": b_nms_rad}},
+        },
+    )
     scn = cfg.resolve_scenario()
     dt = cfg.dt_s
     clock = SimClock()
@@ -77,8 +95,16 @@ def render(base: SimConfig, k_nm_rad: float, b_nms_rad: float, hold_s: float = H
     push = scn.intent
     down = push.down_s  # type: ignore[union-attr]
     shown, th = r["peer_tau_nm"], r["theta_rad"]
-    v, pp, marg = verdict(r["t_s"], shown, th, theta_w, down, r["delta_p_bar"], cfg.nominal.dp_max_bar,
-                       quantum_rad=cfg.encoder_quantum("master"))
+    v, pp, marg = verdict(
+        r["t_s"],
+        shown,
+        th,
+        theta_w,
+        down,
+        r["delta_p_bar"],
+        cfg.nominal.dp_max_bar,
+        quantum_rad=cfg.encoder_quantum("master"),
+    )
     ts = r["t_s"]
     contact = th > theta_w
     h2 = np.zeros_like(ts, dtype=bool)
@@ -87,11 +113,20 @@ def render(base: SimConfig, k_nm_rad: float, b_nms_rad: float, hold_s: float = H
         h2 = (ts >= 0.5 * (t0 + 1.0 + down)) & (ts < down)
     pen = float(np.mean(th[h2] - theta_w)) if h2.any() else math.nan
     force = float(np.mean(shown[h2])) if h2.any() else math.nan
-    return {"k_nm_rad": k_nm_rad, "b_nms_rad": b_nms_rad, "verdict": v, "hold_pp_nm": pp,
-            "margins": {k: marg[k] for k in ("pp_ratio", "pp_over_bound", "dp_at_limit_pct", "max_angle_deg",
-                                             "episodes") if k in marg},
-            "force_nm": force, "past_wall_deg": math.degrees(pen) if math.isfinite(pen) else math.nan,
-            "k_felt_nm_rad": force / pen if pen > 0 else math.nan}
+    return {
+        "k_nm_rad": k_nm_rad,
+        "b_nms_rad": b_nms_rad,
+        "verdict": v,
+        "hold_pp_nm": pp,
+        "margins": {
+            k: marg[k]
+            for k in ("pp_ratio", "pp_over_bound", "dp_at_limit_pct", "max_angle_deg", "episodes")
+            if k in marg
+        },
+        "force_nm": force,
+        "past_wall_deg": math.degrees(pen) if math.isfinite(pen) else math.nan,
+        "k_felt_nm_rad": force / pen if pen > 0 else math.nan,
+    }
 
 
 def cell(args: tuple[float, float, SimConfig, float]) -> dict[str, Any]:
@@ -125,9 +160,13 @@ def render_markdown(rows: list[dict[str, Any]]) -> str:
     ks = sorted({r["k_nm_rad"] for r in rows})
     bs = sorted({r["b_nms_rad"] for r in rows})
     by = {(r["k_nm_rad"], r["b_nms_rad"]): r for r in rows}
-    lines = ["Verdict and the stiffness the operator feels [N m/rad] (the rendered force over the master's "
-             "angle past the wall), per rendered wall", "",
-             "| K [N m/rad] | " + " | ".join(f"B {b:g}" for b in bs) + " |", "|---:|" + "---|" * len(bs)]
+    lines = [
+        "Verdict and the stiffness the operator feels [N m/rad] (the rendered force over the master's "
+        "angle past the wall), per rendered wall",
+        "",
+        "| K [N m/rad] | " + " | ".join(f"B {b:g}" for b in bs) + " |",
+        "|---:|" + "---|" * len(bs),
+    ]
     for k in ks:
         vals = []
         for b in bs:
@@ -136,7 +175,12 @@ def render_markdown(rows: list[dict[str, Any]]) -> str:
             vals.append("–" if r is None else f"{r['verdict']} {felt:.0f}" if math.isfinite(felt) else r["verdict"])
         lines.append(f"| {k:g} | " + " | ".join(vals) + " |")
     s = summary(rows)
-    lines += ["", f"Stiffest stable wall: {s['k_max_stable_nm_rad']} N m/rad (per damping: "
-              + ", ".join(f"B {b}: {v}" for b, v in s["by_damping"].items()) + "); stiffest felt: "
-              + (f"{s['k_felt_max_nm_rad']:.0f} N m/rad" if s["k_felt_max_nm_rad"] else "none") + "."]
+    lines += [
+        "",
+        f"Stiffest stable wall: {s['k_max_stable_nm_rad']} N m/rad (per damping: "
+        + ", ".join(f"B {b}: {v}" for b, v in s["by_damping"].items())
+        + "); stiffest felt: "
+        + (f"{s['k_felt_max_nm_rad']:.0f} N m/rad" if s["k_felt_max_nm_rad"] else "none")
+        + ".",
+    ]
     return "\n".join(lines)

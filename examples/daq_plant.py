@@ -120,6 +120,7 @@ def make_plant(side: str, config: Any, clock: Any, period_s: float) -> DaqPlant:
     """The factory ``--plant examples.daq_plant:make_plant`` names: one rig per station process."""
     n = config.nominal
     rig = config.master_rig if side == "master" else config.slave_rig
-    wiring = Wiring(counts_per_rev=rig.encoder_counts or 4096, p0_bar=n.p0_bar, dp_max_bar=n.dp_max_bar,
-                    p_max_bar=n.p_max_bar)
+    wiring = Wiring(
+        counts_per_rev=rig.encoder_counts or 4096, p0_bar=n.p0_bar, dp_max_bar=n.dp_max_bar, p_max_bar=n.p_max_bar
+    )
     return DaqPlant(PlaceholderDevice(), clock, wiring)

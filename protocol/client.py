@@ -24,8 +24,9 @@ IDENTITY = f"{os.path.basename(sys.argv[0]) or 'python'} pid {os.getpid()} on {s
 SAFETY_OPS = ("safe", "scenario.stop")
 
 
-def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None = None,
-        timeout_s: float = 2.0) -> Reply:
+def ask(
+    session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None = None, timeout_s: float = 2.0
+) -> Reply:
     """Send one control request to a station and return its reply.
 
     Returns:
@@ -39,8 +40,9 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
     try:
         zenoh = sys.modules.get("zenoh")  # the session's library, loaded by whoever opened it
         if op in SAFETY_OPS and zenoh is not None:  # ahead of any traffic on the wire (priority lanes)
-            replies = session.get(key, payload=payload, timeout=timeout_s,
-                                  priority=zenoh.Priority.REAL_TIME, express=True, attachment=who)
+            replies = session.get(
+                key, payload=payload, timeout=timeout_s, priority=zenoh.Priority.REAL_TIME, express=True, attachment=who
+            )
         else:
             replies = session.get(key, payload=payload, timeout=timeout_s, attachment=who)
         for r in replies:
@@ -53,14 +55,18 @@ def ask(session: Any, rig: str, side: str, op: str, args: dict[str, Any] | None 
         return Reply(False, error=f"{side}: query failed: {err}")
     waited = time.monotonic() - t0
     if waited < 0.9 * timeout_s:  # Zenoh knew at once that nothing serves the key
-        return Reply(False, error=f"{side}: no station answers on {key} (is `teleop {side}` "
-                                  f"running with --rig {rig}, reachable, may this identity query it, "
-                                  "and is it not flooded?)")
+        return Reply(
+            False,
+            error=f"{side}: no station answers on {key} (is `teleop {side}` "
+            f"running with --rig {rig}, reachable, may this identity query it, "
+            "and is it not flooded?)",
+        )
     return Reply(False, error=f"{side}: no reply within {timeout_s:g} s (is `teleop {side}` running and reachable?)")
 
 
-def switch_coupling(session: Any, rig: str, kind: str, params: dict[str, Any] | None = None,
-                    notes: list[str] | None = None) -> dict[str, Reply]:
+def switch_coupling(
+    session: Any, rig: str, kind: str, params: dict[str, Any] | None = None, notes: list[str] | None = None
+) -> dict[str, Reply]:
     """Switch both stations to the coupling ``kind`` (with dotted ``params``), or neither.
 
     Each station switches at its next tick boundary. If one refuses, the one that switched is put
@@ -76,8 +82,10 @@ def switch_coupling(session: Any, rig: str, kind: str, params: dict[str, Any] | 
         for s, r in replies.items():
             if r.ok:
                 old = before[s].data
-                back = {"kind": old["coupling"], "params": {f"{old['coupling']}.{k}": v
-                                                            for k, v in old["params"].items()}}
+                back = {
+                    "kind": old["coupling"],
+                    "params": {f"{old['coupling']}.{k}": v for k, v in old["params"].items()},
+                }
                 ask(session, rig, s, "coupling.set", back)
                 if notes is not None:
                     notes.append(f"{s}: switched back to {old['coupling']} (the other station refused)")
@@ -91,8 +99,14 @@ DELAY_COUPLING_ABOVE_S = 0.1
 DELAY_COUPLING = "mmt"
 
 
-def set_delay(session: Any, rig: str, link: dict[str, float], sides: tuple[str, ...] = keys.SIDES,
-              keep_coupling: bool = False, notes: list[str] | None = None) -> dict[str, Reply]:
+def set_delay(
+    session: Any,
+    rig: str,
+    link: dict[str, float],
+    sides: tuple[str, ...] = keys.SIDES,
+    keep_coupling: bool = False,
+    notes: list[str] | None = None,
+) -> dict[str, Reply]:
     """Set the network emulation (``{m2s_s, s2m_s, jitter_s, loss}``, any of them; the others stay)
     on ``sides``, the one policy the CLI and the dashboard share: above 100 ms one way, stations
     still on ``direct`` switch to ``mmt`` together (a line in ``notes`` says so), unless
@@ -108,10 +122,12 @@ def set_delay(session: Any, rig: str, link: dict[str, float], sides: tuple[str, 
         return replies
     switched = switch_coupling(session, rig, DELAY_COUPLING, notes=notes)
     if notes is not None and all(r.ok for r in switched.values()):
-        notes.append(f"delay above {DELAY_COUPLING_ABOVE_S * 1e3:g} ms: both stations switched from the direct "
-                     f"coupling to {DELAY_COUPLING} (it holds a stiff contact under delay; `teleop experiment delay` "
-                     "has the map). Go back with `teleop coupling set direct`, or keep the coupling "
-                     "(--keep-coupling).")
+        notes.append(
+            f"delay above {DELAY_COUPLING_ABOVE_S * 1e3:g} ms: both stations switched from the direct "
+            f"coupling to {DELAY_COUPLING} (it holds a stiff contact under delay; `teleop experiment delay` "
+            "has the map). Go back with `teleop coupling set direct`, or keep the coupling "
+            "(--keep-coupling)."
+        )
     return replies
 
 
@@ -136,8 +152,12 @@ def disagreements(master: dict[str, Any], slave: dict[str, Any]) -> list[str]:
     if not (master.get("online") and slave.get("online")) or master.get("error") or slave.get("error"):
         return []
     out = []
-    for key, label in (("scenario", "scenario"), ("wall", "wall"), ("delay_s", "network emulation"),
-                       ("coupling", "coupling")):
+    for key, label in (
+        ("scenario", "scenario"),
+        ("wall", "wall"),
+        ("delay_s", "network emulation"),
+        ("coupling", "coupling"),
+    ):
         if master.get(key) != slave.get(key):
             out.append(f"{label}: master {master.get(key)!r}, slave {slave.get(key)!r}")
     return out

@@ -42,8 +42,7 @@ def _group(path: str) -> str:
 #: name -> (group, path inside the station's parameters), derived from the fields the control
 #: library marks ``live`` (:func:`bilateral.params.param`); groups become dashboard folders.
 GAINS: dict[str, tuple[str, str]] = {
-    name: (_group(path), path)
-    for name, path in {**_live(SideParams), **_live(ImpedanceParams, "impedance.")}.items()
+    name: (_group(path), path) for name, path in {**_live(SideParams), **_live(ImpedanceParams, "impedance.")}.items()
 }
 #: The gains only the master has (its impedance filter, eq. 23).
 MASTER_ONLY = frozenset(name for name, (group, _) in GAINS.items() if group == "impedance")
@@ -94,10 +93,18 @@ class FieldSpec:
             raise ValueError(f"gain field is {type(d).__name__}, not a map")
         try:
             lo, hi = d.get("lo"), d.get("hi")
-            out = cls(name=_text(d["name"]), group=_text(d["group"]), value=_number(d["value"]),
-                      default=_number(d["default"]), lo=-math.inf if lo is None else _number(lo),
-                      hi=math.inf if hi is None else _number(hi), lo_open=bool(d["lo_open"]),
-                      hi_open=bool(d["hi_open"]), unit=_text(d["unit"]), doc=_text(d["doc"]))
+            out = cls(
+                name=_text(d["name"]),
+                group=_text(d["group"]),
+                value=_number(d["value"]),
+                default=_number(d["default"]),
+                lo=-math.inf if lo is None else _number(lo),
+                hi=math.inf if hi is None else _number(hi),
+                lo_open=bool(d["lo_open"]),
+                hi_open=bool(d["hi_open"]),
+                unit=_text(d["unit"]),
+                doc=_text(d["doc"]),
+            )
         except KeyError as err:
             raise ValueError(f"gain field without {err.args[0]!r}") from None
         if out.name not in GAINS:

@@ -36,8 +36,19 @@ MAX_TELEMETRY_BYTES = 4 * 1024 * 1024
 
 #: Requests a station answers. ``args`` per op are documented in the README.
 OPS = (
-    "status", "gains.show", "gains.set", "delay.show", "delay.set", "scenario.start", "scenario.stop",
-    "select", "hand", "safe", "coupling.show", "coupling.set", "config.show",
+    "status",
+    "gains.show",
+    "gains.set",
+    "delay.show",
+    "delay.set",
+    "scenario.start",
+    "scenario.stop",
+    "select",
+    "hand",
+    "safe",
+    "coupling.show",
+    "coupling.set",
+    "config.show",
 )
 #: The requests that change nothing: served on ``info/<side>`` as well as ``ctl/<side>``.
 READ_ONLY_OPS = ("status", "gains.show", "delay.show", "coupling.show", "config.show")
@@ -80,8 +91,15 @@ def _unpack(payload: bytes, limit: int) -> Any:
     if len(payload) > limit:
         raise DecodeError("oversized", f"{len(payload)} bytes > {limit}")
     try:
-        return msgpack.unpackb(payload, raw=False, strict_map_key=True,
-                               max_array_len=4096, max_map_len=256, max_str_len=limit, max_bin_len=limit)
+        return msgpack.unpackb(
+            payload,
+            raw=False,
+            strict_map_key=True,
+            max_array_len=4096,
+            max_map_len=256,
+            max_str_len=limit,
+            max_bin_len=limit,
+        )
     except Exception as err:  # msgpack raises several unrelated types on garbage
         raise DecodeError("undecodable", type(err).__name__) from None
 
@@ -120,8 +138,11 @@ class ControlSample:
         if not isinstance(obj, list):
             raise DecodeError("bad_type", "not an array")
         if len(obj) >= 2 and obj[0] == cls.TAG and obj[1] != SCHEMA_VERSION:
-            raise DecodeError("wrong_version", f"the peer speaks schema version {obj[1]!r}, this station "
-                                               f"{SCHEMA_VERSION}: run the same release on both stations")
+            raise DecodeError(
+                "wrong_version",
+                f"the peer speaks schema version {obj[1]!r}, this station "
+                f"{SCHEMA_VERSION}: run the same release on both stations",
+            )
         if len(obj) != cls.FIELDS:
             raise DecodeError("bad_length", f"{len(obj)} fields")
         if obj[0] != cls.TAG:
@@ -152,8 +173,9 @@ class Telemetry:
 
     def encode(self) -> bytes:
         chans = {k: np.asarray(v, dtype="<f4").tobytes() for k, v in self.channels.items()}
-        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "side": self.side, "seq": self.seq,
-                              "ch": chans, "st": self.status})
+        return _packb(
+            {"t": self.TAG, "v": SCHEMA_VERSION, "side": self.side, "seq": self.seq, "ch": chans, "st": self.status}
+        )
 
     @classmethod
     def decode(cls, payload: bytes) -> Telemetry:
@@ -230,8 +252,9 @@ class Reply:
     error: str = ""
 
     def encode(self) -> bytes:
-        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "ok": self.ok, "data": _plain(self.data),
-                              "error": self.error})
+        return _packb(
+            {"t": self.TAG, "v": SCHEMA_VERSION, "ok": self.ok, "data": _plain(self.data), "error": self.error}
+        )
 
     @classmethod
     def decode(cls, payload: bytes) -> Reply:
@@ -263,8 +286,16 @@ class Event:
     detail: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def encode(self) -> bytes:
-        return _packb({"t": self.TAG, "v": SCHEMA_VERSION, "side": self.side, "kind": self.kind, "t_s": self.t_s,
-                       "detail": _plain(self.detail)})
+        return _packb(
+            {
+                "t": self.TAG,
+                "v": SCHEMA_VERSION,
+                "side": self.side,
+                "kind": self.kind,
+                "t_s": self.t_s,
+                "detail": _plain(self.detail),
+            }
+        )
 
     @classmethod
     def decode(cls, payload: bytes) -> Event:

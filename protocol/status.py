@@ -38,8 +38,9 @@ class StationStatus:
     rtt_s: Any = _f("measured round-trip time (null before the first echo)")
     link: Any = _f("ok or lost: the direction this station receives (watchdog state)")
     link_state: Any = _f("the same, with waiting before the first sample")
-    link_out: Any = _f("the direction it sends, as the peer's receiver reports it: ok, lost, or unknown while "
-                       "nothing fresh comes back")
+    link_out: Any = _f(
+        "the direction it sends, as the peer's receiver reports it: ok, lost, or unknown while nothing fresh comes back"
+    )
     link_trips: Any = _f("how often the watchdog saw the link lost, since start")
     delay_s: Any = _f("the configured emulation: {m2s_s, s2m_s, jitter_s} and loss as a fraction")
     theta_rad: Any = _f("the arm's angle")
@@ -66,8 +67,10 @@ class StationStatus:
     coupling: Any = _f("this station's coupling")
     peer_coupling: Any = _f("the coupling the peer's samples carry")
     coupling_mismatch: Any = _f("whether the two differ")
-    energy: Any = _f("{e_in_j, e_out_j, w_j, pc_dissipated_j}: energy into / out of the channel at this port, "
-                     "the passivity observer W, the PC's dissipation")
+    energy: Any = _f(
+        "{e_in_j, e_out_j, w_j, pc_dissipated_j}: energy into / out of the channel at this port, "
+        "the passivity observer W, the PC's dissipation"
+    )
     refused: Any = _f("why the peer's samples are refused as a whole (an older schema version), else empty")
     recording: Any = _f("with --record: {file, dropped, queue_high_water, bytes, error}; null without")
     replay: Any = _f("true when a recording is re-published as this station (teleop replay --publish)")

@@ -79,8 +79,15 @@ class BagRecorder:
 EXPECTED = ("master ticks", "slave ticks", "m2s samples", "s2m samples", "events")
 
 
-def record(session: Any, rig: str, out_dir: str, split_mb: float, stop: threading.Event,
-           duration_s: float = 0.0, got: collections.Counter[str] | None = None) -> list[Path]:
+def record(
+    session: Any,
+    rig: str,
+    out_dir: str,
+    split_mb: float,
+    stop: threading.Event,
+    duration_s: float = 0.0,
+    got: collections.Counter[str] | None = None,
+) -> list[Path]:
     """Record until ``stop`` (or ``duration_s``); the files written (``got``: what was recorded)."""
     from protocol.client import ask
 
@@ -88,17 +95,24 @@ def record(session: Any, rig: str, out_dir: str, split_mb: float, stop: threadin
     for side in keys.SIDES:
         r = ask(session, rig, side, "config.show", timeout_s=2.0)
         configs[side] = r.data if r.ok else {"error": r.error}
-    first = header([s for s in keys.SIDES if "error" not in configs[s]], configs,
-                   next((c["dt_s"] for c in configs.values() if "dt_s" in c), 0.0), "recorder", rig)
+    first = header(
+        [s for s in keys.SIDES if "error" not in configs[s]],
+        configs,
+        next((c["dt_s"] for c in configs.values() if "dt_s" in c), 0.0),
+        "recorder",
+        rig,
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = unique(out / f"{rig}_{time.strftime('%Y%m%d-%H%M%S')}.mcap")  # two recorders: two files
     rec = Recorder(path, first, max_items=100_000, split_mb=split_mb)
     bag = BagRecorder(rec)
-    subs = [session.declare_subscriber(keys.telemetry(rig), bag.on_telemetry),
-            session.declare_subscriber(keys.samples(rig, "m2s"), bag.on_sample),
-            session.declare_subscriber(keys.samples(rig, "s2m"), bag.on_sample),
-            session.declare_subscriber(keys.events(rig), bag.on_event)]
+    subs = [
+        session.declare_subscriber(keys.telemetry(rig), bag.on_telemetry),
+        session.declare_subscriber(keys.samples(rig, "m2s"), bag.on_sample),
+        session.declare_subscriber(keys.samples(rig, "s2m"), bag.on_sample),
+        session.declare_subscriber(keys.events(rig), bag.on_event),
+    ]
     t0 = time.monotonic()
     try:
         while not stop.is_set() and (duration_s <= 0 or time.monotonic() - t0 < duration_s):
@@ -136,6 +150,9 @@ def run(args: Any) -> int:
     for k in EXPECTED:
         if not got[k]:
             kind = k.split()[0]
-            print(f"teleop record: no {k} arrived: is `teleop {sender.get(kind, kind)}` running on rig {args.rig!r}, "
-                  "and may this identity subscribe to its keys (deploy/secure: use recorder.json5)?", file=sys.stderr)
+            print(
+                f"teleop record: no {k} arrived: is `teleop {sender.get(kind, kind)}` running on rig {args.rig!r}, "
+                "and may this identity subscribe to its keys (deploy/secure: use recorder.json5)?",
+                file=sys.stderr,
+            )
     return 0

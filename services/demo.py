@@ -74,10 +74,15 @@ def busy_port_message(args: argparse.Namespace) -> str | None:
         if port_in_use(port):
             taken = {p for _, p in wanted}
             free = [p for p in range(port + 10, port + 200) if p not in taken and not port_in_use(p)][:3]
-            hint = (f"teleop demo --master-port {free[0]} --slave-port {free[1]} --port {free[2]}"
-                    if len(free) == 3 else "choose other ports with --master-port, --slave-port and --port")
-            return (f"teleop demo: port {port} ({what}) is already in use on 127.0.0.1 — is another demo or "
-                    f"station running? Stop it, or pick free ports: {hint}")
+            hint = (
+                f"teleop demo --master-port {free[0]} --slave-port {free[1]} --port {free[2]}"
+                if len(free) == 3
+                else "choose other ports with --master-port, --slave-port and --port"
+            )
+            return (
+                f"teleop demo: port {port} ({what}) is already in use on 127.0.0.1 — is another demo or "
+                f"station running? Stop it, or pick free ports: {hint}"
+            )
     return None
 
 
@@ -99,8 +104,9 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
     session = zenoh.open(conf)
     try:
         deadline = time.monotonic() + 30.0
-        while not stop.is_set() and not all(ask(session, args.rig, s, "status", timeout_s=0.5).ok
-                                            for s in ("master", "slave")):
+        while not stop.is_set() and not all(
+            ask(session, args.rig, s, "status", timeout_s=0.5).ok for s in ("master", "slave")
+        ):
             if time.monotonic() > deadline:
                 print("teleop demo: the stations did not answer within 30 s; no tour", file=sys.stderr, flush=True)
                 return
@@ -124,8 +130,11 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
                     continue
                 if now_name == "manual" and left <= 1.0:
                     break  # ended by itself: next stop of the tour
-                print(f"teleop demo: tour stopped: {now_name} was started by hand (restart the tour with "
-                      "`teleop demo`, or start any scenario with `teleop scenario start NAME`)", flush=True)
+                print(
+                    f"teleop demo: tour stopped: {now_name} was started by hand (restart the tour with "
+                    "`teleop demo`, or start any scenario with `teleop scenario start NAME`)",
+                    flush=True,
+                )
                 return
             step += 1
     finally:
@@ -146,10 +155,12 @@ def run_demo(args: argparse.Namespace) -> int:
     common = ["--rig", args.rig]
     start_in = "manual" if args.scenario == "tour" else args.scenario
     children = [
-        spawn(["master", "--rate-hz", str(args.rate_hz), "--scenario", start_in, *common,
-               "--listen", mp, "--connect", sp]),
-        spawn(["slave", "--rate-hz", str(args.rate_hz), "--scenario", start_in, *common,
-               "--listen", sp, "--connect", mp]),
+        spawn(
+            ["master", "--rate-hz", str(args.rate_hz), "--scenario", start_in, *common, "--listen", mp, "--connect", sp]
+        ),
+        spawn(
+            ["slave", "--rate-hz", str(args.rate_hz), "--scenario", start_in, *common, "--listen", sp, "--connect", mp]
+        ),
     ]
     dashboard = not args.no_dashboard and importlib.util.find_spec("web_ui.dashboard") is not None
     if dashboard:
@@ -158,19 +169,28 @@ def run_demo(args: argparse.Namespace) -> int:
     tools = "" if default_net else " " + " ".join([*common, *connect])
     tour: threading.Thread | None = None
     try:
-        print(f"teleop demo: master (pid {children[0].pid}) and slave (pid {children[1].pid}) running at "
-              f"{args.rate_hz:g} Hz on loopback ({mp}, {sp}), rig {args.rig!r}", flush=True)
+        print(
+            f"teleop demo: master (pid {children[0].pid}) and slave (pid {children[1].pid}) running at "
+            f"{args.rate_hz:g} Hz on loopback ({mp}, {sp}), rig {args.rig!r}",
+            flush=True,
+        )
         if dashboard:
             print(f"  dashboard: http://127.0.0.1:{args.port}", flush=True)
         if args.scenario == "tour":
-            print("  showing:   a tour — free space, the soft wall, the stiff wall, looping; starting any "
-                  "scenario yourself ends it", flush=True)
+            print(
+                "  showing:   a tour — free space, the soft wall, the stiff wall, looping; starting any "
+                "scenario yourself ends it",
+                flush=True,
+            )
         else:
             print(f"  showing:   {args.scenario}", flush=True)
-        print(f"  watch:     teleop status --watch{tools}\n"
-              f"  change:    teleop scenario start contact-stiff{tools} | "
-              f"teleop delay set --m2s 80ms --s2m 80ms{tools}\n"
-              "  stop:      Ctrl-C", flush=True)
+        print(
+            f"  watch:     teleop status --watch{tools}\n"
+            f"  change:    teleop scenario start contact-stiff{tools} | "
+            f"teleop delay set --m2s 80ms --s2m 80ms{tools}\n"
+            "  stop:      Ctrl-C",
+            flush=True,
+        )
         if args.scenario == "tour":
             tour = threading.Thread(target=_tour, args=(args, [mp, sp], stop), daemon=True)
             tour.start()

@@ -49,45 +49,109 @@ _SAMPLE_PROPS = {k: ({"type": "integer"} if k in SAMPLE_INT_FIELDS else _NUM) fo
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     "teleop.Config": {
-        "type": "object", "required": ["software_version", "host", "sides", "config", "dt_s"],
-        "properties": {"software_version": {"type": "string"}, "host": {"type": "string"},
-                       "sides": {"type": "array", "items": {"enum": ["master", "slave"]}},
-                       "mode": {"enum": ["simulation", "station", "recorder"]},
-                       "rig": {"type": "string"}, "dt_s": {"type": "number"}, "config": {"type": "object"},
-                       "created_unix_s": {"type": "number"}}},
-    "teleop.State": {"type": "object", "required": ["tick", *(k for k in FIELDS if k not in OPTIONAL_FIELDS)],
-                     "properties": {"tick": {"type": "integer"}, **{k: _NUM for k in FIELDS}}},
-    "teleop.Input": {"type": "object", "required": ["tick", "now_s", "dt_s", "theta_rad", "p1_bar", "p2_bar"],
-                     "properties": {"tick": {"type": "integer"}, "now_s": _NUM, "dt_s": _NUM, "theta_rad": _NUM,
-                                    "p1_bar": _NUM, "p2_bar": _NUM}},
-    "teleop.Received": {"type": "object", "required": ["tick", "sample", "arrived_s", "released_s", "budget_s"],
-                        "properties": {"tick": {"type": "integer"}, "arrived_s": _NUM, "released_s": _NUM,
-                                       "budget_s": _NUM,
-                                       "sample": {"type": "object", "required": list(SAMPLE_FIELDS),
-                                                  "properties": _SAMPLE_PROPS}}},
-    "teleop.Sample": {"type": "object", "required": ["tick", *SAMPLE_FIELDS],
-                      "properties": {"tick": {"type": "integer"}, **_SAMPLE_PROPS}},
-    "teleop.StationOp": {"type": "object", "required": ["tick", "op", "args"],
-                         "properties": {"tick": {"type": "integer"}, "op": {"type": "string"},
-                                        "args": {"type": "object"}}},
-    "teleop.Event": {"type": "object", "required": ["side", "kind", "t_s"],
-                     "properties": {"side": {"type": "string"}, "kind": {"type": "string"}, "t_s": _NUM,
-                                    "detail": {"type": "object"}}},
-    "teleop.Request": {"type": "object", "required": ["side", "op", "ok"],
-                       "properties": {"side": {"type": "string"}, "op": {"type": "string"}, "args": {"type": "object"},
-                                      "from": {"type": "string"}, "ok": {"type": "boolean"},
-                                      "error": {"type": "string"}, "data": {}, "t_s": _NUM}},
-    "teleop.RecorderStats": {"type": "object", "required": ["dropped", "queue_high_water", "bytes"],
-                             "properties": {"dropped": {"type": "integer"}, "queue_high_water": {"type": "integer"},
-                                            "bytes": {"type": "integer"}, "final": {"type": "boolean"}}},
+        "type": "object",
+        "required": ["software_version", "host", "sides", "config", "dt_s"],
+        "properties": {
+            "software_version": {"type": "string"},
+            "host": {"type": "string"},
+            "sides": {"type": "array", "items": {"enum": ["master", "slave"]}},
+            "mode": {"enum": ["simulation", "station", "recorder"]},
+            "rig": {"type": "string"},
+            "dt_s": {"type": "number"},
+            "config": {"type": "object"},
+            "created_unix_s": {"type": "number"},
+        },
+    },
+    "teleop.State": {
+        "type": "object",
+        "required": ["tick", *(k for k in FIELDS if k not in OPTIONAL_FIELDS)],
+        "properties": {"tick": {"type": "integer"}, **{k: _NUM for k in FIELDS}},
+    },
+    "teleop.Input": {
+        "type": "object",
+        "required": ["tick", "now_s", "dt_s", "theta_rad", "p1_bar", "p2_bar"],
+        "properties": {
+            "tick": {"type": "integer"},
+            "now_s": _NUM,
+            "dt_s": _NUM,
+            "theta_rad": _NUM,
+            "p1_bar": _NUM,
+            "p2_bar": _NUM,
+        },
+    },
+    "teleop.Received": {
+        "type": "object",
+        "required": ["tick", "sample", "arrived_s", "released_s", "budget_s"],
+        "properties": {
+            "tick": {"type": "integer"},
+            "arrived_s": _NUM,
+            "released_s": _NUM,
+            "budget_s": _NUM,
+            "sample": {"type": "object", "required": list(SAMPLE_FIELDS), "properties": _SAMPLE_PROPS},
+        },
+    },
+    "teleop.Sample": {
+        "type": "object",
+        "required": ["tick", *SAMPLE_FIELDS],
+        "properties": {"tick": {"type": "integer"}, **_SAMPLE_PROPS},
+    },
+    "teleop.StationOp": {
+        "type": "object",
+        "required": ["tick", "op", "args"],
+        "properties": {"tick": {"type": "integer"}, "op": {"type": "string"}, "args": {"type": "object"}},
+    },
+    "teleop.Event": {
+        "type": "object",
+        "required": ["side", "kind", "t_s"],
+        "properties": {
+            "side": {"type": "string"},
+            "kind": {"type": "string"},
+            "t_s": _NUM,
+            "detail": {"type": "object"},
+        },
+    },
+    "teleop.Request": {
+        "type": "object",
+        "required": ["side", "op", "ok"],
+        "properties": {
+            "side": {"type": "string"},
+            "op": {"type": "string"},
+            "args": {"type": "object"},
+            "from": {"type": "string"},
+            "ok": {"type": "boolean"},
+            "error": {"type": "string"},
+            "data": {},
+            "t_s": _NUM,
+        },
+    },
+    "teleop.RecorderStats": {
+        "type": "object",
+        "required": ["dropped", "queue_high_water", "bytes"],
+        "properties": {
+            "dropped": {"type": "integer"},
+            "queue_high_water": {"type": "integer"},
+            "bytes": {"type": "integer"},
+            "final": {"type": "boolean"},
+        },
+    },
 }
 
 TOPICS: dict[str, str] = {
-    "/config": "teleop.Config", "/events": "teleop.Event", "/requests": "teleop.Request",
+    "/config": "teleop.Config",
+    "/events": "teleop.Event",
+    "/requests": "teleop.Request",
     "/recorder": "teleop.RecorderStats",
-    **{f"/{side}/{what}": schema for side in ("master", "slave")
-       for what, schema in (("state", "teleop.State"), ("input", "teleop.Input"), ("received", "teleop.Received"),
-                            ("sent", "teleop.Sample"), ("op", "teleop.StationOp"))},
+    **{
+        f"/{side}/{what}": schema
+        for side in ("master", "slave")
+        for what, schema in (
+            ("state", "teleop.State"),
+            ("input", "teleop.Input"),
+            ("received", "teleop.Received"),
+            ("sent", "teleop.Sample"),
+            ("op", "teleop.StationOp"),
+        )
+    },
 }
 
 
@@ -113,12 +177,21 @@ def header(sides: list[str], config: dict[str, Any], dt_s: float, mode: str, rig
     """The ``/config`` message every recording starts with."""
     from services.cli import version
 
-    return {"software_version": version(), "host": socket.gethostname(), "sides": sides, "mode": mode, "rig": rig,
-            "dt_s": dt_s, "config": config, "created_unix_s": time.time()}
+    return {
+        "software_version": version(),
+        "host": socket.gethostname(),
+        "sides": sides,
+        "mode": mode,
+        "rig": rig,
+        "dt_s": dt_s,
+        "config": config,
+        "created_unix_s": time.time(),
+    }
 
 
-def tick_messages(side: str, rows: dict[str, list[float]], inputs: list[Any], sent: list[Any], received: list[Any],
-                  ops: list[Any]) -> Iterator[tuple[str, int, dict[str, Any]]]:
+def tick_messages(
+    side: str, rows: dict[str, list[float]], inputs: list[Any], sent: list[Any], received: list[Any], ops: list[Any]
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """(topic, log time ns, message) for a batch of ticks of one station: the record rows (one per
     tick, aligned with ``inputs``) and the :class:`bilateral.record.TickLog` batch. The per-tick
     messages come out JSON-clean already (NaN as None), so :func:`encode_clean` needs no walk."""
@@ -135,10 +208,24 @@ def tick_messages(side: str, rows: dict[str, list[float]], inputs: list[Any], se
         for k, op, args in ops_at.get(tick, ()):
             yield f"/{side}/op", ns, clean({"tick": k, "op": op, "args": args})
         for k, values, arrived, released, budget in rx_at.get(tick, ()):
-            yield f"/{side}/received", ns, clean({"tick": k, "sample": dict(zip(SAMPLE_FIELDS, values, strict=True)),
-                                                  "arrived_s": arrived, "released_s": released, "budget_s": budget})
-        yield f"/{side}/input", ns, {"tick": tick, "now_s": now, "dt_s": dt, "theta_rad": _ok(theta),
-                                     "p1_bar": _ok(p1), "p2_bar": _ok(p2)}
+            yield (
+                f"/{side}/received",
+                ns,
+                clean(
+                    {
+                        "tick": k,
+                        "sample": dict(zip(SAMPLE_FIELDS, values, strict=True)),
+                        "arrived_s": arrived,
+                        "released_s": released,
+                        "budget_s": budget,
+                    }
+                ),
+            )
+        yield (
+            f"/{side}/input",
+            ns,
+            {"tick": tick, "now_s": now, "dt_s": dt, "theta_rad": _ok(theta), "p1_bar": _ok(p1), "p2_bar": _ok(p2)},
+        )
         state = dict(zip(names, [c[i] for c in cols], strict=True))
         state["tick"] = tick
         yield f"/{side}/state", ns, state
@@ -226,8 +313,9 @@ class McapFile:
 class _Writer:
     """The writing side (in a thread or in its own process): items in, MCAP files out."""
 
-    def __init__(self, base: Path, first: dict[str, Any], split_bytes: int, flush_s: float,
-                 overwrite: bool = False) -> None:
+    def __init__(
+        self, base: Path, first: dict[str, Any], split_bytes: int, flush_s: float, overwrite: bool = False
+    ) -> None:
         self.base, self.first, self.split_bytes, self.flush_s = base, first, split_bytes, flush_s
         self.overwrite = overwrite
         self.files: list[Path] = []
@@ -304,8 +392,16 @@ class _Writer:
                 report(self)
 
 
-def _process_main(q: Any, status: Any, base: str, first: dict[str, Any], split_bytes: int, flush_s: float,
-                  parent: int, overwrite: bool) -> None:
+def _process_main(
+    q: Any,
+    status: Any,
+    base: str,
+    first: dict[str, Any],
+    split_bytes: int,
+    flush_s: float,
+    parent: int,
+    overwrite: bool,
+) -> None:
     """The writer process: takes items from ``q`` until None, or until its station is gone."""
     import queue as _queue
 
@@ -341,8 +437,16 @@ class Recorder:
             interpreter with nothing but the pickling of a batch); else from a thread.
     """
 
-    def __init__(self, path: str | Path, first: dict[str, Any], max_items: int = 4096, split_mb: float = 0.0,
-                 flush_s: float = 0.5, process: bool = False, overwrite: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        first: dict[str, Any],
+        max_items: int = 4096,
+        split_mb: float = 0.0,
+        flush_s: float = 0.5,
+        process: bool = False,
+        overwrite: bool = False,
+    ) -> None:
         self.base = Path(path)
         self.dropped = 0  # messages (a dropped batch counts its ticks' messages)
         self.high_water = 0
@@ -355,9 +459,12 @@ class Recorder:
             ctx = mp.get_context("spawn")
             self._q: Any = ctx.Queue(maxsize=max_items)
             self._status: Any = ctx.Queue(maxsize=4)
-            self._proc: Any = ctx.Process(target=_process_main, name="recorder", daemon=True,
-                                          args=(self._q, self._status, str(self.base), first, split_bytes, flush_s,
-                                                os.getpid(), overwrite))
+            self._proc: Any = ctx.Process(
+                target=_process_main,
+                name="recorder",
+                daemon=True,
+                args=(self._q, self._status, str(self.base), first, split_bytes, flush_s, os.getpid(), overwrite),
+            )
             self._proc.start()
             self._thread = None
         else:
@@ -377,6 +484,7 @@ class Recorder:
 
         def report(w: _Writer) -> None:
             self._info = {"bytes": w.bytes, "error": w.error, "files": [str(p) for p in w.files]}
+
         report(self._writer)
         self._writer.run(get, report)
 
@@ -384,8 +492,9 @@ class Recorder:
     def put(self, topic: str, log_ns: int, msg: dict[str, Any]) -> None:
         self._offer(("msg", topic, log_ns, msg), 1)
 
-    def put_ticks(self, side: str, ticks: list[list[float]], timing: tuple[list[float], list[float]],
-                  batch: tuple[Any, ...]) -> None:
+    def put_ticks(
+        self, side: str, ticks: list[list[float]], timing: tuple[list[float], list[float]], batch: tuple[Any, ...]
+    ) -> None:
         """A batch of ticks (the record's, as :meth:`bilateral.record.Record.take` hands them over,
         the loop's lateness and compute time per tick, and the TickLog batch), expanded by the writer."""
         self._offer(("ticks", side, ticks, timing, batch), 5 * len(batch[0]))
@@ -429,8 +538,13 @@ class Recorder:
     def status(self) -> dict[str, Any]:
         self._poll()
         files = self._info.get("files") or [str(self.base)]
-        return {"file": files[-1], "dropped": self.dropped, "queue_high_water": self.high_water,
-                "bytes": self._info.get("bytes", 0), "error": self._info.get("error", "")}
+        return {
+            "file": files[-1],
+            "dropped": self.dropped,
+            "queue_high_water": self.high_water,
+            "bytes": self._info.get("bytes", 0),
+            "error": self._info.get("error", ""),
+        }
 
     def close(self, timeout_s: float = 15.0) -> None:
         """Write what is queued, the final counts, and close the file."""
@@ -446,9 +560,15 @@ class Recorder:
             self._poll()
 
 
-def write_simulation(path: str | Path, config: dict[str, Any], dt_s: float, records: dict[str, dict[str, list[float]]],
-                     logs: dict[str, Any], events: list[dict[str, Any]] | None = None,
-                     overwrite: bool = False) -> Path:
+def write_simulation(
+    path: str | Path,
+    config: dict[str, Any],
+    dt_s: float,
+    records: dict[str, dict[str, list[float]]],
+    logs: dict[str, Any],
+    events: list[dict[str, Any]] | None = None,
+    overwrite: bool = False,
+) -> Path:
     """A finished simulation as one recording (both stations; no queue: nothing is real time)."""
     path = Path(path)
     f = McapFile(path, overwrite)
@@ -479,11 +599,15 @@ def conforms(schema: dict[str, Any], x: Any, depth: int = 0) -> bool:
     kinds = schema.get("type")
     if kinds is not None:
         kinds = kinds if isinstance(kinds, list) else [kinds]
-        ok = {"number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-              "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
-              "string": lambda v: isinstance(v, str), "boolean": lambda v: isinstance(v, bool),
-              "null": lambda v: v is None, "object": lambda v: isinstance(v, dict),
-              "array": lambda v: isinstance(v, list)}
+        ok = {
+            "number": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+            "integer": lambda v: isinstance(v, int) and not isinstance(v, bool),
+            "string": lambda v: isinstance(v, str),
+            "boolean": lambda v: isinstance(v, bool),
+            "null": lambda v: v is None,
+            "object": lambda v: isinstance(v, dict),
+            "array": lambda v: isinstance(v, list),
+        }
         if not any(ok[k](x) for k in kinds):
             return False
     if "enum" in schema and x not in schema["enum"]:
@@ -502,8 +626,9 @@ class Malformed(ValueError):
     """A recording this process will not read further (one line says why)."""
 
 
-def read(path: str | Path, topics: set[str] | None = None,
-         dropped: collections.Counter[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
+def read(
+    path: str | Path, topics: set[str] | None = None, dropped: collections.Counter[str] | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """(topic, log time ns, message) in file order.
 
     A truncated file (a killed writer) yields what it holds and stops. A message that is not JSON,
@@ -527,8 +652,10 @@ def read(path: str | Path, topics: set[str] | None = None,
             for record in reader.records:
                 if isinstance(record, Chunk):
                     if record.uncompressed_size > MAX_CHUNK_BYTES or record.uncompressed_size > budget:
-                        raise Malformed(f"a chunk of {record.uncompressed_size} bytes: more than this reader holds "
-                                        f"(at most {MAX_CHUNK_BYTES} at once, {MAX_EXPANSION} x the file in all)")
+                        raise Malformed(
+                            f"a chunk of {record.uncompressed_size} bytes: more than this reader holds "
+                            f"(at most {MAX_CHUNK_BYTES} at once, {MAX_EXPANSION} x the file in all)"
+                        )
                     budget -= record.uncompressed_size
                     inner = breakup_chunk(record, validate_crc=True)
                 else:
@@ -575,10 +702,13 @@ def load(path: str | Path) -> dict[str, list[dict[str, Any]]]:
     for topic, _, msg in read(path, dropped=dropped):
         out.setdefault(topic, []).append(msg)
     if dropped:
-        log.warning("%s: %d malformed messages left out (%s)", path, sum(dropped.values()),
-                    ", ".join(f"{k} {v}" for k, v in dropped.most_common(4)))
+        log.warning(
+            "%s: %d malformed messages left out (%s)",
+            path,
+            sum(dropped.values()),
+            ", ".join(f"{k} {v}" for k, v in dropped.most_common(4)),
+        )
     return out
-
 
 
 def config_of(msgs: dict[str, list[dict[str, Any]]]) -> Any:
@@ -590,8 +720,11 @@ def config_of(msgs: dict[str, list[dict[str, Any]]]) -> Any:
     first = msgs["/config"][0]
     config = first["config"]
     if first.get("mode") == "recorder":  # teleop record: each station's own header, as config.show gave it
-        own = [config[s]["config"] for s in ("master", "slave") if isinstance(config.get(s), dict)
-               and isinstance(config[s].get("config"), dict)]
+        own = [
+            config[s]["config"]
+            for s in ("master", "slave")
+            if isinstance(config.get(s), dict) and isinstance(config[s].get("config"), dict)
+        ]
         if not own:
             raise ValueError("a network recording whose stations' configurations could not be read")
         config = own[0]
@@ -611,12 +744,22 @@ def verify_file(path: str | Path) -> list[dict[str, Any]]:
     msgs = load(path)
     cfg = config_of(msgs)
     if msgs["/config"][0].get("mode") == "recorder":
-        raise ValueError("a network recording (teleop record) holds telemetry, not each station's inputs: "
-                         "replay --verify needs a station's own recording (teleop master|slave --record)")
+        raise ValueError(
+            "a network recording (teleop record) holds telemetry, not each station's inputs: "
+            "replay --verify needs a station's own recording (teleop master|slave --record)"
+        )
     out = []
     for side in ("master", "slave"):
         if not msgs.get(f"/{side}/input"):
             continue
-        out.append(verify(side, cfg, msgs[f"/{side}/input"], msgs.get(f"/{side}/received", []),
-                          msgs.get(f"/{side}/op", []), msgs.get(f"/{side}/state", [])))
+        out.append(
+            verify(
+                side,
+                cfg,
+                msgs[f"/{side}/input"],
+                msgs.get(f"/{side}/received", []),
+                msgs.get(f"/{side}/op", []),
+                msgs.get(f"/{side}/state", []),
+            )
+        )
     return out

@@ -26,11 +26,25 @@ from services.requests import link_dict
 
 def _status(side: str, rig: str, cfg: Any, t_start: float, scenario: str) -> dict[str, Any]:
     chosen = cfg.master if side == "master" else cfg.slave
-    return StationStatus(online=True, side=side, rig=rig, replay=True, t_start_mono=t_start,
-                         controller=chosen.controller, observer=chosen.observer, coupling=cfg.coupling.kind,
-                         scenario=scenario, wall="", link="ok", link_state="ok", link_trips=0,
-                         delay_s=link_dict(cfg.link), rate_target_hz=1.0 / cfg.dt_s, rate_hz=1.0 / cfg.dt_s,
-                         deadline_misses=0).to_wire()
+    return StationStatus(
+        online=True,
+        side=side,
+        rig=rig,
+        replay=True,
+        t_start_mono=t_start,
+        controller=chosen.controller,
+        observer=chosen.observer,
+        coupling=cfg.coupling.kind,
+        scenario=scenario,
+        wall="",
+        link="ok",
+        link_state="ok",
+        link_trips=0,
+        delay_s=link_dict(cfg.link),
+        rate_target_hz=1.0 / cfg.dt_s,
+        rate_hz=1.0 / cfg.dt_s,
+        deadline_misses=0,
+    ).to_wire()
 
 
 def publish(args: argparse.Namespace) -> int:
@@ -45,8 +59,9 @@ def publish(args: argparse.Namespace) -> int:
     if not sides:
         print(f"teleop replay: {args.file} holds no station state to publish", file=sys.stderr)
         return 1
-    scenario = next((e["detail"].get("scenario", "") for e in msgs.get("/events", []) if e.get("kind") == "scenario"),
-                    cfg.scenario)
+    scenario = next(
+        (e["detail"].get("scenario", "") for e in msgs.get("/events", []) if e.get("kind") == "scenario"), cfg.scenario
+    )
     states = {s: msgs[f"/{s}/state"] for s in sides}
     dt = cfg.dt_s
     per_batch = max(1, int(round(1.0 / (50.0 * dt))))
@@ -62,16 +77,19 @@ def publish(args: argparse.Namespace) -> int:
         while not any(p.matching_status.matching for p in pubs.values()) and time.monotonic() < end:
             time.sleep(0.05)
         t_start = time.monotonic()
-        print(f"publishing {args.file} on rig {args.rig!r}: {', '.join(sides)}, {n * dt:.1f} s at {args.speed:g}x",
-              file=sys.stderr)
+        print(
+            f"publishing {args.file} on rig {args.rig!r}: {', '.join(sides)}, {n * dt:.1f} s at {args.speed:g}x",
+            file=sys.stderr,
+        )
         seq = 0
         for i in range(0, n, per_batch):
             for s in sides:
-                rows = states[s][i:i + per_batch]
+                rows = states[s][i : i + per_batch]
                 if not rows:
                     continue
-                ch = {k: np.array([np.nan if r.get(k) is None else r[k] for r in rows], dtype=np.float32)
-                      for k in FIELDS}
+                ch = {
+                    k: np.array([np.nan if r.get(k) is None else r[k] for r in rows], dtype=np.float32) for k in FIELDS
+                }
                 pubs[s].put(Telemetry(s, seq, ch, _status(s, args.rig, cfg, t_start, scenario)).encode())
             seq += 1
             due = t_start + (i + per_batch) * dt / args.speed

@@ -105,8 +105,10 @@ def write_runs(results: dict[str, SimResult], out: Path) -> list[Path]:
             if plots_ok:
                 written.append(png)
     if not plots_ok:
-        print("teleop: matplotlib is not installed, so no PNG plots were written "
-              "(pip install 'bilateral-teleop[plots]')", file=sys.stderr)
+        print(
+            "teleop: matplotlib is not installed, so no PNG plots were written (pip install 'bilateral-teleop[plots]')",
+            file=sys.stderr,
+        )
     return written
 
 
@@ -142,7 +144,7 @@ def write_delay_map(rows: list[dict[str, Any]], path: Path) -> bool:
     cols = 2 if len(walls) > 2 else len(walls)
     nrows = -(-len(walls) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, nrows * (0.7 * len(couplings) + 1.6)), squeeze=False)
-    for ax in axes.flat[len(walls):]:
+    for ax in axes.flat[len(walls) :]:
         ax.axis("off")
     for ax, wall in zip(axes.flat, walls, strict=False):
         grid = np.full((len(couplings), len(DELAYS_MS)), 4.0)
@@ -187,8 +189,15 @@ def write_zwidth(rows: list[dict[str, Any]], path: Path) -> bool:
         i, j = ks.index(float(r["k_nm_rad"])), bs.index(float(r["b_nms_rad"]))
         grid[i, j] = VERDICT_CODES.get(str(r["verdict"]), 4)
         felt = r.get("k_felt_nm_rad")
-        ax.text(j, i, "SsBD?"[int(grid[i, j])] + (f" {felt:.0f}" if isinstance(felt, float) and felt == felt else ""),
-                ha="center", va="center", color="white", fontsize=8)
+        ax.text(
+            j,
+            i,
+            "SsBD?"[int(grid[i, j])] + (f" {felt:.0f}" if isinstance(felt, float) and felt == felt else ""),
+            ha="center",
+            va="center",
+            color="white",
+            fontsize=8,
+        )
     ax.imshow(grid, cmap=ListedColormap(_VERDICT_COLOURS), vmin=0, vmax=4, aspect="auto", origin="lower")
     ax.set_xticks(range(len(bs)), [f"{b:g}" for b in bs])
     ax.set_yticks(range(len(ks)), [f"{k:g}" for k in ks])

@@ -86,6 +86,7 @@ def build(path: str | Path) -> str:
         for s in sides:
             ax.plot(tax[s], rec[s]["theta_rad"] * RAD2DEG, color=colors[s], lw=1, label=f"θ{s[0]}")
         ax.set_ylabel("deg")
+
     figs.append(("Angles", _figure(angles)))
     if len(sides) == 2:
         th_s = np.interp(tax["master"], tax["slave"], rec["slave"]["theta_rad"])
@@ -94,15 +95,18 @@ def build(path: str | Path) -> str:
             ax.plot(tax["master"], (rec["master"]["theta_rad"] - th_s) * RAD2DEG, lw=1, label="θm − θs")
             ax.plot(tax["master"], (rec["master"]["theta_d_rad"] - th_s) * RAD2DEG, lw=1, label="θd − θs")
             ax.set_ylabel("deg")
+
         figs.append(("Tracking errors", _figure(errors)))
 
     def torques(ax: Any) -> None:
         for s in sides:
             ax.plot(tax[s], rec[s]["tau_hat_nm"], color=colors[s], lw=1, label=f"τ̂{s[0]}d (estimated)")
             if np.isfinite(rec[s]["tau_ext_nm"]).any():
-                ax.plot(tax[s], rec[s]["tau_ext_nm"], color=colors[s], lw=1, ls="--", alpha=0.6,
-                        label=f"τ{s[0]}d (true)")
+                ax.plot(
+                    tax[s], rec[s]["tau_ext_nm"], color=colors[s], lw=1, ls="--", alpha=0.6, label=f"τ{s[0]}d (true)"
+                )
         ax.set_ylabel("N m")
+
     figs.append(("Estimated and true external torques", _figure(torques)))
 
     def pressures(ax: Any) -> None:
@@ -111,6 +115,7 @@ def build(path: str | Path) -> str:
             ax.plot(tax[s], rec[s]["p1_bar"], color=colors[s], lw=0.6, alpha=0.5, label=f"P1 {s}")
             ax.plot(tax[s], rec[s]["p2_bar"], color=colors[s], lw=0.6, alpha=0.3, label=f"P2 {s}")
         ax.set_ylabel("bar")
+
     figs.append(("Pressures", _figure(pressures)))
     delay_ms = (cfg.link.m2s_delay_s + cfg.link.s2m_delay_s) * 1e3
 
@@ -119,6 +124,7 @@ def build(path: str | Path) -> str:
             ax.plot(tax[s], rec[s]["rtt_s"] * 1e3, color=colors[s], lw=1, label=f"RTT at the {s}")
         ax.axhline(delay_ms, color="#888", ls=":", label="configured m2s + s2m (at start)")
         ax.set_ylabel("ms")
+
     figs.append(("Round trip against the configured delay", _figure(rtt)))
 
     def energy(ax: Any) -> None:
@@ -126,6 +132,7 @@ def build(path: str | Path) -> str:
             ax.plot(tax[s], rec[s]["w_j"] * 1e3, color=colors[s], lw=1, label=f"W {s}")
             ax.plot(tax[s], rec[s]["pc_j"] * 1e3, color=colors[s], lw=1, ls="--", label=f"PC dissipated {s}")
         ax.set_ylabel("mJ")
+
     figs.append((f"Coupling energies ({cfg.coupling.kind})", _figure(energy)))
     # metrics
     rows: list[tuple[str, str]] = []
@@ -140,8 +147,18 @@ def build(path: str | Path) -> str:
         quantum = cfg.encoder_quantum("slave")
         out = metrics.compute(m, s, wall, quantum)
         push = (scn.intent.down_s, scn.intent.ramp_s) if isinstance(scn.intent, PushIntent) else None
-        out.update(metrics.coupling_metrics(m, s, wall, cfg.dt_s, (cfg.link.m2s_delay_s, cfg.link.s2m_delay_s),
-                                            push, cfg.nominal.dp_max_bar, quantum))
+        out.update(
+            metrics.coupling_metrics(
+                m,
+                s,
+                wall,
+                cfg.dt_s,
+                (cfg.link.m2s_delay_s, cfg.link.s2m_delay_s),
+                push,
+                cfg.nominal.dp_max_bar,
+                quantum,
+            )
+        )
         for k, v in out.items():
             if k in ("observers", "contact_intervals_s", "verdict_margins", "transparency"):
                 continue
@@ -150,35 +167,56 @@ def build(path: str | Path) -> str:
         model = felt.pop("model", None)
         seps = margins.get("separations", [])
         margin_rows = [(k, _fmt(v)) for k, v in margins.items() if k != "separations"]
-        margin_rows += [(f"separation at {x['start_s']:.3f} s",
-                         f"{x['duration_s'] * 1e3:.0f} ms, {x['depth_deg']:.4f} deg deep: "
-                         + ("ends the contact" if x["counted"] else "within a count and 50 ms: counts for none"))
-                        for x in seps[:20]]
+        margin_rows += [
+            (
+                f"separation at {x['start_s']:.3f} s",
+                f"{x['duration_s'] * 1e3:.0f} ms, {x['depth_deg']:.4f} deg deep: "
+                + ("ends the contact" if x["counted"] else "within a count and 50 ms: counts for none"),
+            )
+            for x in seps[:20]
+        ]
         if len(seps) > 20:
             margin_rows.append(("…", f"{len(seps) - 20} more separations"))
         felt_rows = [(k, _fmt(v)) for k, v in felt.items()]
         felt_rows += [(f"model: {k}", _fmt(v)) for k, v in (model or {}).items()]
     verdict = next((v for k, v in rows if k == "verdict"), None)
-    events = [(e.get("t_s"), e.get("side", ""), e.get("kind", ""), str(e.get("detail", "")))
-              for e in msgs.get("/events", [])]
-    events += [(r.get("t_s"), r.get("side", ""), f"request {r.get('op')} ({'ok' if r.get('ok') else 'refused'})",
-                f"{r.get('args')} from {r.get('from', '?')}" + (f": {r.get('error')}" if r.get("error") else ""))
-               for r in msgs.get("/requests", [])]
+    events = [
+        (e.get("t_s"), e.get("side", ""), e.get("kind", ""), str(e.get("detail", ""))) for e in msgs.get("/events", [])
+    ]
+    events += [
+        (
+            r.get("t_s"),
+            r.get("side", ""),
+            f"request {r.get('op')} ({'ok' if r.get('ok') else 'refused'})",
+            f"{r.get('args')} from {r.get('from', '?')}" + (f": {r.get('error')}" if r.get("error") else ""),
+        )
+        for r in msgs.get("/requests", [])
+    ]
     events.sort(key=lambda e: (e[0] is None, e[0] or 0.0))
     stats = msgs.get("/recorder", [{}])[-1]
     title = f"teleop recording {Path(path).name}"
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-             "<style>body{font-family:sans-serif;max-width:1000px;margin:1em auto;color:#222}"
-             "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;"
-             "font-size:13px;text-align:left}img{width:100%}.v{font-size:1.3em;font-weight:bold}</style>",
-             f"</head><body><h1>{html.escape(title)}</h1>",
-             _table([("mode", str(first.get("mode"))), ("sides", ", ".join(sides)), ("host", str(first.get("host"))),
-                     ("software", str(first.get("software_version"))), ("scenario", cfg.scenario),
-                     ("coupling", cfg.coupling.kind),
-                     ("delay m2s / s2m", f"{cfg.link.m2s_delay_s * 1e3:g} / {cfg.link.s2m_delay_s * 1e3:g} ms"),
-                     ("loss, jitter", f"{cfg.link.loss * 100:g} %, {cfg.link.jitter_s * 1e3:g} ms"),
-                     ("ticks", ", ".join(f"{s} {len(rec[s]['t_s'])}" for s in sides)),
-                     ("recorder drops", str(stats.get("dropped", "?")))], ("recording", ""))]
+    parts = [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+        "<style>body{font-family:sans-serif;max-width:1000px;margin:1em auto;color:#222}"
+        "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px;"
+        "font-size:13px;text-align:left}img{width:100%}.v{font-size:1.3em;font-weight:bold}</style>",
+        f"</head><body><h1>{html.escape(title)}</h1>",
+        _table(
+            [
+                ("mode", str(first.get("mode"))),
+                ("sides", ", ".join(sides)),
+                ("host", str(first.get("host"))),
+                ("software", str(first.get("software_version"))),
+                ("scenario", cfg.scenario),
+                ("coupling", cfg.coupling.kind),
+                ("delay m2s / s2m", f"{cfg.link.m2s_delay_s * 1e3:g} / {cfg.link.s2m_delay_s * 1e3:g} ms"),
+                ("loss, jitter", f"{cfg.link.loss * 100:g} %, {cfg.link.jitter_s * 1e3:g} ms"),
+                ("ticks", ", ".join(f"{s} {len(rec[s]['t_s'])}" for s in sides)),
+                ("recorder drops", str(stats.get("dropped", "?"))),
+            ],
+            ("recording", ""),
+        ),
+    ]
     if verdict is not None:
         parts.append(f"<p class='v' id='verdict'>verdict: {html.escape(verdict)}</p>")
     for name, png in figs:
@@ -186,15 +224,25 @@ def build(path: str | Path) -> str:
     if rows:
         parts.append("<h2>Metrics</h2>" + _table(rows))
     if margin_rows:
-        parts.append("<h2 id='margins'>The verdict's margins</h2><p>How close each test of the verdict came "
-                     "(docs/design.md, the verdict rule).</p>" + _table(margin_rows))
+        parts.append(
+            "<h2 id='margins'>The verdict's margins</h2><p>How close each test of the verdict came "
+            "(docs/design.md, the verdict rule).</p>" + _table(margin_rows)
+        )
     if felt_rows:
-        parts.append("<h2 id='transparency'>What the operator feels</h2><p>Transparency (docs/design.md): the force "
-                     "shown against the true one over the hold's second half, stiffness, offsets, onset "
-                     "(N m, N m/rad, deg, s).</p>" + _table(felt_rows))
-    parts.append("<h2>Timeline</h2><table><tr><th>t [s]</th><th>side</th><th>what</th><th>detail</th></tr>" + "".join(
-        f"<tr><td>{'' if t is None else f'{t:.3f}'}</td><td>{html.escape(s)}</td><td>{html.escape(k)}</td>"
-        f"<td>{html.escape(d[:300])}</td></tr>" for t, s, k, d in events) + "</table>")
+        parts.append(
+            "<h2 id='transparency'>What the operator feels</h2><p>Transparency (docs/design.md): the force "
+            "shown against the true one over the hold's second half, stiffness, offsets, onset "
+            "(N m, N m/rad, deg, s).</p>" + _table(felt_rows)
+        )
+    parts.append(
+        "<h2>Timeline</h2><table><tr><th>t [s]</th><th>side</th><th>what</th><th>detail</th></tr>"
+        + "".join(
+            f"<tr><td>{'' if t is None else f'{t:.3f}'}</td><td>{html.escape(s)}</td><td>{html.escape(k)}</td>"
+            f"<td>{html.escape(d[:300])}</td></tr>"
+            for t, s, k, d in events
+        )
+        + "</table>"
+    )
     parts.append("</body></html>")
     return "".join(parts)
 

@@ -105,8 +105,20 @@ def gain_specs(side: str, params: SideParams, impedance: ImpedanceParams | None)
             holder = getattr(holder, p)
         f = next(f for f in dataclasses.fields(holder) if f.name == parts[-1])
         m = f.metadata
-        out.append(FieldSpec(name, group, float(getattr(holder, parts[-1])), float(cast(float, f.default)), m["lo"], m["hi"],
-                             m["lo_open"], m["hi_open"], m["unit"], m["doc"]))
+        out.append(
+            FieldSpec(
+                name,
+                group,
+                float(getattr(holder, parts[-1])),
+                float(cast(float, f.default)),
+                m["lo"],
+                m["hi"],
+                m["lo_open"],
+                m["hi_open"],
+                m["unit"],
+                m["doc"],
+            )
+        )
     return out
 
 
@@ -142,8 +154,12 @@ LINK_ARGS = {"m2s_s": "m2s_delay_s", "s2m_s": "s2m_delay_s", "jitter_s": "jitter
 
 def coupling_dict(params: CouplingParams, energy: dict[str, float], mismatch: bool) -> dict[str, Any]:
     """A station's coupling as ``coupling show`` and the status give it."""
-    return {"coupling": params.kind, "params": dataclasses.asdict(getattr(params, params.kind))
-            if params.kind != "direct" else {}, "energy": energy, "peer_mismatch": mismatch}
+    return {
+        "coupling": params.kind,
+        "params": dataclasses.asdict(getattr(params, params.kind)) if params.kind != "direct" else {},
+        "energy": energy,
+        "peer_mismatch": mismatch,
+    }
 
 
 class RequestHandler:
@@ -187,8 +203,9 @@ class RequestHandler:
             if note:  # what the range cannot say: the bound at this station's period
                 f = dataclasses.replace(f, doc=f"{f.doc}; stable at {v.period_s * 1e3:g} ms while {note}")
             fields.append(f.to_wire())
-        return Reply(True, data={"side": v.side, "controller": side.controller, "observer": side.observer,
-                                 "fields": fields})
+        return Reply(
+            True, data={"side": v.side, "controller": side.controller, "observer": side.observer, "fields": fields}
+        )
 
     def delay_show(self, a: Args) -> Reply:
         return Reply(True, data=link_dict(self.view.config.link))
@@ -198,8 +215,11 @@ class RequestHandler:
         params = v.config.coupling
         data = coupling_dict(params, *v.coupling_state())
         # what the range cannot say: the bounds at this station's period
-        data["bounds"] = {k: f"{why} ({0.5 / v.period_s:g} Hz at {v.period_s * 1e3:g} ms)"
-                          for k, why in COUPLING_STABILITY.items() if k.startswith(f"{params.kind}.")}
+        data["bounds"] = {
+            k: f"{why} ({0.5 / v.period_s:g} Hz at {v.period_s * 1e3:g} ms)"
+            for k, why in COUPLING_STABILITY.items()
+            if k.startswith(f"{params.kind}.")
+        }
         return Reply(True, data=data)
 
     def config_show(self, a: Args) -> Reply:
@@ -239,8 +259,9 @@ class RequestHandler:
             new_side = side_params(self.view.config, self.view.side).replace(**changes)
         except ConfigError as err:
             return Reply(False, error=f"{err}; nothing changed")
-        return self._refuse(new_side) or SetSide(new_side, None, "laws", {"controller": new_side.controller,
-                                                                           "observer": new_side.observer})
+        return self._refuse(new_side) or SetSide(
+            new_side, None, "laws", {"controller": new_side.controller, "observer": new_side.observer}
+        )
 
     def _refuse(self, side: SideParams) -> Reply | None:
         """The whole change is built and checked here, before the station is touched."""
@@ -291,10 +312,16 @@ class RequestHandler:
         if v.side != "master":
             return Reply(False, error="hand: only the master has an operator")
         angle = a.get("angle_deg")
-        if isinstance(angle, bool) or not isinstance(angle, (int, float)) or not \
-                -HAND_RANGE_DEG <= angle <= HAND_RANGE_DEG:
-            return Reply(False, error=f"angle_deg: {angle!r} must be a number in [-{HAND_RANGE_DEG:g}, "
-                                      f"{HAND_RANGE_DEG:g}]; nothing changed")
+        if (
+            isinstance(angle, bool)
+            or not isinstance(angle, (int, float))
+            or not -HAND_RANGE_DEG <= angle <= HAND_RANGE_DEG
+        ):
+            return Reply(
+                False,
+                error=f"angle_deg: {angle!r} must be a number in [-{HAND_RANGE_DEG:g}, "
+                f"{HAND_RANGE_DEG:g}]; nothing changed",
+            )
         if not v.has_world:
             return Reply(False, error="hand: on a real rig the operator's hand is their own; nothing changed")
         return MoveHand(math.radians(angle))

@@ -131,9 +131,19 @@ class Mailbox:
 class StationRuntime:
     """One station (master or slave) running in real time over Zenoh."""
 
-    def __init__(self, side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                 scenario: str = "manual", rt_priority: int = 0, plant_factory: PlantFactory = simulated_plant,
-                 record: str = "", overwrite: bool = False) -> None:
+    def __init__(
+        self,
+        side: str,
+        config: SimConfig,
+        rig: str,
+        rate_hz: float,
+        zconf: zenoh.Config,
+        scenario: str = "manual",
+        rt_priority: int = 0,
+        plant_factory: PlantFactory = simulated_plant,
+        record: str = "",
+        overwrite: bool = False,
+    ) -> None:
         if side not in keys.SIDES:
             raise ValueError(side)
         self.rt_priority = rt_priority
@@ -150,8 +160,13 @@ class StationRuntime:
         self.has_world = self.plant.world is not None
         # this run's number in every sample: a restarted station is told from a replay of this one
         self.station: Station = make_station(side, self.config, epoch=secrets.randbits(52) | 1)
-        self.link = ZenohLink(self.clock, self.config.link, "s2m" if side == "master" else "m2s",
-                              make_door(side, self.config, self.station), self.config.seed)
+        self.link = ZenohLink(
+            self.clock,
+            self.config.link,
+            "s2m" if side == "master" else "m2s",
+            make_door(side, self.config, self.station),
+            self.config.seed,
+        )
         self.mailbox = Mailbox()
         self.stop_event = threading.Event()
         self.request_drops: collections.Counter[str] = collections.Counter()
@@ -193,8 +208,11 @@ class StationRuntime:
         next running configuration, an event. What it returns is the request's reply data."""
         if isinstance(change, SetSide):
             self.perform("apply_side", {"side": as_dict(change.side)})
-            config = (dataclasses.replace(self.config, master=change.side) if self.side == "master"
-                      else dataclasses.replace(self.config, slave=change.side))
+            config = (
+                dataclasses.replace(self.config, master=change.side)
+                if self.side == "master"
+                else dataclasses.replace(self.config, slave=change.side)
+            )
             if change.impedance is not None:
                 self.perform("set_impedance", {"params": as_dict(change.impedance), "dt": self.period_s})
                 config = dataclasses.replace(config, impedance=change.impedance)
@@ -229,14 +247,16 @@ class StationRuntime:
     def start_scenario(self, name: str, wall: str | None, now: float) -> dict[str, Any]:
         """(Loop) both the station's task and, on a simulated rig, its world."""
         scn = make_scenario(name, self.config.scenarios, wall_preset(wall) if wall else None)
-        self.perform("start_task", {"name": name, "wall": as_dict(scn.wall) if scn.wall is not None else None,
-                                    "now_s": now})
+        self.perform(
+            "start_task", {"name": name, "wall": as_dict(scn.wall) if scn.wall is not None else None, "now_s": now}
+        )
         if self.plant.world is not None:  # a simulated arm: its wall or operator's hand changes too
             self.plant.world.start(scn, self.side)
         self.scenario_name = name
         self.config = dataclasses.replace(self.config, scenario=name)
-        self.wall_name = wall or ("" if scn.wall is None else next(
-            (k for k, v in WALL_PRESETS.items() if v == scn.wall), "custom"))
+        self.wall_name = wall or (
+            "" if scn.wall is None else next((k for k, v in WALL_PRESETS.items() if v == scn.wall), "custom")
+        )
         self.scenario_t0 = now
         self.scenario_duration = scn.duration_s
         out = {"scenario": name, "wall": self.wall_name, "duration_s": scn.duration_s}
@@ -298,8 +318,11 @@ class StationRuntime:
                     reply = Reply(False, error=f"rejected request ({req[1]}); nothing changed")
                 elif req.op not in READ_ONLY_OPS and key == keys.info(self.rig, self.side):
                     self.request_drops["read_only_key"] += 1
-                    reply = Reply(False, error=f"{req.op}: {key} serves read-only requests; a change goes to "
-                                               f"{keys.control(self.rig, self.side)}; nothing changed")
+                    reply = Reply(
+                        False,
+                        error=f"{req.op}: {key} serves read-only requests; a change goes to "
+                        f"{keys.control(self.rig, self.side)}; nothing changed",
+                    )
                 else:
                     answer = self.requests.handle(req)
                     reply = answer if isinstance(answer, Reply) else self.mailbox.post(answer)
@@ -321,8 +344,14 @@ class StationRuntime:
             who = query.attachment.to_bytes().decode(errors="replace") if query.attachment is not None else "unknown"
         except Exception:
             who = "unknown"
-        detail = {"op": req.op, "args": req.args, "from": who, "ok": reply.ok, "error": reply.error,
-                  "data": {} if req.op.endswith(".show") else reply.data}
+        detail = {
+            "op": req.op,
+            "args": req.args,
+            "from": who,
+            "ok": reply.ok,
+            "error": reply.error,
+            "data": {} if req.op.endswith(".show") else reply.data,
+        }
         now = self.clock.now()
         if self.recorder is not None:
             self.recorder.put("/requests", int(now * 1e9), {"side": self.side, **detail, "t_s": now})
@@ -349,25 +378,53 @@ class StationRuntime:
         st = self.station
         rx = self.link.line.latest()
         peer = rx.sample if rx is not None else None
-        pair = ((st.theta_rad - peer.theta_rad) if self.side == "master" else (peer.theta_rad - st.theta_rad)) \
-            if peer is not None else math.nan
+        pair = (
+            ((st.theta_rad - peer.theta_rad) if self.side == "master" else (peer.theta_rad - st.theta_rad))
+            if peer is not None
+            else math.nan
+        )
         return StationStatus(
-            online=True, side=self.side, rig=self.rig, uptime_s=now - self.t_start, t_start_mono=self.t_start,
-            rate_target_hz=1.0 / self.period_s, scheduling=self.scheduling,
-            rtt_s=st.rtt_s, link=st.link if st.link != "waiting" else "lost", link_state=st.link,
-            link_out=st.link_out, link_trips=st.link_trips, delay_s=link_dict(self.config.link),
-            theta_rad=st.theta_rad, tracking_error_rad=st.ref[0] - st.theta_rad, pair_error_rad=pair,
-            tau_hat_nm=st.tau_hat_nm, estimates_nm=dict(st.bank.estimates), delta_p_bar=st.delta_p_bar,
-            fade=st.fade, controller=st.side.controller, observer=st.side.observer,
-            scenario=self.scenario_name, wall=self.wall_name, scenario_time_s=now - self.scenario_t0,
+            online=True,
+            side=self.side,
+            rig=self.rig,
+            uptime_s=now - self.t_start,
+            t_start_mono=self.t_start,
+            rate_target_hz=1.0 / self.period_s,
+            scheduling=self.scheduling,
+            rtt_s=st.rtt_s,
+            link=st.link if st.link != "waiting" else "lost",
+            link_state=st.link,
+            link_out=st.link_out,
+            link_trips=st.link_trips,
+            delay_s=link_dict(self.config.link),
+            theta_rad=st.theta_rad,
+            tracking_error_rad=st.ref[0] - st.theta_rad,
+            pair_error_rad=pair,
+            tau_hat_nm=st.tau_hat_nm,
+            estimates_nm=dict(st.bank.estimates),
+            delta_p_bar=st.delta_p_bar,
+            fade=st.fade,
+            controller=st.side.controller,
+            observer=st.side.observer,
+            scenario=self.scenario_name,
+            wall=self.wall_name,
+            scenario_time_s=now - self.scenario_t0,
             scenario_remaining_s=(self.scenario_duration - (now - self.scenario_t0))
-            if math.isfinite(self.scenario_duration) else None,
-            samples_received=self.link.received, sample_drops=dict(self.link.drops),
-            samples_lost_emulated=self.link.line.lost, requests_ok=self.requests_ok,
-            request_drops=dict(self.request_drops), observer_resets=st.observer_resets, catch_ups=st.catch_ups,
-            ref_limited=st.ref_limited, coupling=st.coupling_params.kind, energy=st.coupling.energy.as_dict(),
+            if math.isfinite(self.scenario_duration)
+            else None,
+            samples_received=self.link.received,
+            sample_drops=dict(self.link.drops),
+            samples_lost_emulated=self.link.line.lost,
+            requests_ok=self.requests_ok,
+            request_drops=dict(self.request_drops),
+            observer_resets=st.observer_resets,
+            catch_ups=st.catch_ups,
+            ref_limited=st.ref_limited,
+            coupling=st.coupling_params.kind,
+            energy=st.coupling.energy.as_dict(),
             peer_coupling=COUPLINGS[st.peer_coupling] if 0 <= st.peer_coupling < len(COUPLINGS) else None,
-            coupling_mismatch=st.coupling_mismatch, refused=self.link.refused,
+            coupling_mismatch=st.coupling_mismatch,
+            refused=self.link.refused,
             recording=self.recorder.status() if self.recorder is not None else None,
         ).to_wire()
 
@@ -382,8 +439,12 @@ class StationRuntime:
 
     def _run(self, session: Any) -> int:
         rig, side = self.rig, self.side
-        pub = session.declare_publisher(keys.outbound(rig, side), express=True, priority=zenoh.Priority.REAL_TIME,
-                                        congestion_control=zenoh.CongestionControl.DROP)
+        pub = session.declare_publisher(
+            keys.outbound(rig, side),
+            express=True,
+            priority=zenoh.Priority.REAL_TIME,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )
         tpub = session.declare_publisher(keys.telemetry(rig, side), congestion_control=zenoh.CongestionControl.DROP)
         sub = session.declare_subscriber(keys.inbound(rig, side), self.link.on_sample)
         announced: list[Any] = []
@@ -392,15 +453,25 @@ class StationRuntime:
             announced.append(session.declare_queryable(keys.control(rig, side), self._on_query))
             announced.append(session.declare_queryable(keys.info(rig, side), self._on_query))
             announced.append(session.liveliness().declare_token(keys.alive(rig, side)))
+
         self._announce = announce
         self._events_pub = session.declare_publisher(keys.events(rig, side))
         if self.record_path:
-            self.recorder = Recorder(self.record_path, header([side], as_dict(self.config), self.period_s, "station",
-                                                            rig), process=True, overwrite=self.overwrite)
-        threads = [threading.Thread(target=self._control_thread, name="control", daemon=True),
-                   threading.Thread(target=publish_telemetry, name="telemetry", daemon=True,
-                                    args=(side, self.period_s, self._telemetry_q, tpub, self.snapshot,
-                                          self._set_timing))]
+            self.recorder = Recorder(
+                self.record_path,
+                header([side], as_dict(self.config), self.period_s, "station", rig),
+                process=True,
+                overwrite=self.overwrite,
+            )
+        threads = [
+            threading.Thread(target=self._control_thread, name="control", daemon=True),
+            threading.Thread(
+                target=publish_telemetry,
+                name="telemetry",
+                daemon=True,
+                args=(side, self.period_s, self._telemetry_q, tpub, self.snapshot, self._set_timing),
+            ),
+        ]
         for th in threads:
             th.start()
         try:
@@ -445,8 +516,12 @@ class StationRuntime:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
             self.scheduling = f"fifo:{self.rt_priority}"
         except (AttributeError, PermissionError, OSError) as err:
-            log.warning("teleop %s: real-time priority %d not available (%s); running with normal scheduling",
-                        self.side, self.rt_priority, err)
+            log.warning(
+                "teleop %s: real-time priority %d not available (%s); running with normal scheduling",
+                self.side,
+                self.rt_priority,
+                err,
+            )
 
     def _ticks(self, pub: Any) -> None:
         dt = self.period_s
@@ -530,9 +605,18 @@ def load_plant_factory(spec: str) -> PlantFactory:
     return factory  # type: ignore[no-any-return]
 
 
-def run_station(side: str, config: SimConfig, rig: str, rate_hz: float, zconf: zenoh.Config,
-                scenario: str = "manual", rt_priority: int = 0,
-                plant_factory: PlantFactory = simulated_plant, record: str = "", overwrite: bool = False) -> int:
+def run_station(
+    side: str,
+    config: SimConfig,
+    rig: str,
+    rate_hz: float,
+    zconf: zenoh.Config,
+    scenario: str = "manual",
+    rt_priority: int = 0,
+    plant_factory: PlantFactory = simulated_plant,
+    record: str = "",
+    overwrite: bool = False,
+) -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
     rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory, record, overwrite)
 

@@ -28,9 +28,14 @@ TELEMETRY_HZ = 50.0
 Batch = tuple[list[list[float]], list[float], list[float]]
 
 
-def publish_telemetry(side: str, period_s: float, rows_q: queue.SimpleQueue[Batch | None],
-                      publisher: Any, snapshot: Callable[[], dict[str, Any]],
-                      set_timing: Callable[[dict[str, float]], None]) -> None:
+def publish_telemetry(
+    side: str,
+    period_s: float,
+    rows_q: queue.SimpleQueue[Batch | None],
+    publisher: Any,
+    snapshot: Callable[[], dict[str, Any]],
+    set_timing: Callable[[dict[str, float]], None],
+) -> None:
     """Publish batches from ``rows_q`` until it yields None; report timing through ``set_timing``.
 
     Args:
@@ -62,19 +67,19 @@ def publish_telemetry(side: str, period_s: float, rows_q: queue.SimpleQueue[Batc
             last_summary = now
             lat, cmp_ = np.asarray(late), np.asarray(comp)
             span = starts[-1] - starts[0] if len(starts) > 1 else 0.0
-            set_timing({
-                "rate_hz": (len(starts) - 1) / span if span > 0 else 0.0,
-                "period_error_p50_s": float(np.percentile(lat, 50)),
-                "period_error_p99_s": float(np.percentile(lat, 99)),
-                "period_error_max_s": float(lat.max()),
-                "compute_p50_s": float(np.percentile(cmp_, 50)),
-                "compute_max_s": float(cmp_.max()),
-            })
-        msg = Telemetry(side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()},
-                        snapshot())
+            set_timing(
+                {
+                    "rate_hz": (len(starts) - 1) / span if span > 0 else 0.0,
+                    "period_error_p50_s": float(np.percentile(lat, 50)),
+                    "period_error_p99_s": float(np.percentile(lat, 99)),
+                    "period_error_max_s": float(lat.max()),
+                    "compute_p50_s": float(np.percentile(cmp_, 50)),
+                    "compute_max_s": float(cmp_.max()),
+                }
+            )
+        msg = Telemetry(side, seq, {k: np.asarray(v, dtype=np.float32) for k, v in rows.items()}, snapshot())
         try:
             publisher.put(msg.encode())
         except Exception as err:
             log.warning("teleop %s: telemetry publish failed: %r", side, err)
         seq += 1
-

@@ -83,20 +83,25 @@ def parse_percent(name: str, text: str) -> float:
     return pct / 100.0
 
 
-def delay_warnings(m2s_ms: float | None, s2m_ms: float | None, jitter_ms: float | None,
-                   loss: float | None) -> list[str]:
+def delay_warnings(
+    m2s_ms: float | None, s2m_ms: float | None, jitter_ms: float | None, loss: float | None
+) -> list[str]:
     """Lines for settings that are valid but probably not what the user meant."""
     out = []
     if jitter_ms is not None:
         for label, d in (("m2s", m2s_ms), ("s2m", s2m_ms)):
             if d is not None and jitter_ms > d:
-                out.append(f"warning: jitter {jitter_ms:g} ms is larger than the {label} delay {d:g} ms: "
-                           "a sample cannot arrive before it was sent, so that direction's delay is "
-                           f"skewed to 0-{d + jitter_ms:g} ms")
+                out.append(
+                    f"warning: jitter {jitter_ms:g} ms is larger than the {label} delay {d:g} ms: "
+                    "a sample cannot arrive before it was sent, so that direction's delay is "
+                    f"skewed to 0-{d + jitter_ms:g} ms"
+                )
     for label, d in (("m2s", m2s_ms), ("s2m", s2m_ms)):
         if d is not None and d > 2000.0:
-            out.append(f"warning: {label} {d:g} ms is more than 2 s one way; the link watchdog waits "
-                       "that long plus its margin before it reports a loss")
+            out.append(
+                f"warning: {label} {d:g} ms is more than 2 s one way; the link watchdog waits "
+                "that long plus its margin before it reports a loss"
+            )
     if loss is not None and loss > 0.2:
         out.append(f"warning: loss {loss * 100:g}% drops more than one sample in five")
     return out

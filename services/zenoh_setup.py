@@ -28,10 +28,20 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     """The Zenoh options every process takes."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--rig", default=DEFAULT_RIG, type=check_rig, help="rig name (key prefix teleop/<rig>/)")
-    g.add_argument("--connect", "-e", metavar="ENDPOINT", action="append",
-                   help="endpoint to connect to, e.g. tcp/10.0.0.2:7448 (repeatable)")
-    g.add_argument("--listen", "-l", metavar="ENDPOINT", action="append",
-                   help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
+    g.add_argument(
+        "--connect",
+        "-e",
+        metavar="ENDPOINT",
+        action="append",
+        help="endpoint to connect to, e.g. tcp/10.0.0.2:7448 (repeatable)",
+    )
+    g.add_argument(
+        "--listen",
+        "-l",
+        metavar="ENDPOINT",
+        action="append",
+        help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
     g.add_argument("--zenoh-config", metavar="FILE.json5", help="a Zenoh configuration file")
     g.add_argument("--mode", choices=["peer", "client"], help="Zenoh session mode (default peer)")
     g.add_argument("--scout", action="store_true", help="enable multicast scouting (off by default)")
@@ -131,8 +141,10 @@ def diagnose(conf: zenoh.Config, timeout_s: float = 3.0) -> str:
     """
     busy = _busy_listen_endpoint(conf)
     if busy:
-        return (f"cannot listen on {busy}: the port is already in use (another station, or `teleop demo`, "
-                "running?); stop it, or give this process another --listen endpoint")
+        return (
+            f"cannot listen on {busy}: the port is already in use (another station, or `teleop demo`, "
+            "running?); stop it, or give this process another --listen endpoint"
+        )
     endpoints = _cfg(conf, "connect/endpoints") or []
     if isinstance(endpoints, dict):  # per-mode form
         endpoints = [e for v in endpoints.values() for e in (v or [])]
@@ -178,8 +190,12 @@ def diagnose(conf: zenoh.Config, timeout_s: float = 3.0) -> str:
 
 
 #: Passwords no configuration may use: the templates' placeholder and those this project once shipped.
-SHIPPED_PASSWORDS = frozenset({"@PASSWORD@", *(f"change-me-{who}" for who in (
-    "router", "master", "slave", "dashboard", "cli", "observer", "recorder"))})
+SHIPPED_PASSWORDS = frozenset(
+    {
+        "@PASSWORD@",
+        *(f"change-me-{who}" for who in ("router", "master", "slave", "dashboard", "cli", "observer", "recorder")),
+    }
+)
 
 
 def shipped_password(conf: zenoh.Config) -> str:
@@ -210,6 +226,8 @@ def load_config_file(path: str) -> zenoh.Config:
         raise SystemExit(f"teleop: cannot read Zenoh config {path}: {' '.join(str(err).split())}") from None
     who = shipped_password(conf)
     if who:
-        raise SystemExit(f"teleop: {path} uses a placeholder or shipped default password for {who}: generate the "
-                         "credentials with deploy/make-secure.sh DIR and use DIR's configurations")
+        raise SystemExit(
+            f"teleop: {path} uses a placeholder or shipped default password for {who}: generate the "
+            "credentials with deploy/make-secure.sh DIR and use DIR's configurations"
+        )
     return conf

@@ -11,22 +11,48 @@ import pytest
 
 
 def teleop(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, timeout=300,
-                          cwd=Path(__file__).resolve().parents[1])
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"teleop {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
 
 
 def test_sim_json_has_the_documented_fields() -> None:
-    out = json.loads(teleop("sim", "--scenario", "contact-soft", "--controller", "fntsmc", "--observer", "ndo",
-                            "--duration", "14", "--json", "--quiet").stdout)
+    out = json.loads(
+        teleop(
+            "sim",
+            "--scenario",
+            "contact-soft",
+            "--controller",
+            "fntsmc",
+            "--observer",
+            "ndo",
+            "--duration",
+            "14",
+            "--json",
+            "--quiet",
+        ).stdout
+    )
     for key in ("scenario", "controller", "observer", "duration_s", "wall_s", "metrics"):
         assert key in out
     assert out["scenario"] == "contact-soft" and out["observer"] == "ndo" and out["duration_s"] == pytest.approx(14.0)
     m = out["metrics"]
-    for key in ("l2_ms_deg", "emax_ms_deg", "l2_ds_deg", "emax_ds_deg", "l2_dm_deg", "emax_dm_deg",
-                "transparency_rms_nm", "contact_episodes"):
+    for key in (
+        "l2_ms_deg",
+        "emax_ms_deg",
+        "l2_ds_deg",
+        "emax_ds_deg",
+        "l2_dm_deg",
+        "emax_dm_deg",
+        "transparency_rms_nm",
+        "contact_episodes",
+    ):
         assert isinstance(m[key], (int, float)), key
     assert set(m["observers"]) == {"afob", "ndo", "rtob"}
     for o in m["observers"].values():
@@ -49,7 +75,8 @@ def test_bad_config_file_gives_one_line_and_status_2(tmp_path: Path) -> None:
     proc = teleop("sim", "--config", str(bad), check=False)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "teleop: error: slave.gains.fntsmc.alpha: 1.5 is out of range (allowed (0.5, 1))"]
+        "teleop: error: slave.gains.fntsmc.alpha: 1.5 is out of range (allowed (0.5, 1))"
+    ]
     proc = teleop("sim", "--config", str(tmp_path / "missing.toml"), check=False)
     assert proc.returncode == 2 and "cannot read" in proc.stderr
     proc = teleop("sim", "--scenario", "manual", check=False)
@@ -99,8 +126,13 @@ def test_the_router_names_the_endpoint_it_listens_on() -> None:
     from support.harness import ROOT, free_port
 
     port = free_port()
-    p = subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = p.stderr.readline()  # type: ignore[union-attr]
     finally:

@@ -26,10 +26,16 @@ def test_client_imports_nothing_of_the_project() -> None:
 
 def test_client_prints_live_angles_and_sets_a_gain() -> None:
     with running_rig() as (rig, s):
-        connect = [a for pair in (("--connect", rig.endpoint("master")), ("--connect", rig.endpoint("slave")))
-                   for a in pair]
-        proc = subprocess.run([sys.executable, str(CLIENT), *connect, "--rig", rig.name, "--seconds", "2",
-                               "--set", "slave", "lambda=7"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        connect = [
+            a for pair in (("--connect", rig.endpoint("master")), ("--connect", rig.endpoint("slave"))) for a in pair
+        ]
+        proc = subprocess.run(
+            [sys.executable, str(CLIENT), *connect, "--rig", rig.name, "--seconds", "2", "--set", "slave", "lambda=7"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
         assert proc.returncode == 0, proc.stderr
         lines = proc.stdout.splitlines()
         angles = [ln for ln in lines if ln.startswith("angles [deg]: ")]
@@ -37,6 +43,11 @@ def test_client_prints_live_angles_and_sets_a_gain() -> None:
         assert lines[-1].startswith("slave: ok "), lines
         fields = {f["name"]: f["value"] for f in ask(s, rig.name, "slave", "gains.show").data["fields"]}
         assert fields["lambda"] == 7.0
-        bad = subprocess.run([sys.executable, str(CLIENT), *connect, "--rig", rig.name, "--seconds", "0",
-                              "--set", "slave", "lambda=-5"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        bad = subprocess.run(
+            [sys.executable, str(CLIENT), *connect, "--rig", rig.name, "--seconds", "0", "--set", "slave", "lambda=-5"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
         assert bad.stdout.splitlines()[-1].startswith("slave: rejected: lambda: -5.0 is out of range"), bad.stdout

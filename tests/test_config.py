@@ -13,17 +13,20 @@ from bilateral.controllers import SmcParams
 from bilateral.params import ConfigError
 
 
-@pytest.mark.parametrize("key,value,fragment", [
-    ("alpha", 1.2, "(0.5, 1)"),
-    ("alpha", 0.5, "(0.5, 1)"),
-    ("nu", 0.0, "(0, 1)"),
-    ("nu", 1.0, "(0, 1)"),
-    ("rho1", -1.0, "[0, 10000]"),
-    ("lambda_", math.nan, "not finite"),
-    ("epsilon", math.inf, "not finite"),
-    ("lambda_", "8", "not a number"),
-    ("lambda_", True, "not a number"),
-])
+@pytest.mark.parametrize(
+    "key,value,fragment",
+    [
+        ("alpha", 1.2, "(0.5, 1)"),
+        ("alpha", 0.5, "(0.5, 1)"),
+        ("nu", 0.0, "(0, 1)"),
+        ("nu", 1.0, "(0, 1)"),
+        ("rho1", -1.0, "[0, 10000]"),
+        ("lambda_", math.nan, "not finite"),
+        ("epsilon", math.inf, "not finite"),
+        ("lambda_", "8", "not a number"),
+        ("lambda_", True, "not a number"),
+    ],
+)
 def test_smc_params_reject(key: str, value: object, fragment: str) -> None:
     with pytest.raises(ConfigError) as err:
         SmcParams(**{key: value})
@@ -61,7 +64,7 @@ def test_rejected_change_leaves_the_original_unchanged() -> None:
 
 
 def test_toml_round_trip_and_errors() -> None:
-    cfg = parse_toml('''
+    cfg = parse_toml("""
 scenario = "contact-stiff"
 duration_s = 5.0
 [slave.gains.fntsmc]
@@ -71,7 +74,7 @@ rho1 = 12
 coulomb_nm = 0.08
 [wall_custom]
 ke_nm_rad = 12.0
-''')
+""")
     assert cfg.scenario == "contact-stiff"
     assert cfg.slave.gains.fntsmc.lambda_ == 6.5 and cfg.slave.gains.fntsmc.rho1 == 12.0
     assert cfg.master.gains.fntsmc.lambda_ == 8.0

@@ -24,8 +24,9 @@ HOLD_S = 12.0
 WALL_RAD = math.radians(wall_preset("stiff").theta_w_deg)
 
 
-def contact_run(tmp_path: Path, coupling: str | None) -> tuple[str, int, dict[str, np.ndarray], dict[str, np.ndarray],
-                                                             dict, str]:
+def contact_run(
+    tmp_path: Path, coupling: str | None
+) -> tuple[str, int, dict[str, np.ndarray], dict[str, np.ndarray], dict, str]:
     """One networked contact-stiff run; (verdict, episodes, slave series, master series, status, delay stderr)."""
     cfg = tmp_path / "hold.toml"
     cfg.write_text(f"[scenarios]\nhold_s = {HOLD_S}\n", encoding="utf-8")
@@ -35,8 +36,18 @@ def contact_run(tmp_path: Path, coupling: str | None) -> tuple[str, int, dict[st
         tool = r.tool_args()
         if coupling is not None:
             assert teleop("coupling", "set", coupling, *tool).returncode == 0
-        d = teleop("delay", "set", "--m2s", "1000ms", "--s2m", "1000ms", "--loss", "10%", *tool,
-                   *(["--keep-coupling"] if coupling is not None else []))
+        d = teleop(
+            "delay",
+            "set",
+            "--m2s",
+            "1000ms",
+            "--s2m",
+            "1000ms",
+            "--loss",
+            "10%",
+            *tool,
+            *(["--keep-coupling"] if coupling is not None else []),
+        )
         assert d.returncode == 0, d.stderr
         time.sleep(2.5)  # the new delay fills the line
         log = TelemetryLog(s, r.name)
@@ -54,16 +65,19 @@ def contact_run(tmp_path: Path, coupling: str | None) -> tuple[str, int, dict[st
     wall = WALL_RAD
     # the verdict of the design on the networked records (the slave's down_s is the master's + 1 s of delay)
     dp = slave["delta_p_bar"]
-    v, pp, _ = verdict(t, slave["tau_ext_nm"], slave["theta_rad"], wall, push.down_s + 1.0, dp, 3.0,
-                       quantum_rad=2 * math.pi / 4096)
+    v, pp, _ = verdict(
+        t, slave["tau_ext_nm"], slave["theta_rad"], wall, push.down_s + 1.0, dp, 3.0, quantum_rad=2 * math.pi / 4096
+    )
     pre = (t > 0) & (t < push.down_s + 1.0)
     first = np.flatnonzero(slave["theta_rad"][pre] > wall)
     th, tt = slave["theta_rad"][pre], t[pre]
-    episodes = len(contact_intervals(th[first[0]:] > wall, tt[first[0]:])) if first.size else 0
-    print(f"networked contact-stiff, {HOLD_S:g} s hold, 1000 ms one-way, 10 % loss, coupling "
-          f"{st['slave']['coupling']}: verdict {v}, {episodes} contact episode(s), "
-          f"hold p-p {pp[0]:.3f} -> {pp[1]:.3f} N m, "
-          f"energy master {st['master']['energy']}, slave {st['slave']['energy']}")
+    episodes = len(contact_intervals(th[first[0] :] > wall, tt[first[0] :])) if first.size else 0
+    print(
+        f"networked contact-stiff, {HOLD_S:g} s hold, 1000 ms one-way, 10 % loss, coupling "
+        f"{st['slave']['coupling']}: verdict {v}, {episodes} contact episode(s), "
+        f"hold p-p {pp[0]:.3f} -> {pp[1]:.3f} N m, "
+        f"energy master {st['master']['energy']}, slave {st['slave']['energy']}"
+    )
     return v, episodes, slave, master, st, d.stderr
 
 

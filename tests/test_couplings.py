@@ -51,11 +51,22 @@ def test_energy_bookkeeping_by_hand_three_ticks_in_out_and_a_lost_sample() -> No
     assert m.energy.peer_in_j == pytest.approx(2e-3)
 
 
-def run(kind: str, scenario: str = "contact-stiff", delay_s: float = 0.0, hold_s: float = 3.0,
-        loss: float = 0.0, jitter_s: float = 0.0, seed: int = 0, **extra: object):  # type: ignore[no-untyped-def]
+def run(
+    kind: str,
+    scenario: str = "contact-stiff",
+    delay_s: float = 0.0,
+    hold_s: float = 3.0,
+    loss: float = 0.0,
+    jitter_s: float = 0.0,
+    seed: int = 0,
+    **extra: object,
+):  # type: ignore[no-untyped-def]
     over: dict[str, object] = {
-        "scenario": scenario, "seed": seed, "coupling": {"kind": kind, **extra},
-        "link": {"m2s_delay_s": delay_s, "s2m_delay_s": delay_s, "loss": loss, "jitter_s": jitter_s}}
+        "scenario": scenario,
+        "seed": seed,
+        "coupling": {"kind": kind, **extra},
+        "link": {"m2s_delay_s": delay_s, "s2m_delay_s": delay_s, "loss": loss, "jitter_s": jitter_s},
+    }
     if scenario != "free-space":
         over["scenarios"] = {"hold_s": hold_s}
     return simulate(apply(SimConfig(), over))
@@ -66,8 +77,10 @@ def test_tdpa_observers_are_never_negative_after_their_controllers(delay_s: floa
     r = run("tdpa", delay_s=delay_s, loss=loss, jitter_s=0.02 if loss else 0.0)
     for side in ("master", "slave"):
         w = getattr(r, side)["w_j"]
-        print(f"tdpa {delay_s * 1e3:g} ms loss {loss:g}: {side} min W {w.min():.3g} J, "
-              f"PC dissipated {getattr(r, side)['pc_j'][-1] * 1e3:.2f} mJ")
+        print(
+            f"tdpa {delay_s * 1e3:g} ms loss {loss:g}: {side} min W {w.min():.3g} J, "
+            f"PC dissipated {getattr(r, side)['pc_j'][-1] * 1e3:.2f} mJ"
+        )
         assert w.min() >= -1e-12
     assert r.metrics["channel_energy_generated_j"] <= 1e-3
 
@@ -149,8 +162,16 @@ def _synthetic(kind: str) -> tuple[str, list[float]]:
     return verdict(t, tau, theta, wall, 20.0, dp, 3.0)
 
 
-@pytest.mark.parametrize("kind,expected", [("steady", "stable"), ("decaying", "stable"), ("sustained", "sustained"),
-                                           ("bouncing", "bouncing"), ("divergent", "divergent")])
+@pytest.mark.parametrize(
+    "kind,expected",
+    [
+        ("steady", "stable"),
+        ("decaying", "stable"),
+        ("sustained", "sustained"),
+        ("bouncing", "bouncing"),
+        ("divergent", "divergent"),
+    ],
+)
 def test_the_verdict_on_synthetic_series(kind: str, expected: str) -> None:
     v, pp, margins = _synthetic(kind)
     assert v == expected, (v, pp, margins)
@@ -171,8 +192,7 @@ def test_a_separation_within_a_count_and_50_ms_ends_no_contact() -> None:
     assert not sep["counted"] and abs(sep["duration_s"] - 0.02) < 1e-9
     assert abs(sep["depth_deg"] - math.degrees(53.7e-6)) < 1e-9
     theta[(t >= 10.005) & (t < 10.025)] = wall - 2 * count  # two counts deep: the rig saw it leave
-    v, _, m = verdict(t, np.where(theta > wall, 0.6, 0.0), theta, wall, 20.0, np.zeros_like(t), 3.0,
-                      quantum_rad=count)
+    v, _, m = verdict(t, np.where(theta > wall, 0.6, 0.0), theta, wall, 20.0, np.zeros_like(t), 3.0, quantum_rad=count)
     assert v == "bouncing" and m["episodes"] == 2 and m["separations"][0]["counted"]
 
 
@@ -206,8 +226,10 @@ def test_no_coupling_diverges_on_the_literal_wall(kind: str) -> None:
     """The map's hardest corner with a short hold: 0 and 2000 ms on the stiff-literal wall."""
     for delay in (0.0, 2.0):
         m = run(kind, "contact-stiff-literal", delay_s=delay, hold_s=2.0).metrics
-        print(f"{kind} stiff-literal {delay * 1e3:g} ms: {m['verdict']}, {m['contact_episodes']} episodes, "
-              f"|dP| max {m['max_abs_delta_p_bar']:.2f} bar")
+        print(
+            f"{kind} stiff-literal {delay * 1e3:g} ms: {m['verdict']}, {m['contact_episodes']} episodes, "
+            f"|dP| max {m['max_abs_delta_p_bar']:.2f} bar"
+        )
         assert m["verdict"] != "divergent"
 
 
@@ -215,10 +237,12 @@ def test_mmt_holds_the_stiff_wall_at_two_seconds_with_the_force_the_operator_is_
     """Issue 18's goals for the best coupling at 2000 ms, 27 s hold (the map has every cell)."""
     m = run("mmt", delay_s=2.0, hold_s=27.0).metrics
     tr, mg = m["transparency"], m["verdict_margins"]
-    print(f"mmt stiff 2000 ms: {m['verdict']} (pp2/pp1 {mg['pp_ratio']:.2f}, pp2/bound {mg['pp_over_bound']:.2f}), "
-          f"force error {tr['steady_force_error_pct']:.1f} %, peak {tr['peak_ratio']:.2f}, step "
-          f"{tr['force_step_max_nm']:.3f} N m, felt {tr['k_felt_nm_rad']:.1f} / {tr['k_true_nm_rad']:.1f} N m/rad, "
-          f"master {tr['master_offset_deg']:.3f} deg past the slave, fit {tr['model']}")
+    print(
+        f"mmt stiff 2000 ms: {m['verdict']} (pp2/pp1 {mg['pp_ratio']:.2f}, pp2/bound {mg['pp_over_bound']:.2f}), "
+        f"force error {tr['steady_force_error_pct']:.1f} %, peak {tr['peak_ratio']:.2f}, step "
+        f"{tr['force_step_max_nm']:.3f} N m, felt {tr['k_felt_nm_rad']:.1f} / {tr['k_true_nm_rad']:.1f} N m/rad, "
+        f"master {tr['master_offset_deg']:.3f} deg past the slave, fit {tr['model']}"
+    )
     assert m["verdict"] == "stable" and m["contact_episodes"] == 1
     assert tr["steady_force_error_pct"] <= 10.0 and tr["peak_ratio"] <= 1.25
     assert tr["force_step_max_nm"] <= 0.05
@@ -236,8 +260,10 @@ def test_tdpa_first_touch_is_directs() -> None:
         r = run(kind, "contact-stiff-literal")
         k = int(np.argmax(r.slave["theta_rad"] > r.wall_theta_rad))
         first[kind] = (r.slave["t_s"][k], r.slave["omega_rad_s"][k], r.metrics["transparency"]["onset_travel_deg"])
-        print(f"{kind}: first contact {first[kind][0]:.3f} s at {first[kind][1]:.4f} rad/s, the master "
-              f"{first[kind][2]:.3f} deg on until half the force is shown")
+        print(
+            f"{kind}: first contact {first[kind][0]:.3f} s at {first[kind][1]:.4f} rad/s, the master "
+            f"{first[kind][2]:.3f} deg on until half the force is shown"
+        )
     (t_d, w_d, trav_d), (t_t, w_t, trav_t) = first["direct"], first["tdpa"]
     assert t_t == pytest.approx(t_d, abs=DT / 2) and w_t == pytest.approx(w_d, rel=0.05)
     assert trav_t == pytest.approx(trav_d, abs=0.05)
@@ -245,9 +271,17 @@ def test_tdpa_first_touch_is_directs() -> None:
 
 #: Each of the wave's parameters at its schema's bounds, one at a time (filter_hz's open lower bound
 #: as 1 mHz): no value the schema accepts diverges.
-WAVE_CORNERS = [{}, {"b_nms_rad": 2.0}, {"b_nms_rad": 10.0}, {"filter_hz": 1e-3}, {"filter_hz": 100.0},
-                {"drift_gain_per_s": 0.0}, {"drift_gain_per_s": 100.0}, {"max_offset_deg": 0.1},
-                {"max_offset_deg": 20.0}]
+WAVE_CORNERS = [
+    {},
+    {"b_nms_rad": 2.0},
+    {"b_nms_rad": 10.0},
+    {"filter_hz": 1e-3},
+    {"filter_hz": 100.0},
+    {"drift_gain_per_s": 0.0},
+    {"drift_gain_per_s": 100.0},
+    {"max_offset_deg": 0.1},
+    {"max_offset_deg": 20.0},
+]
 
 
 @pytest.mark.parametrize("delay_s", [0.0, 0.1])
@@ -255,8 +289,10 @@ def test_no_wave_parameter_the_schema_accepts_diverges(delay_s: float) -> None:
     for corner in WAVE_CORNERS:
         m = run("wave", delay_s=delay_s, wave=corner).metrics
         mg = m["verdict_margins"]
-        print(f"wave {corner or 'defaults'} {delay_s * 1e3:g} ms: {m['verdict']}, largest angle "
-              f"{mg['max_angle_deg']:.1f} deg, |dP| at its limit {mg['dp_at_limit_pct']:.0f} % of the hold")
+        print(
+            f"wave {corner or 'defaults'} {delay_s * 1e3:g} ms: {m['verdict']}, largest angle "
+            f"{mg['max_angle_deg']:.1f} deg, |dP| at its limit {mg['dp_at_limit_pct']:.0f} % of the hold"
+        )
         assert m["verdict"] != "divergent", corner
         if not corner:
             assert m["verdict"] == "stable"
@@ -276,8 +312,10 @@ def test_every_coupling_tracks_the_held_master_within_1_2_times_direct(delay_s: 
     runs = {k: run(k, "free-space-held", delay_s=delay_s).metrics for k in cp.COUPLINGS}
     for k, m in runs.items():
         tr = m["transparency"]
-        print(f"{k} {delay_s * 1e3:g} ms: L2 {m['l2_ms_deg']:.3f} deg, effort {tr['effort_rms_nm']:.3f} N m, "
-              f"shown {tr['shown_rms_nm']:.3f} N m RMS")
+        print(
+            f"{k} {delay_s * 1e3:g} ms: L2 {m['l2_ms_deg']:.3f} deg, effort {tr['effort_rms_nm']:.3f} N m, "
+            f"shown {tr['shown_rms_nm']:.3f} N m RMS"
+        )
         assert m["l2_ms_deg"] <= 1.2 * runs["direct"]["l2_ms_deg"], k
 
 
@@ -298,7 +336,7 @@ def test_switching_the_coupling_mid_contact_moves_nothing_faster() -> None:
         sim.close()
     for side in ("master", "slave"):
         dp = np.abs(np.diff(getattr(r, side)["delta_p_bar"]))
-        before, after = dp[k_switch - 600:k_switch].max(), dp[k_switch:k_switch + 600].max()
+        before, after = dp[k_switch - 600 : k_switch].max(), dp[k_switch : k_switch + 600].max()
         print(f"{side}: largest delta P step {before:.3f} bar before the switch, {after:.3f} after")
         assert after <= before + 0.05
     assert not sim.master.coupling_mismatch and not sim.slave.coupling_mismatch

@@ -57,8 +57,12 @@ def test_a_station_process_runs_on_the_driver_with_plant_option() -> None:
     with running_rig(slave_args=("--plant", "tests.support.fake_daq:make_plant")) as (rig, s):
         for side in ("master", "slave"):
             assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
-        st = wait_until(lambda: (d := ask(s, rig.name, "slave", "status").data).get("scenario_time_s", 0) > 3.0 and d,
-                        10.0, 0.2, "3 s of free space")
+        st = wait_until(
+            lambda: (d := ask(s, rig.name, "slave", "status").data).get("scenario_time_s", 0) > 3.0 and d,
+            10.0,
+            0.2,
+            "3 s of free space",
+        )
         assert st["link"] == "ok" and abs(math.degrees(st["pair_error_rad"])) < 3.0  # tracking the 12.6 deg chirp
         assert abs(ask(s, rig.name, "master", "status").data["theta_rad"]) > math.radians(0.5)  # the master moves
         rep = ask(s, rig.name, "slave", "hand", {"angle_deg": 5.0})
@@ -66,7 +70,12 @@ def test_a_station_process_runs_on_the_driver_with_plant_option() -> None:
 
 
 def test_a_bad_plant_option_is_one_line() -> None:
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "slave", "--plant", "nowhere:make"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.cli", "slave", "--plant", "nowhere:make"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("teleop: error: plant: cannot import 'nowhere'")

@@ -25,8 +25,15 @@ pytestmark = [pytest.mark.network, pytest.mark.browser]
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = ROOT / "out"
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync"]
+FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 playwright = pytest.importorskip("playwright.sync_api", reason="the PyPI playwright package is not installed")
 if not Path(CHROMIUM).exists():
@@ -34,8 +41,13 @@ if not Path(CHROMIUM).exists():
 
 
 def start_dashboard(rig, port: int) -> subprocess.Popen[str]:  # type: ignore[no-untyped-def]
-    return subprocess.Popen([sys.executable, "-m", "services.cli", "dashboard", "--port", str(port), *rig.tool_args()],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "dashboard", "--port", str(port), *rig.tool_args()],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def slave_gain(session, rig, name: str) -> float:  # type: ignore[no-untyped-def]
@@ -135,7 +147,7 @@ def listening_addresses(port: int) -> set[str]:
             addr, hexport = local.split(":")
             if state == "0A" and int(hexport, 16) == port:  # 0A = LISTEN
                 if width == 8:
-                    out.add(".".join(str(int(addr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+                    out.add(".".join(str(int(addr[i : i + 2], 16)) for i in (6, 4, 2, 0)))
                 else:
                     out.add("::" if set(addr) == {"0"} else addr)
     return out
@@ -178,8 +190,9 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
             assert 0 <= b["y"] and b["y"] + b["height"] <= 1000, (title, b)
         page.get_by_role("tab", name="Control").click()
         selector = page.get_by_label("scenario", exact=True).first
-        wait_until(lambda: selector.input_value() == "contact-soft", 5.0, 0.2,
-                   "the selector to show the running scenario")
+        wait_until(
+            lambda: selector.input_value() == "contact-soft", 5.0, 0.2, "the selector to show the running scenario"
+        )
         ARTIFACTS.mkdir(exist_ok=True)
         page.get_by_role("tab", name="Motion").click()
         time.sleep(1.0)
@@ -212,7 +225,9 @@ def test_free_space_angle_plot_draws_although_the_hand_intent_is_nan() -> None:
         png = plot.screenshot()
         blue, red = _line_pixels(png, (0x1F, 0x77, 0xB4)), _line_pixels(png, (0xD6, 0x27, 0x28))
         green = _line_pixels(png, (0x2C, 0xA0, 0x2C))
-        print(f"angles plot in free space: {blue} px of the theta_m line's colour, {red} of theta_s's, "
-              f"{green} of the hand intent's")
+        print(
+            f"angles plot in free space: {blue} px of the theta_m line's colour, {red} of theta_s's, "
+            f"{green} of the hand intent's"
+        )
         assert blue > 300 and red > 300, (blue, red)  # drawn curves (a blank plot has only its legend's markers)
         assert green < 100, green  # its legend marker only: no intent line

@@ -74,12 +74,26 @@ def test_a_first_batch_missing_channels_blinds_nothing_and_a_bad_batch_is_refuse
 def test_gain_fields_from_the_wire_are_validated() -> None:
     from protocol.gains import FieldSpec
 
-    good = {"name": "lambda", "group": "controller.fntsmc", "value": 8.0, "default": 8.0, "lo": 0.0, "hi": None,
-            "lo_open": True, "hi_open": False, "unit": "1/s", "doc": "surface gain"}
+    good = {
+        "name": "lambda",
+        "group": "controller.fntsmc",
+        "value": 8.0,
+        "default": 8.0,
+        "lo": 0.0,
+        "hi": None,
+        "lo_open": True,
+        "hi_open": False,
+        "unit": "1/s",
+        "doc": "surface gain",
+    }
     assert FieldSpec.from_wire(good).hi == math.inf
-    for bad, message in (({k: v for k, v in good.items() if k != "group"}, "without 'group'"),
-                         ({**good, "value": "8"}, "not a finite number"), ({**good, "value": float("nan")}, "finite"),
-                         ({**good, "name": "rm -rf"}, "not a run-time gain"), (["lambda"], "not a map")):
+    for bad, message in (
+        ({k: v for k, v in good.items() if k != "group"}, "without 'group'"),
+        ({**good, "value": "8"}, "not a finite number"),
+        ({**good, "value": float("nan")}, "finite"),
+        ({**good, "name": "rm -rf"}, "not a run-time gain"),
+        (["lambda"], "not a map"),
+    ):
         with pytest.raises(ValueError, match=message):
             FieldSpec.from_wire(bad)
 

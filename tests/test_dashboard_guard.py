@@ -36,8 +36,15 @@ from protocol.messages import Telemetry
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync"]
+FLAGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 playwright = pytest.importorskip("playwright.sync_api", reason="the PyPI playwright package is not installed")
 if not Path(CHROMIUM).exists():
     pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
@@ -47,8 +54,13 @@ if not Path(CHROMIUM).exists():
 def dashboard(*connect: str, rig: str) -> Iterator[tuple[int, subprocess.Popen[str]]]:
     port = free_port()
     args = [a for ep in connect for a in ("--connect", ep)]
-    dash = subprocess.Popen([sys.executable, "-m", "services.cli", "dashboard", "--port", str(port), "--rig", rig,
-                             *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    dash = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "dashboard", "--port", str(port), "--rig", rig, *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard HTTP")
         yield port, dash
@@ -85,9 +97,11 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
             assert "403" in str(refused.value), refused.value
         # a page of another origin, in a real browser
         evil_port = free_port()
-        page_html = (f"<script>window.got=0;window.wsDone=false;const ws=new WebSocket('ws://127.0.0.1:{port}',"
-                     f"['viser-v{viser.__version__}']);ws.onmessage=()=>{{window.got++}};"
-                     "ws.onclose=()=>{window.wsDone=true};ws.onerror=()=>{window.wsDone=true};</script>")
+        page_html = (
+            f"<script>window.got=0;window.wsDone=false;const ws=new WebSocket('ws://127.0.0.1:{port}',"
+            f"['viser-v{viser.__version__}']);ws.onmessage=()=>{{window.got++}};"
+            "ws.onclose=()=>{window.wsDone=true};ws.onerror=()=>{window.wsDone=true};</script>"
+        )
 
         class Evil(http.server.BaseHTTPRequestHandler):
             def do_GET(self) -> None:
@@ -98,6 +112,7 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
 
             def log_message(self, *a: Any) -> None:
                 pass
+
         httpd = http.server.HTTPServer(("127.0.0.1", evil_port), Evil)
         threading.Thread(target=httpd.serve_forever, daemon=True).start()
         try:
@@ -116,8 +131,13 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
                 with viser_client.client(port, own) as ws:
                     msgs = viser_client.gui_state(ws, 3.0)
                     stop = viser_client.find_button(msgs, "STOP")
-                    for updates in ({"update_cb": []}, {"sync_cb": None}, {"value": True, "update_cb": []},
-                                    {"label": "<b>x</b>"}, {"value": "x" * 10_000}):
+                    for updates in (
+                        {"update_cb": []},
+                        {"sync_cb": None},
+                        {"value": True, "update_cb": []},
+                        {"label": "<b>x</b>"},
+                        {"value": "x" * 10_000},
+                    ):
                         viser_client.send(ws, {"type": "GuiUpdateMessage", "uuid": stop, "updates": updates})
                     viser_client.send(ws, {"type": "ShareUrlRequest"})  # would open a public tunnel
                     time.sleep(1.0)
@@ -137,18 +157,25 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
                 page.get_by_text("client messages dropped").wait_for(timeout=10_000)
                 line = next(ln for ln in page.inner_text("body").splitlines() if "client messages dropped" in ln)
                 print("the page's loop line:", line)
-                wait_until(lambda: "client messages dropped: 6" in page.inner_text("body"), 10.0, 0.3,
-                           "the dropped messages to be counted")
-                wait_until(lambda: "refused pages of other origins: 4" in page.inner_text("body"), 10.0, 0.3,
-                           "the refused handshakes to be counted")
+                wait_until(
+                    lambda: "client messages dropped: 6" in page.inner_text("body"),
+                    10.0,
+                    0.3,
+                    "the dropped messages to be counted",
+                )
+                wait_until(
+                    lambda: "refused pages of other origins: 4" in page.inner_text("body"),
+                    10.0,
+                    0.3,
+                    "the refused handshakes to be counted",
+                )
         finally:
             httpd.shutdown()
 
 
 def test_two_browsers_have_their_own_inputs() -> None:
     """Old code: two clients shared one set of inputs (12 of 15 racing rounds applied the other's value)."""
-    with running_rig() as (rig, s), dashboard(*rig.tool_args()[3::2], rig=rig.name) as (port, _), \
-            chromium() as browser:
+    with running_rig() as (rig, s), dashboard(*rig.tool_args()[3::2], rig=rig.name) as (port, _), chromium() as browser:
         a, b = browser.new_page(), browser.new_page()
         for page in (a, b):
             page.goto(f"http://127.0.0.1:{port}/")
@@ -185,16 +212,23 @@ def test_forged_station_strings_are_shown_as_text_and_unknown_channels_allocate_
     try:
         with dashboard(endpoint, rig=rig) as (port, dash), chromium() as browser:
             t = np.arange(10, dtype=np.float32) * 0.005
-            status = {"scenario": '<img src=x onerror="document.title=\'pwned\'">',
-                      "refused": "<iframe srcdoc=\"<script>parent.document.title='pwned2'</script>\"></iframe>",
-                      "wall": "**bold** [link](javascript:alert(1))", "coupling": "<script>x</script>",
-                      "rtt_s": "not a number", "sample_drops": {"a": "b"}}
+            status = {
+                "scenario": "<img src=x onerror=\"document.title='pwned'\">",
+                "refused": "<iframe srcdoc=\"<script>parent.document.title='pwned2'</script>\"></iframe>",
+                "wall": "**bold** [link](javascript:alert(1))",
+                "coupling": "<script>x</script>",
+                "rtt_s": "not a number",
+                "sample_drops": {"a": "b"},
+            }
             page = browser.new_page()
             page.goto(f"http://127.0.0.1:{port}/")
             for k in range(60):
-                session.put(keys.telemetry(rig, "master"),
-                            Telemetry("master", k, {"t_s": t + k * 0.05, "theta_rad": np.zeros(10, np.float32)},
-                                      status).encode())
+                session.put(
+                    keys.telemetry(rig, "master"),
+                    Telemetry(
+                        "master", k, {"t_s": t + k * 0.05, "theta_rad": np.zeros(10, np.float32)}, status
+                    ).encode(),
+                )
                 time.sleep(0.05)
             page.get_by_text("<img src=x", exact=False).first.wait_for(timeout=20_000)
             body = page.inner_text("body")
@@ -205,9 +239,10 @@ def test_forged_station_strings_are_shown_as_text_and_unknown_channels_allocate_
             rss0 = rss_mb(dash.pid)
             for k in range(10):
                 names = {f"forged_{k}_{i:04d}": np.zeros(1, np.float32) for i in range(250)}
-                session.put(keys.telemetry(rig, "master"),
-                            Telemetry("master", 100 + k, {"t_s": np.array([10.0 + k], np.float32), **names},
-                                      {}).encode())
+                session.put(
+                    keys.telemetry(rig, "master"),
+                    Telemetry("master", 100 + k, {"t_s": np.array([10.0 + k], np.float32), **names}, {}).encode(),
+                )
                 time.sleep(0.1)
             time.sleep(2.0)
             rss1 = rss_mb(dash.pid)

@@ -37,8 +37,12 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
             t_kill = time.monotonic()
             os.kill(r.procs["slave"].pid, signal.SIGKILL)
             r.procs.pop("slave").wait()
-            st = wait_until(lambda: (d := ask(s, r.name, "master", "status").data).get("link") == "lost" and d,
-                            5.0, 0.02, "master watchdog")
+            st = wait_until(
+                lambda: (d := ask(s, r.name, "master", "status").data).get("link") == "lost" and d,
+                5.0,
+                0.02,
+                "master watchdog",
+            )
             assert st["link_trips"] == 1
             time.sleep(0.5)
             t_restart = time.monotonic()
@@ -77,9 +81,25 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
 def test_demo_tours_on_its_own_ports_and_stops_cleanly() -> None:
     """The demo opens on something alive (the tour's free space), on ports it is given."""
     mp, sp, rig = free_port(), free_port(), "demo-" + uuid.uuid4().hex[:6]
-    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", rig,
-                             "--master-port", str(mp), "--slave-port", str(sp)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "demo",
+            "--no-dashboard",
+            "--rig",
+            rig,
+            "--master-port",
+            str(mp),
+            "--slave-port",
+            str(sp),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     tools = ["--rig", rig, "--connect", f"tcp/127.0.0.1:{mp}", "--connect", f"tcp/127.0.0.1:{sp}"]
     try:
         line = proc.stdout.readline()  # type: ignore[union-attr]
@@ -87,9 +107,16 @@ def test_demo_tours_on_its_own_ports_and_stops_cleanly() -> None:
         pids = [int(x.split(")")[0]) for x in line.split("pid ")[1:]]
         printed = "".join(proc.stdout.readline() for _ in range(4))  # type: ignore[union-attr]
         assert "tour" in printed and f"teleop scenario start contact-stiff --rig {rig}" in printed
-        st = wait_until(lambda: (d := json.loads(teleop("status", "--json", *tools).stdout))
-                        and d["master"]["scenario"] == d["slave"].get("scenario") == "free-space" and d,
-                        30.0, 0.5, "the tour's free space on both stations")  # the tour asks one, then the other
+        st = wait_until(
+            lambda: (
+                (d := json.loads(teleop("status", "--json", *tools).stdout))
+                and d["master"]["scenario"] == d["slave"].get("scenario") == "free-space"
+                and d
+            ),
+            30.0,
+            0.5,
+            "the tour's free space on both stations",
+        )  # the tour asks one, then the other
         assert st["master"]["online"] and st["slave"]["online"] and st["slave"]["scenario"] == "free-space"
         assert st["master"]["scenario_remaining_s"] > 20.0  # 30 s scenario, just started
         proc.send_signal(signal.SIGTERM)
@@ -107,9 +134,25 @@ def test_demo_names_the_busy_port_and_what_to_do() -> None:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        proc = subprocess.run([sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--rig", "busy-test",
-                               "--master-port", str(port), "--slave-port", str(free_port())],
-                              cwd=ROOT, capture_output=True, text=True, timeout=30)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "services.cli",
+                "demo",
+                "--no-dashboard",
+                "--rig",
+                "busy-test",
+                "--master-port",
+                str(port),
+                "--slave-port",
+                str(free_port()),
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
     assert proc.returncode == 2
     (line,) = proc.stderr.strip().splitlines()
     assert f"port {port} (master station) is already in use" in line

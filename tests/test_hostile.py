@@ -50,9 +50,11 @@ def test_forged_stamps_sequences_and_replays_cut_nothing_and_a_fake_master_is_he
     with running_rig() as (r, s):
         for side in ("master", "slave"):
             assert ask(s, r.name, side, "scenario.start", {"name": "free-space"}).ok
-        for name, direction, fields, reason in (("stamp +150 ms", "m2s", {"ahead_s": 0.15}, "early"),
-                                                ("stamp +150 ms", "s2m", {"ahead_s": 0.15}, "early"),
-                                                ("sequence +1e9", "m2s", {"seq_step": 10**9}, "seq_jump")):
+        for name, direction, fields, reason in (
+            ("stamp +150 ms", "m2s", {"ahead_s": 0.15}, "early"),
+            ("stamp +150 ms", "s2m", {"ahead_s": 0.15}, "early"),
+            ("sequence +1e9", "m2s", {"seq_step": 10**9}, "seq_jump"),
+        ):
             d = attacks.one_forgery(s, r, direction, **fields)
             show(f"{name} on {direction}", d)
             assert d["door"] == {reason: 1}
@@ -67,8 +69,9 @@ def test_forged_stamps_sequences_and_replays_cut_nothing_and_a_fake_master_is_he
         time.sleep(1.0)
         for amplitude_deg in (0.4, 0.1):  # the door refuses the first (faster than the arm can
             # accelerate); the second is one count, what a real master's dither can do
-            f = attacks.fake_master(s, r, math.radians(amplitude_deg), seconds=3.0, kill=amplitude_deg == 0.4,
-                                    epoch=int(amplitude_deg * 10))
+            f = attacks.fake_master(
+                s, r, math.radians(amplitude_deg), seconds=3.0, kill=amplitude_deg == 0.4, epoch=int(amplitude_deg * 10)
+            )
             show(f"fake master at the loop's rate, +-{amplitude_deg} deg", f)
             assert f["dp_step_attack_bar"] <= LEGIT_DP_STEP_BAR
             assert f["ref_pp_attack_deg"] <= 2 * amplitude_deg + 1e-6
@@ -85,7 +88,9 @@ def test_each_station_reports_both_directions_of_the_link_truly() -> None:
         def states() -> tuple[object, ...]:
             m, sl = (ask(s, r.name, x, "status").data for x in ("master", "slave"))
             return m["link"], m["link_out"], sl["link"], sl["link_out"]
+
         from support.harness import wait_until
+
         wait_until(lambda: states() == ("ok", "lost", "lost", "unknown"), 10.0, 0.2, "m2s reported lost on both")
         assert ask(s, r.name, "slave", "delay.set", {"loss": 0.0}).ok
         wait_until(lambda: states() == ("ok", "ok", "ok", "ok"), 10.0, 0.2, "both directions back")

@@ -37,8 +37,14 @@ def bomb(path: Path, message_bytes: int = 2**30) -> None:
     Schema(id=1, name="teleop.Config", encoding="jsonschema", data=b"{}").write(head)
     Channel(id=1, schema_id=1, topic="/config", message_encoding="json", metadata={}).write(head)
     prefix = head.end()
-    msg_header = (bytes([0x05]) + (2 + 4 + 8 + 8 + message_bytes).to_bytes(8, "little") + (1).to_bytes(2, "little")
-                  + (0).to_bytes(4, "little") + (0).to_bytes(8, "little") + (0).to_bytes(8, "little"))
+    msg_header = (
+        bytes([0x05])
+        + (2 + 4 + 8 + 8 + message_bytes).to_bytes(8, "little")
+        + (1).to_bytes(2, "little")
+        + (0).to_bytes(4, "little")
+        + (0).to_bytes(8, "little")
+        + (0).to_bytes(8, "little")
+    )
     cctx = zstandard.ZstdCompressor(level=3).compressobj()
     parts = [cctx.compress(prefix + msg_header)]
     zeros = bytes(16 * 2**20)
@@ -48,8 +54,14 @@ def bomb(path: Path, message_bytes: int = 2**30) -> None:
     out = RecordBuilder()
     out.write(b"\x89MCAP0\r\n")
     Header(profile="", library="hostile").write(out)
-    Chunk(compression="zstd", data=b"".join(parts), message_end_time=0, message_start_time=0, uncompressed_crc=0,
-          uncompressed_size=len(prefix) + len(msg_header) + message_bytes).write(out)
+    Chunk(
+        compression="zstd",
+        data=b"".join(parts),
+        message_end_time=0,
+        message_start_time=0,
+        uncompressed_crc=0,
+        uncompressed_size=len(prefix) + len(msg_header) + message_bytes,
+    ).write(out)
     DataEnd(data_section_crc=0).write(out)
     Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(out)
     out.write(b"\x89MCAP0\r\n")
@@ -58,24 +70,35 @@ def bomb(path: Path, message_bytes: int = 2**30) -> None:
 
 def peak_rss_mb(args: list[str]) -> tuple[subprocess.CompletedProcess[str], float]:
     """Run a teleop command in a child; (its result, its peak resident memory in MB)."""
-    code = ("import resource, subprocess, sys; p = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
-            "sys.stdout.write(p.stdout); sys.stderr.write(p.stderr); "
-            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); sys.exit(p.returncode)")
-    proc = subprocess.run([sys.executable, "-c", code, sys.executable, "-m", "services.cli", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+    code = (
+        "import resource, subprocess, sys; p = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
+        "sys.stdout.write(p.stdout); sys.stderr.write(p.stderr); "
+        "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); sys.exit(p.returncode)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, sys.executable, "-m", "services.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     *rest, peak = proc.stderr.strip().splitlines()
     return subprocess.CompletedProcess(proc.args, proc.returncode, proc.stdout, "\n".join(rest)), int(peak) / 1024
 
 
-@pytest.mark.parametrize("command", [["report"], ["replay", "--verify"], ["replay", "--publish", "--wait", "0",
-                                                                           "--connect", "tcp/127.0.0.1:1"]])
+@pytest.mark.parametrize(
+    "command",
+    [["report"], ["replay", "--verify"], ["replay", "--publish", "--wait", "0", "--connect", "tcp/127.0.0.1:1"]],
+)
 def test_a_decompression_bomb_is_refused_in_bounded_memory(tmp_path: Path, command: list[str]) -> None:
     f = tmp_path / "bomb.mcap"
     bomb(f)
     proc, peak = peak_rss_mb([*command[:1], str(f), *command[1:]])
     line = one_line(proc)
-    print(f"{' '.join(command)} on a {f.stat().st_size / 1e3:.1f} kB file of one 1 GiB message: peak RSS "
-          f"{peak:.0f} MB; {line}")
+    print(
+        f"{' '.join(command)} on a {f.stat().st_size / 1e3:.1f} kB file of one 1 GiB message: peak RSS "
+        f"{peak:.0f} MB; {line}"
+    )
     assert "more than this reader holds" in line or "more than" in line
     assert peak < 400.0  # (old code: 3.1 GB)
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss < 2**21  # and this test itself stayed small
@@ -84,23 +107,26 @@ def test_a_decompression_bomb_is_refused_in_bounded_memory(tmp_path: Path, comma
 def recording_with(tmp_path: Path, config: object, state: dict[str, object] | None = None) -> Path:
     f = tmp_path / "shaped.mcap"
     m = McapFile(f)
-    m.write("/config", 0, {"software_version": "x", "host": "h", "sides": ["master"], "dt_s": 0.005,
-                           "config": config})
+    m.write("/config", 0, {"software_version": "x", "host": "h", "sides": ["master"], "dt_s": 0.005, "config": config})
     if state is not None:
         m.write("/master/state", 0, state)
     m.close()
     return f
 
 
-@pytest.mark.parametrize("config,state", [
-    ([1, 2, 3], None),  # /config's configuration is not a table
-    ({"master": [1]}, None),  # a section that is not a table
-    ({"nominal": {"p0_bar": "x" * 100_000}}, None),  # a value of the wrong type, long
-    ({}, {"tick": "zero", "theta_rad": [1]}),  # a state of the wrong shape (dropped) and nothing else
-])
+@pytest.mark.parametrize(
+    "config,state",
+    [
+        ([1, 2, 3], None),  # /config's configuration is not a table
+        ({"master": [1]}, None),  # a section that is not a table
+        ({"nominal": {"p0_bar": "x" * 100_000}}, None),  # a value of the wrong type, long
+        ({}, {"tick": "zero", "theta_rad": [1]}),  # a state of the wrong shape (dropped) and nothing else
+    ],
+)
 @pytest.mark.parametrize("command", [["report"], ["replay", "--verify"]])
-def test_wrong_shaped_recordings_get_one_line(tmp_path: Path, config: object, state: dict[str, object] | None,
-                                              command: list[str]) -> None:
+def test_wrong_shaped_recordings_get_one_line(
+    tmp_path: Path, config: object, state: dict[str, object] | None, command: list[str]
+) -> None:
     f = recording_with(tmp_path, config, state)
     line = one_line(teleop(command[0], str(f), *command[1:]))
     print(line[:160])

@@ -20,8 +20,12 @@ def test_each_transition_is_kept_once_with_its_reason_and_the_trips() -> None:
     m.stall(1.5)
     m.stall(1.6)  # a stall while lost changes nothing
     got = [(t.src, t.dst, t.why, t.t_s, t.trips) for t in m.take()]
-    assert got == [(WAITING, OK, "fresh", 1.0, 0), (OK, LOST, "stale", 1.2, 1), (LOST, OK, "fresh", 1.4, 1),
-                   (OK, LOST, "stalled", 1.5, 2)]
+    assert got == [
+        (WAITING, OK, "fresh", 1.0, 0),
+        (OK, LOST, "stale", 1.2, 1),
+        (LOST, OK, "fresh", 1.4, 1),
+        (OK, LOST, "stalled", 1.5, 2),
+    ]
     assert m.take() == [] and m.trips == 2
     assert m.sample(True, 2.0) and m.joined
     m.rejoin()

@@ -11,16 +11,21 @@ import pytest
 from support.netns import Hosts, why_not
 
 REASON = why_not()
-pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}"),
-              pytest.mark.network, pytest.mark.root]
+pytestmark = [
+    pytest.mark.skipif(REASON is not None, reason=f"multi-host tests: {REASON}"),
+    pytest.mark.network,
+    pytest.mark.root,
+]
 
 
 def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]
     r = h.run(host, ["-m", "tests.support.probe", "--seconds", str(seconds), *zenoh_args])
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
-    print(f"{host}: L2 θm−θs {out['l2_ms_deg']:.3f} deg, θd−θs {out['l2_ds_deg']:.3f} deg, "
-          f"RTT p50 {out['rtt_ms_p50']:.2f} ms, p99 {out['rtt_ms_p99']:.2f} ms")
+    print(
+        f"{host}: L2 θm−θs {out['l2_ms_deg']:.3f} deg, θd−θs {out['l2_ds_deg']:.3f} deg, "
+        f"RTT p50 {out['rtt_ms_p50']:.2f} ms, p99 {out['rtt_ms_p99']:.2f} ms"
+    )
     return out
 
 
@@ -63,9 +68,9 @@ def test_through_a_router_in_a_third_namespace() -> None:
         check(out)
 
 
-CONNECT = ("import socket, sys\n"
-           "s = socket.socket(); s.settimeout(2.0)\n"
-           "print(s.connect_ex((sys.argv[1], int(sys.argv[2]))))\n")
+CONNECT = (
+    "import socket, sys\ns = socket.socket(); s.settimeout(2.0)\nprint(s.connect_ex((sys.argv[1], int(sys.argv[2]))))\n"
+)
 
 
 def can_connect(h: Hosts, host: str, addr: str, port: int) -> bool:

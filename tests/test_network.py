@@ -67,9 +67,11 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
     # dm 0.090 (0.086). Allowed: the band widened by 10 % or 0.02 deg for scheduling jitter; the
     # master's own error dm does not involve the network at all, only its loop's timing, and gets
     # 0.06 deg of scheduling noise around the simulator's.
-    print(f"network L2 ms {net['ms']:.3f} ds {net['ds']:.3f} dm {net['dm']:.3f} deg; simulator ideal "
-          f"{ideal['l2_ms_deg']:.3f}/{ideal['l2_ds_deg']:.3f}, one tick {one_tick['l2_ms_deg']:.3f}/"
-          f"{one_tick['l2_ds_deg']:.3f}")
+    print(
+        f"network L2 ms {net['ms']:.3f} ds {net['ds']:.3f} dm {net['dm']:.3f} deg; simulator ideal "
+        f"{ideal['l2_ms_deg']:.3f}/{ideal['l2_ds_deg']:.3f}, one tick {one_tick['l2_ms_deg']:.3f}/"
+        f"{one_tick['l2_ds_deg']:.3f}"
+    )
     for k, floor in (("ms", 0.02), ("ds", 0.02)):
         lo, hi = ideal[f"l2_{k}_deg"], one_tick[f"l2_{k}_deg"]
         assert lo - max(0.1 * lo, floor) <= net[k] <= hi + max(0.1 * hi, floor), (k, net, ideal, one_tick)
@@ -85,8 +87,12 @@ def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # ty
     assert proc.returncode == 0, proc.stderr
     assert "m2s 100 ms, s2m 100 ms" in proc.stdout
     try:
-        rtt = wait_until(lambda: (v := ask(s, r.name, "master", "status").data.get("rtt_s")) and v > base + 0.150 and v,
-                         5.0, 0.02, "RTT to rise")
+        rtt = wait_until(
+            lambda: (v := ask(s, r.name, "master", "status").data.get("rtt_s")) and v > base + 0.150 and v,
+            5.0,
+            0.02,
+            "RTT to rise",
+        )
         took = time.monotonic() - t_set
         # 2 x 100 ms added; allowed +-10 ms (tick quantisation at 5 ms on each side)
         assert rtt - base == pytest.approx(0.200, abs=0.010)
@@ -195,8 +201,10 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
     before = {side: ask(s, r.name, side, "status").data for side in ("master", "slave")}
     gains_before = ask(s, r.name, "slave", "gains.show").data
     # BLOCK: every hostile message is delivered (not shed by Zenoh), so the counts below are exact
-    pubs = [s.declare_publisher(keys.samples(r.name, d), congestion_control=zenoh.CongestionControl.BLOCK)
-            for d in ("m2s", "s2m")]
+    pubs = [
+        s.declare_publisher(keys.samples(r.name, d), congestion_control=zenoh.CongestionControl.BLOCK)
+        for d in ("m2s", "s2m")
+    ]
     try:
         payloads = hostile_payloads()
         for p in payloads:
@@ -206,13 +214,18 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
         for i in range(10_000):  # a flood: random garbage on both sample keys
             pubs[i % 2].put(bytes(rng.integers(0, 256, 1 + i % 80, dtype=np.uint8)))
         # hostile control requests
-        bad_requests = [b"", b"\xff\xfe", msgpack.packb({"t": "rq", "v": 99, "op": "status"}),
-                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "format-disk"}),
-                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set",
-                                       "args": {"values": {"lambda": float("nan")}}}),
-                        msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set",
-                                       "args": {"values": {"lambda": 1e9}}}),
-                        Request("delay.set", {"m2s_s": "fast"}).encode(), b"\x00" * 70_000]
+        bad_requests = [
+            b"",
+            b"\xff\xfe",
+            msgpack.packb({"t": "rq", "v": 99, "op": "status"}),
+            msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "format-disk"}),
+            msgpack.packb(
+                {"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set", "args": {"values": {"lambda": float("nan")}}}
+            ),
+            msgpack.packb({"t": "rq", "v": SCHEMA_VERSION, "op": "gains.set", "args": {"values": {"lambda": 1e9}}}),
+            Request("delay.set", {"m2s_s": "fast"}).encode(),
+            b"\x00" * 70_000,
+        ]
         for payload in bad_requests:
             for rep in s.get(keys.control(r.name, "slave"), payload=payload, timeout=3.0):
                 assert rep.ok is not None  # answered, with an error reply

@@ -29,12 +29,36 @@ from services.loop import LoopTimer
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
 
-@given(seq=st.integers(0, SEQ_MAX), t=st.floats(-1e12, 1e12), theta=st.floats(-2 * math.pi, 2 * math.pi),
-       omega=st.floats(-1e3, 1e3), tau=st.floats(-1e3, 1e3), echo=st.integers(-1, SEQ_MAX), hold=st.floats(0, 3600),
-       epoch=st.integers(0, SEQ_MAX))
+@given(
+    seq=st.integers(0, SEQ_MAX),
+    t=st.floats(-1e12, 1e12),
+    theta=st.floats(-2 * math.pi, 2 * math.pi),
+    omega=st.floats(-1e3, 1e3),
+    tau=st.floats(-1e3, 1e3),
+    echo=st.integers(-1, SEQ_MAX),
+    hold=st.floats(0, 3600),
+    epoch=st.integers(0, SEQ_MAX),
+)
 def test_control_sample_round_trips_exactly(seq, t, theta, omega, tau, echo, hold, epoch) -> None:  # type: ignore[no-untyped-def]
-    c = Sample(seq, t, theta, omega, tau, echo, hold, 3, abs(t) % 1e6, abs(omega), -tau, tau, theta, -omega,
-               abs(tau), epoch, seq % 2)
+    c = Sample(
+        seq,
+        t,
+        theta,
+        omega,
+        tau,
+        echo,
+        hold,
+        3,
+        abs(t) % 1e6,
+        abs(omega),
+        -tau,
+        tau,
+        theta,
+        -omega,
+        abs(tau),
+        epoch,
+        seq % 2,
+    )
     payload = ControlSample.encode(c)
     assert len(payload) <= MAX_SAMPLE_BYTES
     assert ControlSample.decode(payload) == c  # floats travel as doubles: bit for bit
@@ -43,15 +67,36 @@ def test_control_sample_round_trips_exactly(seq, t, theta, omega, tau, echo, hol
 GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, 1, 0.01, 0.002, 0.3, -0.2, 0.087, 28.0, 0.2, 77, 1]
 
 
-@pytest.mark.parametrize("index,value,reason", [
-    (0, "xx", "wrong_tag"), (1, SCHEMA_VERSION + 1, "wrong_version"), (2, -1, "out_of_range"),
-    (2, True, "bad_type"), (3, float("nan"), "non_finite"), (4, 7.0, "out_of_range"), (4, "0.1", "bad_type"),
-    (5, float("inf"), "non_finite"), (6, 1e4, "out_of_range"), (7, -2, "out_of_range"), (8, -0.1, "out_of_range"),
-    (9, 16, "out_of_range"), (9, 1.0, "bad_type"), (10, -0.1, "out_of_range"), (11, float("nan"), "non_finite"),
-    (12, 1e5, "out_of_range"), (13, 1e4, "out_of_range"), (14, 7.0, "out_of_range"), (15, float("inf"), "non_finite"),
-    (16, -0.1, "out_of_range"), (17, -1, "out_of_range"), (17, 2**53, "out_of_range"), (17, 1.5, "bad_type"),
-    (18, 2, "out_of_range"), (18, True, "bad_type"),
-])
+@pytest.mark.parametrize(
+    "index,value,reason",
+    [
+        (0, "xx", "wrong_tag"),
+        (1, SCHEMA_VERSION + 1, "wrong_version"),
+        (2, -1, "out_of_range"),
+        (2, True, "bad_type"),
+        (3, float("nan"), "non_finite"),
+        (4, 7.0, "out_of_range"),
+        (4, "0.1", "bad_type"),
+        (5, float("inf"), "non_finite"),
+        (6, 1e4, "out_of_range"),
+        (7, -2, "out_of_range"),
+        (8, -0.1, "out_of_range"),
+        (9, 16, "out_of_range"),
+        (9, 1.0, "bad_type"),
+        (10, -0.1, "out_of_range"),
+        (11, float("nan"), "non_finite"),
+        (12, 1e5, "out_of_range"),
+        (13, 1e4, "out_of_range"),
+        (14, 7.0, "out_of_range"),
+        (15, float("inf"), "non_finite"),
+        (16, -0.1, "out_of_range"),
+        (17, -1, "out_of_range"),
+        (17, 2**53, "out_of_range"),
+        (17, 1.5, "bad_type"),
+        (18, 2, "out_of_range"),
+        (18, True, "bad_type"),
+    ],
+)
 def test_control_sample_rejections(index: int, value: object, reason: str) -> None:
     bad = list(GOOD)
     bad[index] = value
@@ -70,10 +115,16 @@ def test_a_version_1_peer_is_refused_with_a_clear_reason() -> None:
     assert "same release on both stations" in str(err.value)
 
 
-@pytest.mark.parametrize("payload,reason", [
-    (b"", "undecodable"), (b"\xc1", "undecodable"), (msgpack.packb(GOOD[:8]), "bad_length"),
-    (msgpack.packb({"t": "cs"}), "bad_type"), (msgpack.packb(GOOD) + b"\x00" * 600, "oversized"),
-])
+@pytest.mark.parametrize(
+    "payload,reason",
+    [
+        (b"", "undecodable"),
+        (b"\xc1", "undecodable"),
+        (msgpack.packb(GOOD[:8]), "bad_length"),
+        (msgpack.packb({"t": "cs"}), "bad_type"),
+        (msgpack.packb(GOOD) + b"\x00" * 600, "oversized"),
+    ],
+)
 def test_control_sample_malformed(payload: bytes, reason: str) -> None:
     with pytest.raises(DecodeError) as err:
         ControlSample.decode(payload)
@@ -112,12 +163,13 @@ def test_request_and_reply_round_trip_and_rejections() -> None:
     back = Reply.decode(rep.encode())
     assert back.ok and back.data == {"x": None, "y": [1, 2]}  # NaN travels as nil
     v = SCHEMA_VERSION
-    for obj, reason in (({"t": "rq", "v": v, "op": "reboot"}, "unknown_op"),
-                        ({"t": "rq", "v": v, "op": "status", "args": [1]}, "bad_field"),
-                        ({"t": "rq", "v": v, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
-                        ({"t": "rq", "v": v, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}},
-                         "bad_field"),
-                        ({"t": "rq", "v": v + 1, "op": "status"}, "wrong_version")):
+    for obj, reason in (
+        ({"t": "rq", "v": v, "op": "reboot"}, "unknown_op"),
+        ({"t": "rq", "v": v, "op": "status", "args": [1]}, "bad_field"),
+        ({"t": "rq", "v": v, "op": "status", "args": {"a": float("inf")}}, "non_finite"),
+        ({"t": "rq", "v": v, "op": "status", "args": {"a": {"b": {"c": {"d": {"e": {}}}}}}}, "bad_field"),
+        ({"t": "rq", "v": v + 1, "op": "status"}, "wrong_version"),
+    ):
         with pytest.raises(DecodeError) as err:
             Request.decode(msgpack.packb(obj))
         assert err.value.reason == reason, obj
@@ -137,8 +189,11 @@ def test_keys() -> None:
 
 def test_gain_assignments() -> None:
     assert parse_assignments(["lambda=8", " rho1 = 10"]) == {"lambda": 8.0, "rho1": 10.0}
-    for item, message in (("lambda", "needs a value"), ("lamda=8", "not a run-time gain"),
-                          ("lambda=fast", "is not a number")):
+    for item, message in (
+        ("lambda", "needs a value"),
+        ("lamda=8", "not a run-time gain"),
+        ("lambda=fast", "is not a number"),
+    ):
         with pytest.raises(ValueError, match=message):
             parse_assignments([item])
     assert "lambda" in GAINS and "afob.delta" in GAINS
@@ -179,13 +234,23 @@ def test_events_round_trip_and_a_hostile_event_is_refused() -> None:
 
     ev = Event("slave", "link", 12.5, {"from": "ok", "to": "lost", "trips": 1})
     assert Event.decode(ev.encode()) == ev
-    assert ev.as_dict() == {"side": "slave", "kind": "link", "t_s": 12.5, "detail": {"from": "ok", "to": "lost",
-                                                                                      "trips": 1}}
+    assert ev.as_dict() == {
+        "side": "slave",
+        "kind": "link",
+        "t_s": 12.5,
+        "detail": {"from": "ok", "to": "lost", "trips": 1},
+    }
     assert set(EVENT_KINDS) >= {"scenario", "link", "door", "watchdog", "drops", "request"}
     good = msgpack.unpackb(ev.encode())
-    for field, bad, reason in (("side", "router", "bad_field"), ("kind", "<script>", "bad_field"),
-                               ("t_s", float("nan"), "non_finite"), ("t_s", "now", "bad_type"),
-                               ("detail", [1, 2], "bad_field"), ("v", 2, "wrong_version"), ("t", "rq", "wrong_tag")):
+    for field, bad, reason in (
+        ("side", "router", "bad_field"),
+        ("kind", "<script>", "bad_field"),
+        ("t_s", float("nan"), "non_finite"),
+        ("t_s", "now", "bad_type"),
+        ("detail", [1, 2], "bad_field"),
+        ("v", 2, "wrong_version"),
+        ("t", "rq", "wrong_tag"),
+    ):
         with pytest.raises(DecodeError) as err:
             Event.decode(msgpack.packb({**good, field: bad}))
         assert err.value.reason == reason, (field, bad)

@@ -5,8 +5,24 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-ALLOWED = {"numpy", "scipy", "__future__", "dataclasses", "math", "typing", "collections", "random",
-           "tomllib", "functools", "itertools", "enum", "abc", "bisect", "heapq", "operator"}
+ALLOWED = {
+    "numpy",
+    "scipy",
+    "__future__",
+    "dataclasses",
+    "math",
+    "typing",
+    "collections",
+    "random",
+    "tomllib",
+    "functools",
+    "itertools",
+    "enum",
+    "abc",
+    "bisect",
+    "heapq",
+    "operator",
+}
 ROOT = Path(__file__).resolve().parents[1] / "bilateral"
 
 
@@ -59,8 +75,12 @@ def test_layers_import_only_downwards() -> None:
         "bilateral": {"protocol", "services", "web_ui", "bench", "tests", "examples"}
         | (THIRD_PARTY - {"numpy", "scipy"}),
     }
-    bad = {f: sorted(names & forbidden) for pkg, forbidden in rules.items()
-           for f, names in project_imports(pkg).items() if names & forbidden}
+    bad = {
+        f: sorted(names & forbidden)
+        for pkg, forbidden in rules.items()
+        for f, names in project_imports(pkg).items()
+        if names & forbidden
+    }
     # the dashboard process itself is started by `teleop dashboard`, which is services/cli/dashboard.py
     # importing web_ui lazily; that is the one allowed edge from services to web_ui
     assert bad == {}

@@ -53,8 +53,22 @@ def plain_read(path: Path, truncated_ok: bool = False) -> tuple[Counter[str], di
 
 def test_a_recorded_simulation_reads_back_tick_for_tick_and_replays_bit_for_bit(tmp_path: Path) -> None:
     f = tmp_path / "sim.mcap"
-    r = teleop("sim", "--scenario", "contact-stiff", "--duration", "5", "--delay-ms", "50", "--loss", "5%",
-               "--coupling", "tdpa", "--record", str(f), "--quiet")
+    r = teleop(
+        "sim",
+        "--scenario",
+        "contact-stiff",
+        "--duration",
+        "5",
+        "--delay-ms",
+        "50",
+        "--loss",
+        "5%",
+        "--coupling",
+        "tdpa",
+        "--record",
+        str(f),
+        "--quiet",
+    )
     assert r.returncode == 0, r.stderr
     counts, msgs = plain_read(f)
     for side in ("master", "slave"):
@@ -125,8 +139,13 @@ def test_stations_record_a_live_run_that_replays_bit_for_bit(tmp_path: Path) -> 
 @pytest.mark.network
 def test_the_network_recorder_killed_with_sigkill_leaves_a_file_that_reads(tmp_path: Path) -> None:
     with running_rig("--scenario", "free-space") as (rig, s):
-        proc = subprocess.Popen([sys.executable, "-m", "services.cli", "record", "--out", str(tmp_path),
-                                 *rig.tool_args()], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "services.cli", "record", "--out", str(tmp_path), *rig.tool_args()],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             time.sleep(2.0)
             assert teleop("scenario", "start", "contact-soft", *rig.tool_args()).returncode == 0
@@ -142,8 +161,9 @@ def test_the_network_recorder_killed_with_sigkill_leaves_a_file_that_reads(tmp_p
     for side in ("master", "slave"):
         assert counts[f"/{side}/state"] >= 600, counts
         assert counts[f"/{side}/sent"] >= 600, counts
-    assert {c["config"]["scenario"] for c in msgs["/config"][0]["config"].values() if "config" in c} == {"free-space"} \
-        or msgs["/config"][0]["config"]
+    assert {c["config"]["scenario"] for c in msgs["/config"][0]["config"].values() if "config" in c} == {
+        "free-space"
+    } or msgs["/config"][0]["config"]
     assert any(r["op"] == "scenario.start" for r in msgs.get("/requests", [])), msgs.get("/requests")
 
 
@@ -176,8 +196,19 @@ def test_the_report_opens_in_chromium_with_its_figures(tmp_path: Path) -> None:
     if not Path(CHROMIUM).exists():
         pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
     f = tmp_path / "contact.mcap"
-    sim = teleop("sim", "--scenario", "contact-stiff", "--delay-ms", "100", "--coupling", "mmt", "--record", str(f),
-                 "--quiet", "--json")
+    sim = teleop(
+        "sim",
+        "--scenario",
+        "contact-stiff",
+        "--delay-ms",
+        "100",
+        "--coupling",
+        "mmt",
+        "--record",
+        str(f),
+        "--quiet",
+        "--json",
+    )
     assert sim.returncode == 0, sim.stderr
     felt = json.loads(sim.stdout)["metrics"]["transparency"]
     r = teleop("report", str(f), "--out", str(tmp_path / "report.html"))
@@ -200,8 +231,10 @@ def test_the_report_opens_in_chromium_with_its_figures(tmp_path: Path) -> None:
     assert verdict and verdict.startswith("verdict: ")
     # the report's transparency is the simulator's, recomputed from the recording
     shown = dict(zip(cells[::2], cells[1::2], strict=True))
-    print(f"report: force error {shown['steady_force_error_pct']} % (sim {felt['steady_force_error_pct']:.4g}), "
-          f"margins {margins[:6]}")
+    print(
+        f"report: force error {shown['steady_force_error_pct']} % (sim {felt['steady_force_error_pct']:.4g}), "
+        f"margins {margins[:6]}"
+    )
     for key in ("steady_force_error_pct", "peak_ratio", "force_step_max_nm", "k_felt_nm_rad", "onset_s"):
         assert float(shown[key]) == pytest.approx(felt[key], rel=1e-3), key
     assert "pp_ratio" in margins and "episodes" in margins
@@ -220,9 +253,26 @@ def test_replay_publish_shows_a_recording_as_if_live(tmp_path: Path) -> None:
     assert teleop("sim", "--duration", "4", "--record", str(f), "--quiet").returncode == 0
     recorded = plain_read(f)[1]["/slave/state"]
     port, rig = free_port(), "replay-" + os.urandom(3).hex()
-    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "replay", str(f), "--publish", "--speed", "4",
-                             "--rig", rig, "--listen", f"tcp/127.0.0.1:{port}"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "replay",
+            str(f),
+            "--publish",
+            "--speed",
+            "4",
+            "--rig",
+            rig,
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     c = zenoh.Config()
     c.insert_json5("mode", '"peer"')
     c.insert_json5("listen/endpoints", "[]")
@@ -244,5 +294,5 @@ def test_replay_publish_shows_a_recording_as_if_live(tmp_path: Path) -> None:
     # what arrived after the subscriber came up: a contiguous run of the recorded values (float32), in order
     n = len(got)
     assert n > 200
-    starts = [i for i in range(len(want) - n + 1) if np.array_equal(want[i:i + n], got)]
+    starts = [i for i in range(len(want) - n + 1) if np.array_equal(want[i : i + n], got)]
     assert starts, (n, len(want))

@@ -70,9 +70,11 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
     assert st["link"] == "ok"
     dp_before, dp_after = steps_around(series, t_stop, t_cont, "delta_p_bar")
     ref_before, ref_after = steps_around(series, t_stop, t_cont, "ref_rad")
-    print(f"{side} stall 2 s, largest change over {WINDOW} ticks: delta P {dp_before:.3f} bar before, "
-          f"{dp_after:.3f} after; reference "
-          f"{ref_before * RAD2DEG:.3f} deg before, {ref_after * RAD2DEG:.3f} after")
+    print(
+        f"{side} stall 2 s, largest change over {WINDOW} ticks: delta P {dp_before:.3f} bar before, "
+        f"{dp_after:.3f} after; reference "
+        f"{ref_before * RAD2DEG:.3f} deg before, {ref_after * RAD2DEG:.3f} after"
+    )
     assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
     # the reference moves no faster than the chirp itself did, plus the resume glide and a count
     assert ref_after <= ref_before + WINDOW * GLIDE + COUNT, (ref_before * RAD2DEG, ref_after * RAD2DEG)
@@ -116,11 +118,14 @@ def test_a_garbage_flood_in_motion_makes_the_slave_catch_up_at_the_masters_pace(
     def largest_tick_step(x: dict[str, np.ndarray], name: str) -> float:
         t, d = x["mono"][1:], np.abs(np.diff(x[name]))
         return float(d[(t >= t0) & (t < t1 + 3.0)].max())
+
     slave_step, master_step = largest_tick_step(series, "ref_rad"), largest_tick_step(master, "theta_enc_rad")
-    print(f"flood of {k} garbage samples in 2 s: delta P largest change over {WINDOW} ticks {dp_before:.3f} bar "
-          f"steady, {dp_after:.3f} during and after; largest reference step in one tick "
-          f"{slave_step * RAD2DEG:.3f} deg, the master's own {master_step * RAD2DEG:.3f}; "
-          f"catch-up ticks {st['catch_ups']}, link trips {st['link_trips']}")
+    print(
+        f"flood of {k} garbage samples in 2 s: delta P largest change over {WINDOW} ticks {dp_before:.3f} bar "
+        f"steady, {dp_after:.3f} during and after; largest reference step in one tick "
+        f"{slave_step * RAD2DEG:.3f} deg, the master's own {master_step * RAD2DEG:.3f}; "
+        f"catch-up ticks {st['catch_ups']}, link trips {st['link_trips']}"
+    )
     assert dp_after <= dp_before + 0.2, (dp_before, dp_after)
     # the master's step stands for its speed x period (to a count); the slave may add the resume
     # speed and a count to catch up, never the whole backlog's motion at once
@@ -147,8 +152,10 @@ def test_physically_impossible_samples_are_dropped_and_move_nothing() -> None:
             to_master.close()
             to_slave.close()
             log.close()
-    print(f"drops: master {m['sample_drops']}, slave {sl['sample_drops']}; largest reflected torque "
-          f"{np.nanmax(np.abs(ms['peer_tau_nm'])):.3f} N m")
+    print(
+        f"drops: master {m['sample_drops']}, slave {sl['sample_drops']}; largest reflected torque "
+        f"{np.nanmax(np.abs(ms['peer_tau_nm'])):.3f} N m"
+    )
     dm, ds = m["sample_drops"], sl["sample_drops"]
     # every forgery is refused: for what it is, or (when the real sample of that number got there
     # first) as out of order; being refused, none advanced the sequence, so no real sample was lost
@@ -169,9 +176,13 @@ def test_stop_always_passes_under_a_request_flood() -> None:
         def flood() -> None:
             while not stop_flood.is_set():
                 for _ in range(20):  # queries without waiting for their replies
-                    s.get(keys.control(r.name, "slave"),
-                          payload=msgpack.packb({"t": "rq", "v": 1, "op": "gains.set",
-                                                 "args": {"values": {"rho1": 10.0}}}), timeout=2.0)
+                    s.get(
+                        keys.control(r.name, "slave"),
+                        payload=msgpack.packb(
+                            {"t": "rq", "v": 1, "op": "gains.set", "args": {"values": {"rho1": 10.0}}}
+                        ),
+                        timeout=2.0,
+                    )
                 time.sleep(0.001)
 
         workers = [threading.Thread(target=flood) for _ in range(2)]
@@ -184,8 +195,9 @@ def test_stop_always_passes_under_a_request_flood() -> None:
             stop_flood.set()
             for w in workers:
                 w.join()
-        status = wait_until(lambda: (rep := ask(s, r.name, "slave", "status")).ok and rep.data, 10.0, 0.2,
-                            "the flood to drain")
+        status = wait_until(
+            lambda: (rep := ask(s, r.name, "slave", "status")).ok and rep.data, 10.0, 0.2, "the flood to drain"
+        )
         busy = status["request_drops"].get("busy", 0)
     print(f"16 stops under the flood: {sum(x.ok for x in replies)} ok; {busy} other requests refused as busy")
     assert all(x.ok for x in replies), [x.error for x in replies if not x.ok]
@@ -215,8 +227,12 @@ def test_wrong_types_and_disagreements_get_an_answer() -> None:
             assert not rep.ok and ("name" in rep.error or "wall" in rep.error), rep.error
         # a station restarted in manual while its peer runs a scenario: the status says so
         assert ask(s, r.name, "master", "scenario.start", {"name": "contact-soft"}).ok
-        out = wait_until(lambda: (p := teleop("status", *r.tool_args())).returncode == 0
-                         and "disagree" in p.stdout and p.stdout, 5.0, 0.3, "the disagreement")
+        out = wait_until(
+            lambda: (p := teleop("status", *r.tool_args())).returncode == 0 and "disagree" in p.stdout and p.stdout,
+            5.0,
+            0.3,
+            "the disagreement",
+        )
         assert "warning: the stations disagree on the scenario: master 'contact-soft', slave 'manual'" in out
 
 

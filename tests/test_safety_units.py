@@ -34,7 +34,7 @@ def test_lowering_the_delay_releases_what_waited_for_the_old_one() -> None:
 
 def test_afob_stability_bound_at_the_running_period() -> None:
     assert afob_stability(AfobParams(), 0.005) == []  # the paper's values: gain 0.05
-    (key, why), = afob_stability(AfobParams(kappa0=1e6, delta=1e4), 0.005)
+    ((key, why),) = afob_stability(AfobParams(kappa0=1e6, delta=1e4), 0.005)
     assert key == "delta" and "at most 1: delta <= 200 here" in why
     assert afob_stability(AfobParams(m=1e-3), 0.005)[0][0] == "m"
     assert afob_stability(AfobParams(a=200.0), 0.005)[0][0] == "a"

@@ -23,8 +23,10 @@ from protocol.client import ask, online
 from protocol.messages import Reply, Request
 from services.demo import stop_all
 
-pytestmark = [pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates"),
-              pytest.mark.network]
+pytestmark = [
+    pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates"),
+    pytest.mark.network,
+]
 RIG = "secure"
 
 
@@ -41,19 +43,46 @@ class Secure:
         self.procs: list[subprocess.Popen[str]] = []
 
     def start(self, *args: str) -> subprocess.Popen[str]:
-        p = subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=self.tmp, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "services.cli", *args],
+            cwd=self.tmp,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.procs.append(p)
         return p
 
     def station(self, side: str) -> subprocess.Popen[str]:
-        return self.start(side, "--rig", RIG, "--zenoh-config", str(self.tmp / f"{side}.json5"),
-                          "--connect", f"tls/localhost:{self.port}")
+        return self.start(
+            side,
+            "--rig",
+            RIG,
+            "--zenoh-config",
+            str(self.tmp / f"{side}.json5"),
+            "--connect",
+            f"tls/localhost:{self.port}",
+        )
 
     def teleop(self, who: str, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([sys.executable, "-m", "services.cli", *args, "--rig", RIG, "--zenoh-config",
-                               str(self.tmp / f"{who}.json5"), "--connect", f"tls/localhost:{self.port}"],
-                              cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "services.cli",
+                *args,
+                "--rig",
+                RIG,
+                "--zenoh-config",
+                str(self.tmp / f"{who}.json5"),
+                "--connect",
+                f"tls/localhost:{self.port}",
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
 
     def close(self) -> None:
         stop_all(self.procs)  # type: ignore[arg-type]
@@ -70,8 +99,12 @@ def secure(tmp_path_factory):  # type: ignore[no-untyped-def]
         cli = session(s.tmp, "cli", s.port)
         try:
             wait_until(lambda: online(cli, RIG) == {"master", "slave"}, 40.0, 0.3, "both stations online over TLS")
-            wait_until(lambda: all(ask(cli, RIG, x, "status").data.get("link") == "ok" for x in ("master", "slave")),
-                       20.0, 0.2, "both links ok over TLS")
+            wait_until(
+                lambda: all(ask(cli, RIG, x, "status").data.get("link") == "ok" for x in ("master", "slave")),
+                20.0,
+                0.2,
+                "both links ok over TLS",
+            )
             yield s, cli
         finally:
             cli.close()
@@ -132,9 +165,24 @@ def test_wrong_password_is_refused_with_one_line(secure) -> None:  # type: ignor
     bad = s.tmp / "cli-badpw.json5"
     bad.write_text((s.tmp / "cli.json5").read_text().replace(password(s.tmp, "cli"), "wrong-password"))
     # it gives up on its own and does not hang: a hang raises TimeoutExpired (a generous bound, not a timing)
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
-                           "--connect", f"tls/localhost:{s.port}"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "status",
+            "--rig",
+            RIG,
+            "--zenoh-config",
+            str(bad),
+            "--connect",
+            f"tls/localhost:{s.port}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     line = _refused(proc)
     assert "cannot open the Zenoh session" in line and "user/password" in line and "'cli'" in line
 
@@ -147,9 +195,24 @@ def test_certificate_from_another_ca_is_refused(secure, tmp_path: Path) -> None:
     text = text.replace(f"{s.tmp}/certs/cli.pem", f"{tmp_path}/other/cli.pem")
     text = text.replace(f"{s.tmp}/certs/cli.key", f"{tmp_path}/other/cli.key")
     bad.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config", str(bad),
-                           "--connect", f"tls/localhost:{s.port}"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "status",
+            "--rig",
+            RIG,
+            "--zenoh-config",
+            str(bad),
+            "--connect",
+            f"tls/localhost:{s.port}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     line = _refused(proc)
     assert "TLS" in line and "this process's certificate was refused" in line
 
@@ -163,16 +226,40 @@ def test_unreachable_endpoint_fails_fast(tmp_path: Path) -> None:
 
 #: What each identity may do on each key of a rig (everything else must be refused by the router).
 MAY = {
-    "master": {("put", "m2s"), ("put", "telemetry/master"), ("serve", "ctl/master"), ("announce", "alive/master"),
-               ("put", "events/master"), ("serve", "info/master")},
-    "slave": {("put", "s2m"), ("put", "telemetry/slave"), ("serve", "ctl/slave"), ("announce", "alive/slave"),
-              ("put", "events/slave"), ("serve", "info/slave")},
+    "master": {
+        ("put", "m2s"),
+        ("put", "telemetry/master"),
+        ("serve", "ctl/master"),
+        ("announce", "alive/master"),
+        ("put", "events/master"),
+        ("serve", "info/master"),
+    },
+    "slave": {
+        ("put", "s2m"),
+        ("put", "telemetry/slave"),
+        ("serve", "ctl/slave"),
+        ("announce", "alive/slave"),
+        ("put", "events/slave"),
+        ("serve", "info/slave"),
+    },
     "cli": set(),
     "observer": set(),
     "recorder": set(),
 }
-KEYS = ("m2s", "s2m", "telemetry/master", "telemetry/slave", "ctl/master", "ctl/slave", "alive/master",
-        "alive/slave", "events/master", "events/slave", "info/master", "info/slave")
+KEYS = (
+    "m2s",
+    "s2m",
+    "telemetry/master",
+    "telemetry/slave",
+    "ctl/master",
+    "ctl/slave",
+    "alive/master",
+    "alive/slave",
+    "events/master",
+    "events/slave",
+    "info/master",
+    "info/slave",
+)
 
 
 def test_every_identity_may_publish_serve_and_announce_only_its_own_side(secure) -> None:  # type: ignore[no-untyped-def]
@@ -186,18 +273,24 @@ def test_every_identity_may_publish_serve_and_announce_only_its_own_side(secure)
         for who in MAY:
             rig = f"acl-{who}"
             got: dict[str, list[bytes]] = {k: [] for k in KEYS}
+
             def note(smp: zenoh.Sample, got: dict[str, list[bytes]] = got) -> None:
                 got[str(smp.key_expr).split("/", 2)[2]].append(b"x")
 
-            subs = [verifiers["observer"].declare_subscriber(f"teleop/{rig}/telemetry/*", note),
-                    verifiers["observer"].declare_subscriber(f"teleop/{rig}/events/*", note),
-                    verifiers["slave"].declare_subscriber(f"teleop/{rig}/m2s", note),
-                    verifiers["master"].declare_subscriber(f"teleop/{rig}/s2m", note)]
+            subs = [
+                verifiers["observer"].declare_subscriber(f"teleop/{rig}/telemetry/*", note),
+                verifiers["observer"].declare_subscriber(f"teleop/{rig}/events/*", note),
+                verifiers["slave"].declare_subscriber(f"teleop/{rig}/m2s", note),
+                verifiers["master"].declare_subscriber(f"teleop/{rig}/s2m", note),
+            ]
             rogue = session(s.tmp, who, s.port)
             try:
                 fake = Reply(True, data={"rogue": True}).encode()
-                qbls = [rogue.declare_queryable(f"teleop/{rig}/{k}", lambda q, fake=fake: q.reply(q.key_expr, fake))
-                        for k in KEYS if k.startswith(("ctl/", "info/"))]
+                qbls = [
+                    rogue.declare_queryable(f"teleop/{rig}/{k}", lambda q, fake=fake: q.reply(q.key_expr, fake))
+                    for k in KEYS
+                    if k.startswith(("ctl/", "info/"))
+                ]
                 tokens = [rogue.liveliness().declare_token(f"teleop/{rig}/{k}") for k in KEYS if k.startswith("alive/")]
                 time.sleep(1.0)  # declarations propagate through the router (or are refused there)
                 for _ in range(10):
@@ -241,8 +334,9 @@ def test_observer_and_recorder_read_status_but_may_not_change_it(secure) -> None
             assert ask(sess, RIG, "master", "gains.show").ok
             lam = ask(cli, RIG, "slave", "gains.show").data
             for key in (keys.control(RIG, "slave"), keys.info(RIG, "slave")):
-                replies = list(sess.get(key, payload=Request("gains.set", {"values": {"lambda": 3.0}}).encode(),
-                                        timeout=1.5))
+                replies = list(
+                    sess.get(key, payload=Request("gains.set", {"values": {"lambda": 3.0}}).encode(), timeout=1.5)
+                )
                 answers = [Reply.decode(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
                 # ctl: denied by the router (no answer); info: the station says it only reads
                 assert all(not a.ok and "read-only" in a.error for a in answers), answers
@@ -255,8 +349,11 @@ def test_the_recorder_identity_records_everything_it_needs(secure, tmp_path: Pat
     """Old code: in the secure setup `teleop record` silently recorded no events, requests or samples."""
     s, cli = secure
     done: dict[str, subprocess.CompletedProcess[str]] = {}
-    rec = threading.Thread(target=lambda: done.setdefault("p", s.teleop(
-        "recorder", "record", "--out", str(tmp_path), "--duration", "5", timeout=90)))
+    rec = threading.Thread(
+        target=lambda: done.setdefault(
+            "p", s.teleop("recorder", "record", "--out", str(tmp_path), "--duration", "5", timeout=90)
+        )
+    )
     rec.start()
     time.sleep(2.5)
     assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.5}}).ok
@@ -286,9 +383,24 @@ def test_no_client_certificate_can_play_the_router(secure, tmp_path: Path) -> No
     router = s.start("router", "--zenoh-config", str(fake), "--listen", f"tls/localhost:{port}")
     try:
         time.sleep(1.5)
-        proc = subprocess.run([sys.executable, "-m", "services.cli", "status", "--rig", RIG, "--zenoh-config",
-                               str(s.tmp / "master.json5"), "--connect", f"tls/localhost:{port}"],
-                              cwd=ROOT, capture_output=True, text=True, timeout=60)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "services.cli",
+                "status",
+                "--rig",
+                RIG,
+                "--zenoh-config",
+                str(s.tmp / "master.json5"),
+                "--connect",
+                f"tls/localhost:{port}",
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         line = _refused(proc)
         print(line)
         assert "TLS" in line and "certificate was refused" in line
@@ -301,10 +413,20 @@ def test_no_client_certificate_can_play_the_router(secure, tmp_path: Path) -> No
 def test_a_shipped_password_is_refused_before_anything_starts(secure, tmp_path: Path, password: str) -> None:  # type: ignore[no-untyped-def]
     s, _ = secure
     cfg = tmp_path / "master.json5"
-    cfg.write_text((s.tmp / "master.json5").read_text().replace(
-        next(ln for ln in (s.tmp / "credentials.txt").read_text().splitlines() if ln.startswith("master:"))[7:],
-        password))
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "master", "--rig", "pw", "--zenoh-config", str(cfg)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    cfg.write_text(
+        (s.tmp / "master.json5")
+        .read_text()
+        .replace(
+            next(ln for ln in (s.tmp / "credentials.txt").read_text().splitlines() if ln.startswith("master:"))[7:],
+            password,
+        )
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.cli", "master", "--rig", "pw", "--zenoh-config", str(cfg)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     line = _refused(proc)
     assert "shipped default password" in line and "make-secure.sh" in line

@@ -31,7 +31,7 @@ def test_contact_runs_are_stable_with_one_episode(scenario: str, start: float, e
     r = run(scenario)
     m, ms, sl, t = r.metrics, r.master, r.slave, r.t
     assert m["contact_episodes"] == 1
-    (a, b), = m["contact_intervals_s"]
+    ((a, b),) = m["contact_intervals_s"]
     assert abs(a - start) < 0.5 and abs(b - end) < 0.5  # timed as the reference configuration asks (docs/design.md)
     assert np.all(np.abs(ms["theta_rad"]) < math.radians(20)) and np.all(np.abs(sl["theta_rad"]) < math.radians(20))
     assert np.max(np.abs(ms["delta_p_bar"])) <= 3.0 and np.max(np.abs(sl["delta_p_bar"])) <= 3.0
@@ -53,7 +53,8 @@ def test_literal_stiff_wall_is_stable() -> None:
 
 def test_same_config_and_seed_give_identical_runs() -> None:
     cfg = SimConfig(scenario="contact-soft", duration_s=14.0, seed=7).replace(
-        link={"m2s_delay_s": 0.03, "s2m_delay_s": 0.02, "jitter_s": 0.005, "loss": 0.05})
+        link={"m2s_delay_s": 0.03, "s2m_delay_s": 0.02, "jitter_s": 0.005, "loss": 0.05}
+    )
     a, b = simulate(cfg), simulate(cfg)
     for side in ("master", "slave"):
         for name in getattr(a, side):
@@ -77,13 +78,14 @@ def test_delay_raises_measured_rtt() -> None:
 def test_slave_reference_is_the_received_master_angle_delayed_by_exactly_d(delay_ms: int) -> None:
     """The slave's position reference equals the master's encoder angle D/Ts ticks earlier, to the bit."""
     cfg = SimConfig(scenario="free-space", duration_s=4.0).replace(
-        link={"m2s_delay_s": delay_ms / 1e3, "s2m_delay_s": delay_ms / 1e3})
+        link={"m2s_delay_s": delay_ms / 1e3, "s2m_delay_s": delay_ms / 1e3}
+    )
     r = simulate(cfg)
     lag = round(delay_ms / 1e3 / cfg.dt_s)
     enc, ref = r.master["theta_enc_rad"], r.slave["ref_rad"]
     # before the first sample arrives the slave holds where it is (home, 0); afterwards the
     # reference is the master's sent angle itself, not a filtered copy (bit-for-bit equality)
-    np.testing.assert_array_equal(ref[lag:], enc[:len(enc) - lag])
+    np.testing.assert_array_equal(ref[lag:], enc[: len(enc) - lag])
     assert np.all(ref[:lag] == 0.0)
     # and the reference moves (the chirp), so equality is not trivially of zeros
     assert np.ptp(ref) > math.radians(20)
@@ -141,10 +143,16 @@ def test_watchdog_holds_slave_and_fades_master_when_link_dies() -> None:
     assert np.max(np.abs(np.diff(dps[t > 13.5]))) < 0.5
 
 
-@pytest.mark.parametrize("change", [
-    {"controller": "pid"}, {"controller": "tsmc"}, {"observer": "ndo"},
-    {"observers": {"afob": {"delta": 20.0}}}, {"gains": {"fntsmc": {"lambda_": 6.0}}},
-])
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"controller": "pid"},
+        {"controller": "tsmc"},
+        {"observer": "ndo"},
+        {"observers": {"afob": {"delta": 20.0}}},
+        {"gains": {"fntsmc": {"lambda_": 6.0}}},
+    ],
+)
 def test_switching_laws_mid_contact_does_not_bump_the_valves(change: dict) -> None:  # type: ignore[type-arg]
     """At 14 s (master pushing the soft wall) both sides switch; delta P must not jump."""
     sim = Simulation(SimConfig(scenario="contact-soft", duration_s=15.0))
@@ -157,8 +165,8 @@ def test_switching_laws_mid_contact_does_not_bump_the_valves(change: dict) -> No
         sim.step()
         dpm_log.append(sim.master.delta_p_bar)
     steps = np.abs(np.diff(np.array(dpm_log)))
-    before = steps[int(13.0 / dt):int(14.0 / dt) - 1].max()
-    at = steps[int(14.0 / dt) - 1:int(14.0 / dt) + 5].max()
+    before = steps[int(13.0 / dt) : int(14.0 / dt) - 1].max()
+    at = steps[int(14.0 / dt) - 1 : int(14.0 / dt) + 5].max()
     # the master holds ~0.35 bar against the operator; a bump would be a step of that order
     assert at <= before + 0.05, (change, before, at)
 

@@ -22,11 +22,14 @@ def _loop(box: Mailbox, take_after_s: float, apply_s: float, applied: list[objec
         time.sleep(take_after_s)
         letter = box.take()
         if letter is not None:
+
             def slow(change: object, now: float) -> dict[str, object]:
                 time.sleep(apply_s)
                 applied.append(change)
                 return {"applied": True}
+
             letter.deliver(slow, 0.0)  # type: ignore[arg-type]
+
     th = threading.Thread(target=run)
     th.start()
     return th
@@ -55,8 +58,14 @@ def test_a_recording_s_period_is_its_header_s() -> None:
     """A 1 kHz station's recording (header dt_s 0.001) replayed and reported at 5 ms before."""
     from services.recording import config_of
 
-    head = {"software_version": "x", "host": "h", "sides": ["slave"], "mode": "station", "dt_s": 0.001,
-            "config": as_dict(SimConfig())}
+    head = {
+        "software_version": "x",
+        "host": "h",
+        "sides": ["slave"],
+        "mode": "station",
+        "dt_s": 0.001,
+        "config": as_dict(SimConfig()),
+    }
     assert config_of({"/config": [head]}).dt_s == 0.001
 
 

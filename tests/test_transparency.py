@@ -80,30 +80,55 @@ def test_a_run_that_never_touches_has_no_contact_transparency() -> None:
 def test_free_space_price_is_the_rms_of_what_the_hand_feels_and_does() -> None:
     t = np.arange(0.0, 10.0, DT)
     intent = 0.1 * np.sin(t)
-    master = {"intent_rad": intent, "theta_rad": intent - 0.01, "peer_tau_nm": np.full_like(t, 0.2),
-              "tau_ext_nm": np.where(t < 5.0, 0.3, -0.3)}
+    master = {
+        "intent_rad": intent,
+        "theta_rad": intent - 0.01,
+        "peer_tau_nm": np.full_like(t, 0.2),
+        "tau_ext_nm": np.where(t < 5.0, 0.3, -0.3),
+    }
     fs = free_space(master, {})
     assert fs == pytest.approx({"shown_rms_nm": 0.2, "effort_rms_nm": 0.3, "hand_lag_deg": math.degrees(0.01)})
     master["intent_rad"] = np.full_like(t, np.nan)  # the scripted master: no hand, no price
     assert free_space(master, {}) == {}
 
 
-def _row(coupling: str, verdict: str, err: float, scenario: str = "contact-stiff", delay: float = 1000.0,
-         step: float = 0.015) -> dict:
-    return {"coupling": coupling, "scenario": scenario, "delay_ms": delay, "loss": 0.0, "jitter_ms": 0.0,
-            "hold_s": 27.0, "verdict": verdict,
-            "transparency": {"steady_force_error_pct": err, "peak_ratio": 1.0, "force_step_max_nm": step,
-                             "slave_force_ratio": 1.0, "master_offset_deg": 0.0, "k_felt_nm_rad": 27.0,
-                             "k_true_nm_rad": 28.0, "master_past_wall_deg": 0.1}}
+def _row(
+    coupling: str, verdict: str, err: float, scenario: str = "contact-stiff", delay: float = 1000.0, step: float = 0.015
+) -> dict:
+    return {
+        "coupling": coupling,
+        "scenario": scenario,
+        "delay_ms": delay,
+        "loss": 0.0,
+        "jitter_ms": 0.0,
+        "hold_s": 27.0,
+        "verdict": verdict,
+        "transparency": {
+            "steady_force_error_pct": err,
+            "peak_ratio": 1.0,
+            "force_step_max_nm": step,
+            "slave_force_ratio": 1.0,
+            "master_offset_deg": 0.0,
+            "k_felt_nm_rad": 27.0,
+            "k_true_nm_rad": 28.0,
+            "master_past_wall_deg": 0.1,
+        },
+    }
 
 
 def test_the_best_coupling_is_stable_first_then_the_most_goals_then_the_smallest_force_error() -> None:
     """The rule is issue 18's (stable first, then the force error) with the transparency goals
     between: a coupling whose force jumps 0.2 N m per tick is not the best for a steadier mean."""
-    rows = [_row("direct", "sustained", 1.0), _row("tdpa", "stable", 0.5, step=0.2), _row("mmt", "stable", 3.0),
-            _row("wave", "bouncing", 0.5),
-            _row("direct", "bouncing", 1.0, delay=2000.0), _row("mmt", "sustained", 2.0, delay=2000.0),
-            _row("direct", "stable", 4.0, delay=0.0), _row("mmt", "stable", 3.0, delay=0.0)]
+    rows = [
+        _row("direct", "sustained", 1.0),
+        _row("tdpa", "stable", 0.5, step=0.2),
+        _row("mmt", "stable", 3.0),
+        _row("wave", "bouncing", 0.5),
+        _row("direct", "bouncing", 1.0, delay=2000.0),
+        _row("mmt", "sustained", 2.0, delay=2000.0),
+        _row("direct", "stable", 4.0, delay=0.0),
+        _row("mmt", "stable", 3.0, delay=0.0),
+    ]
     assert delaymap.goals(rows[1])["one-tick change <= 0.05 N m"] is False
     assert all(delaymap.goals(rows[2]).values()) and len(delaymap.goals(rows[2])) == 6
     best = delaymap.best(rows)
@@ -125,12 +150,28 @@ def test_mmt_moves_the_rendered_force_no_faster_than_its_rate_whatever_the_model
     assert isinstance(m, cp.MmtMaster)
     rate = p.mmt.force_rate_nm_s * DT
     theta = math.radians(8.0)
-    models = [(0.0, 0.0)] * 10 + [(math.radians(5.0), 10000.0)] * 200 + [(math.radians(7.9), 30.0)] * 100 + \
-             [(math.radians(2.0), 500.0)] * 200
+    models = (
+        [(0.0, 0.0)] * 10
+        + [(math.radians(5.0), 10000.0)] * 200
+        + [(math.radians(7.9), 30.0)] * 100
+        + [(math.radians(2.0), 500.0)] * 200
+    )
     last, steps = 0.0, []
     for k, (th_w, k_w) in enumerate(models):
-        s = Sample(k, k * DT, math.radians(5.0), 0.0, 0.0, -1, 0.0, cp.CODE["mmt"], model_theta_rad=th_w,
-                   model_k_nm_rad=k_w, epoch=1, rx_ok=1)
+        s = Sample(
+            k,
+            k * DT,
+            math.radians(5.0),
+            0.0,
+            0.0,
+            -1,
+            0.0,
+            cp.CODE["mmt"],
+            model_theta_rad=th_w,
+            model_k_nm_rad=k_w,
+            epoch=1,
+            rx_ok=1,
+        )
         tau = m.reflect(s, True, 1.0, theta, 0.0, 0.0, DT)
         steps.append(abs(tau - last))
         last = tau
@@ -142,8 +183,10 @@ def test_mmt_moves_the_rendered_force_no_faster_than_its_rate_whatever_the_model
 def test_the_master_renders_a_soft_wall_at_its_stiffness_and_the_stiffest_with_its_damping() -> None:
     soft = zwidth.render(SimConfig(), 30.0, 0.0, hold_s=3.0)
     stiff = zwidth.render(SimConfig(), 10000.0, 2.0, hold_s=3.0)
-    print(f"K 30: {soft['verdict']}, felt {soft['k_felt_nm_rad']:.1f}; K 10000 B 2: {stiff['verdict']}, "
-          f"felt {stiff['k_felt_nm_rad']:.0f} N m/rad, {stiff['past_wall_deg']:.3f} deg past the wall")
+    print(
+        f"K 30: {soft['verdict']}, felt {soft['k_felt_nm_rad']:.1f}; K 10000 B 2: {stiff['verdict']}, "
+        f"felt {stiff['k_felt_nm_rad']:.0f} N m/rad, {stiff['past_wall_deg']:.3f} deg past the wall"
+    )
     assert soft["verdict"] == "stable" and soft["k_felt_nm_rad"] == pytest.approx(30.0, rel=0.1)
     assert stiff["verdict"] == "stable" and stiff["k_felt_nm_rad"] > 500.0  # the arm's servo bounds it
     s = zwidth.summary([soft, stiff])
@@ -151,14 +194,29 @@ def test_the_master_renders_a_soft_wall_at_its_stiffness_and_the_stiffest_with_i
 
 
 def test_the_map_from_the_command_line_names_the_best_coupling_and_relates_to_direct(tmp_path: Path) -> None:
-    proc = teleop("experiment", "delay", "--quick", "--couplings", "mmt", "--walls", "soft", "--delays", "100ms",
-                  "--json", "--quiet", "--out", str(tmp_path), timeout=600)
+    proc = teleop(
+        "experiment",
+        "delay",
+        "--quick",
+        "--couplings",
+        "mmt",
+        "--walls",
+        "soft",
+        "--delays",
+        "100ms",
+        "--json",
+        "--quiet",
+        "--out",
+        str(tmp_path),
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     runs = out["runs"]
     # direct always runs (the ratios are to it), and 0 ms with it
-    assert {(r["coupling"], r["delay_ms"]) for r in runs if r["scenario"] == "contact-soft" and not r["loss"]} == \
-        {(c, d) for c in ("direct", "mmt") for d in (0.0, 100.0)}
+    assert {(r["coupling"], r["delay_ms"]) for r in runs if r["scenario"] == "contact-soft" and not r["loss"]} == {
+        (c, d) for c in ("direct", "mmt") for d in (0.0, 100.0)
+    }
     ref = next(r for r in runs if r["coupling"] == "direct" and r["delay_ms"] == 0 and r["scenario"] == "contact-soft")
     assert ref["transparency"]["slave_force_ratio"] == 1.0
     for r in runs:
@@ -167,8 +225,11 @@ def test_the_map_from_the_command_line_names_the_best_coupling_and_relates_to_di
         else:
             assert r["verdict"] in delaymap.VERDICT_CODES and "pp_ratio" in r["verdict_margins"]
             assert isinstance(r["transparency"]["slave_force_ratio"], float)
-    assert {(b["scenario"], b["delay_ms"], b["loss"]) for b in out["best"]} == \
-        {("contact-soft", 0.0, 0.0), ("contact-soft", 100.0, 0.0), ("contact-soft", 1000.0, 0.1)}
+    assert {(b["scenario"], b["delay_ms"], b["loss"]) for b in out["best"]} == {
+        ("contact-soft", 0.0, 0.0),
+        ("contact-soft", 100.0, 0.0),
+        ("contact-soft", 1000.0, 0.1),
+    }
     assert out["best_rule"] == delaymap.BEST_RULE
     assert (tmp_path / "delay_map.json").exists()
     bad = teleop("experiment", "delay", "--walls", "glass")

@@ -26,8 +26,9 @@ def door(coupling: CouplingParams = CouplingParams()) -> Door:
     return Door(PeerLimits.of(CFG, "slave"), lambda: coupling, CFG.watchdog.timeout_margin_s)
 
 
-def real(k: int, offset_s: float = 1000.0, epoch: int = EPOCH, sender_step_s: float = 0.0,
-         at_k: int = 10**9) -> tuple[Sample, float]:
+def real(
+    k: int, offset_s: float = 1000.0, epoch: int = EPOCH, sender_step_s: float = 0.0, at_k: int = 10**9
+) -> tuple[Sample, float]:
     """The real master's k-th sample (a slow sine) and its arrival on the receiver's clock, which
     runs ``offset_s`` ahead of the sender's; from tick ``at_k`` the sender's clock is ``sender_step_s``
     off."""
@@ -84,8 +85,10 @@ def test_a_clock_step_of_the_sender_is_relearnt_within_a_second(step_s: float) -
     feed(d, range(400))
     after = feed(d, range(400, 1400), sender_step_s=step_s, at_k=400)
     lost = after.index(None) if None in after else len(after)
-    print(f"sender clock {step_s:+g} s: {lost} samples ({lost * DT:.3f} s) lost, then {after[lost:].count(None)} "
-          f"of {len(after) - lost} accepted; {d.events}")
+    print(
+        f"sender clock {step_s:+g} s: {lost} samples ({lost * DT:.3f} s) lost, then {after[lost:].count(None)} "
+        f"of {len(after) - lost} accepted; {d.events}"
+    )
     assert lost * DT <= 1.05
     assert after[lost:].count(None) == len(after) - lost
     assert d.freshness.relearned == 1 and any("re-learnt" in e for e in d.events)
@@ -165,16 +168,19 @@ def test_a_second_live_sender_on_the_key_is_refused() -> None:
     assert set(verdicts[1::2]) == {"foreign_epoch"}
 
 
-@pytest.mark.parametrize("field,value,reason", [
-    ("theta_rad", math.radians(95.0), "implausible_theta"),
-    ("omega_rad_s", 500.0, "implausible_omega"),
-    ("tau_hat_nm", 30.0, "implausible_torque"),
-    ("tau_r_nm", -30.0, "implausible_torque"),
-    ("theta_rad", 0.3, "implausible_motion"),  # 17 deg in one tick at rest
-    ("omega_rad_s", 8.0, "implausible_acceleration"),
-    ("e_in_j", 1e6, "implausible_energy"),  # old code: pinned tdpa's W at 1e6 J for good
-    ("e_out_j", 1.0, "implausible_energy"),
-])
+@pytest.mark.parametrize(
+    "field,value,reason",
+    [
+        ("theta_rad", math.radians(95.0), "implausible_theta"),
+        ("omega_rad_s", 500.0, "implausible_omega"),
+        ("tau_hat_nm", 30.0, "implausible_torque"),
+        ("tau_r_nm", -30.0, "implausible_torque"),
+        ("theta_rad", 0.3, "implausible_motion"),  # 17 deg in one tick at rest
+        ("omega_rad_s", 8.0, "implausible_acceleration"),
+        ("e_in_j", 1e6, "implausible_energy"),  # old code: pinned tdpa's W at 1e6 J for good
+        ("e_out_j", 1.0, "implausible_energy"),
+    ],
+)
 def test_what_the_peers_rig_cannot_do_is_dropped(field: str, value: float, reason: str) -> None:
     d = door()
     feed(d, range(100))
@@ -235,14 +241,22 @@ def test_legitimate_runs_never_trip_the_door(coupling: str) -> None:
     from bilateral.config import apply
     from bilateral.simulator import simulate
 
-    runs = [("contact-stiff", 1.0, 0.1, 0.02, "afob"), ("contact-stiff-literal", 0.25, 0.0, 0.0, "afob"),
-            ("free-space", 0.1, 0.0, 0.0, "afob")]
+    runs = [
+        ("contact-stiff", 1.0, 0.1, 0.02, "afob"),
+        ("contact-stiff-literal", 0.25, 0.0, 0.0, "afob"),
+        ("free-space", 0.1, 0.0, 0.0, "afob"),
+    ]
     if coupling == "direct":
         runs.append(("contact-soft-literal", 0.0, 0.0, 0.0, "rtob"))
     for scn, d, loss, jitter, obs in runs:
         side = {"observer": obs}
-        over = {"scenario": scn, "coupling": {"kind": coupling}, "master": side, "slave": side,
-                "link": {"m2s_delay_s": d, "s2m_delay_s": d, "loss": loss, "jitter_s": jitter}}
+        over = {
+            "scenario": scn,
+            "coupling": {"kind": coupling},
+            "master": side,
+            "slave": side,
+            "link": {"m2s_delay_s": d, "s2m_delay_s": d, "loss": loss, "jitter_s": jitter},
+        }
         if scn != "free-space":
             over["scenarios"] = {"hold_s": 3.0}
         r = simulate(apply(SimConfig(), over))
@@ -255,8 +269,15 @@ def test_the_mmt_slave_keeps_its_wall_model_near_where_it_felt_the_contact() -> 
     from bilateral.config import apply
     from bilateral.simulator import Simulation
 
-    cfg = apply(SimConfig(), {"scenario": "contact-stiff", "coupling": {"kind": "mmt"}, "scenarios": {"hold_s": 3.0},
-                              "link": {"m2s_delay_s": 0.25, "s2m_delay_s": 0.25}})
+    cfg = apply(
+        SimConfig(),
+        {
+            "scenario": "contact-stiff",
+            "coupling": {"kind": "mmt"},
+            "scenarios": {"hold_s": 3.0},
+            "link": {"m2s_delay_s": 0.25, "s2m_delay_s": 0.25},
+        },
+    )
     sim = Simulation(cfg, keep_log=True)
     r = sim.run()
     sent = [s for _, s in sim.logs["slave"].sent]

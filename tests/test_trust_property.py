@@ -48,15 +48,26 @@ FULL = {name: wire(name) for name in FIELDS}
 #: tests attack those, tests/test_trust.py)
 PHYSICAL = tuple(k for k in FIELDS if k not in ("seq", "epoch", "t_s"))
 #: one to three physical fields over their full range, plus the stamp's offset from now
-EDITS = st.tuples(st.dictionaries(st.sampled_from(PHYSICAL), st.just(None), min_size=1, max_size=3).flatmap(
-    lambda d: st.fixed_dictionaries({k: FULL[k] for k in d})), st.floats(-0.1, 0.1))
+EDITS = st.tuples(
+    st.dictionaries(st.sampled_from(PHYSICAL), st.just(None), min_size=1, max_size=3).flatmap(
+        lambda d: st.fixed_dictionaries({k: FULL[k] for k in d})
+    ),
+    st.floats(-0.1, 0.1),
+)
 
 
 @functools.cache
 def snapshot(coupling: str) -> tuple[Simulation, dict[str, dict[str, np.ndarray]]]:
     """The run stopped at K0_S, and what it does over the next AFTER ticks without a forgery."""
-    cfg = apply(SimConfig(), {"scenario": "contact-stiff", "coupling": {"kind": coupling},
-                              "link": {"m2s_delay_s": 0.1, "s2m_delay_s": 0.1}, "scenarios": {"hold_s": 6.0}})
+    cfg = apply(
+        SimConfig(),
+        {
+            "scenario": "contact-stiff",
+            "coupling": {"kind": coupling},
+            "link": {"m2s_delay_s": 0.1, "s2m_delay_s": 0.1},
+            "scenarios": {"hold_s": 6.0},
+        },
+    )
     sim = Simulation(cfg)
     while sim.k < int(K0_S / cfg.dt_s):
         sim.step()
@@ -69,8 +80,9 @@ def snapshot(coupling: str) -> tuple[Simulation, dict[str, dict[str, np.ndarray]
     return sim, {"master": r.master, "slave": r.slave}
 
 
-def run_forged(coupling: str, direction: str, forge: dict[str, Any], ahead_s: float | None) -> dict[
-        str, dict[str, np.ndarray]]:
+def run_forged(
+    coupling: str, direction: str, forge: dict[str, Any], ahead_s: float | None
+) -> dict[str, dict[str, np.ndarray]]:
     """``forge`` on top of the newest real sample (``ahead_s``: its stamp's offset from now), or as
     the whole sample (``ahead_s`` None)."""
     base, _ = snapshot(coupling)
@@ -107,8 +119,9 @@ def check(coupling: str, out: dict[str, dict[str, np.ndarray]]) -> None:
     # reflection at once (legit runs do, 0.5 N m in a tick on the stiff wall), never grow or flip it
     step = np.diff(tau)
     shrink = (np.abs(tau[1:]) < np.abs(tau[:-1])) & (tau[1:] * tau[:-1] >= 0.0)
-    assert np.all((np.abs(step) <= wd.reflect_rate_nm_s * dt + 1e-9) | (shrink & (coupling == "tdpa"))), \
-        np.abs(step).max()
+    assert np.all((np.abs(step) <= wd.reflect_rate_nm_s * dt + 1e-9) | (shrink & (coupling == "tdpa"))), np.abs(
+        step
+    ).max()
     for rec in (m, s):
         assert np.all(np.abs(rec["ref_rad"]) <= workspace)
         assert np.all(np.abs(np.diff(rec["ref_rad"])) <= cap), np.degrees(np.abs(np.diff(rec["ref_rad"])).max())
@@ -123,16 +136,21 @@ def check(coupling: str, out: dict[str, dict[str, np.ndarray]]) -> None:
         assert worst <= steady + margin[side], (side, worst, steady)
 
 
-SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SETTINGS = settings(
+    max_examples=30,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 
 @pytest.mark.parametrize("direction", ["m2s", "s2m"])
 @pytest.mark.parametrize("coupling", COUPLINGS)
 @SETTINGS
 @given(edits=EDITS)
-def test_one_forged_sample_on_the_live_stream_moves_nothing_faster(coupling: str, direction: str,
-                                                                   edits: tuple[dict[str, Any], float]) -> None:
+def test_one_forged_sample_on_the_live_stream_moves_nothing_faster(
+    coupling: str, direction: str, edits: tuple[dict[str, Any], float]
+) -> None:
     check(coupling, run_forged(coupling, direction, *edits))
 
 

@@ -19,22 +19,27 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def teleop(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
 
 
-@pytest.mark.parametrize("text,ms", [("80ms", 80.0), ("0.08s", 80.0), ("0ms", 0.0), (" 2.5 ms", 2.5), ("1e2ms", 100.0),
-                                     ("0", 0.0)])
+@pytest.mark.parametrize(
+    "text,ms", [("80ms", 80.0), ("0.08s", 80.0), ("0ms", 0.0), (" 2.5 ms", 2.5), ("1e2ms", 100.0), ("0", 0.0)]
+)
 def test_durations_with_units(text: str, ms: float) -> None:
     assert parse_duration_ms("m2s", text) == pytest.approx(ms, rel=1e-12)
 
 
-@pytest.mark.parametrize("text,message", [
-    ("100", "m2s: '100' needs a unit: 100ms or 100s"),
-    ("-5ms", "m2s: -5ms is negative; a delay is 0 ms or more"),
-    ("fast", "m2s: 'fast' is not a duration like 80ms or 0.08s"),
-    ("20s", "m2s: 20000 ms is out of range (allowed 0 to 10000 ms)"),
-])
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("100", "m2s: '100' needs a unit: 100ms or 100s"),
+        ("-5ms", "m2s: -5ms is negative; a delay is 0 ms or more"),
+        ("fast", "m2s: 'fast' is not a duration like 80ms or 0.08s"),
+        ("20s", "m2s: 20000 ms is out of range (allowed 0 to 10000 ms)"),
+    ],
+)
 def test_duration_mistakes_are_named_in_milliseconds(text: str, message: str) -> None:
     with pytest.raises(ConfigError) as err:
         parse_duration_ms("m2s", text)
@@ -45,9 +50,11 @@ def test_fractions_are_percentages() -> None:
     assert parse_percent("loss", "1%") == pytest.approx(0.01)
     assert parse_percent("loss", "0.5 %") == pytest.approx(0.005)
     assert parse_percent("loss", "0") == 0.0  # zero needs no unit
-    for text, message in (("1", "loss: '1' needs a % sign: 1% (a fraction is written as a percentage)"),
-                          ("-3%", "loss: -3% is negative; allowed 0% to 100%"),
-                          ("150%", "loss: 150% is more than 100%")):
+    for text, message in (
+        ("1", "loss: '1' needs a % sign: 1% (a fraction is written as a percentage)"),
+        ("-3%", "loss: -3% is negative; allowed 0% to 100%"),
+        ("150%", "loss: 150% is more than 100%"),
+    ):
         with pytest.raises(ConfigError) as err:
             parse_percent("loss", text)
         assert str(err.value) == message
@@ -62,29 +69,41 @@ def test_surprising_values_warn() -> None:
 
 
 def test_negative_values_reach_their_parser() -> None:
-    assert fix_negative_values(["delay", "set", "--m2s", "-5ms", "--rig", "x"], ("--m2s",)) == \
-        ["delay", "set", "--m2s=-5ms", "--rig", "x"]
+    assert fix_negative_values(["delay", "set", "--m2s", "-5ms", "--rig", "x"], ("--m2s",)) == [
+        "delay",
+        "set",
+        "--m2s=-5ms",
+        "--rig",
+        "x",
+    ]
     assert fix_negative_values(["--m2s", "--s2m", "4ms"], ("--m2s",)) == ["--m2s", "--s2m", "4ms"]
 
 
-@pytest.mark.parametrize("args,line", [
-    (["--m2s", "100"], "teleop: error: m2s: '100' needs a unit: 100ms or 100s"),
-    (["--m2s", "-5ms"], "teleop: error: m2s: -5ms is negative; a delay is 0 ms or more"),
-    (["--loss", "1"], "teleop: error: loss: '1' needs a % sign: 1% (a fraction is written as a percentage)"),
-])
+@pytest.mark.parametrize(
+    "args,line",
+    [
+        (["--m2s", "100"], "teleop: error: m2s: '100' needs a unit: 100ms or 100s"),
+        (["--m2s", "-5ms"], "teleop: error: m2s: -5ms is negative; a delay is 0 ms or more"),
+        (["--loss", "1"], "teleop: error: loss: '1' needs a % sign: 1% (a fraction is written as a percentage)"),
+    ],
+)
 def test_delay_set_mistakes_give_one_line_before_connecting(args: list[str], line: str) -> None:
-    proc = teleop("delay", "set", *args, "--rig", "units-" + uuid.uuid4().hex[:6],
-                  "--connect", f"tcp/127.0.0.1:{free_port()}")
+    proc = teleop(
+        "delay", "set", *args, "--rig", "units-" + uuid.uuid4().hex[:6], "--connect", f"tcp/127.0.0.1:{free_port()}"
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [line]
 
 
-@pytest.mark.parametrize("args,line", [
-    (["--delay-ms", "-5"], "teleop: error: delay-ms: -5 is negative; a delay is 0 ms or more"),
-    (["--delay-ms", "20000"], "teleop: error: delay-ms: 20000 ms is out of range (allowed 0 to 10000 ms)"),
-    (["--jitter", "20"], "teleop: error: jitter: '20' needs a unit: 20ms or 20s"),
-    (["--loss", "10"], "teleop: error: loss: '10' needs a % sign: 10% (a fraction is written as a percentage)"),
-])
+@pytest.mark.parametrize(
+    "args,line",
+    [
+        (["--delay-ms", "-5"], "teleop: error: delay-ms: -5 is negative; a delay is 0 ms or more"),
+        (["--delay-ms", "20000"], "teleop: error: delay-ms: 20000 ms is out of range (allowed 0 to 10000 ms)"),
+        (["--jitter", "20"], "teleop: error: jitter: '20' needs a unit: 20ms or 20s"),
+        (["--loss", "10"], "teleop: error: loss: '10' needs a % sign: 10% (a fraction is written as a percentage)"),
+    ],
+)
 def test_sim_mistakes_speak_the_units_typed(args: list[str], line: str) -> None:
     proc = teleop("sim", "--scenario", "free-space", "--duration", "0.1", *args)
     assert proc.returncode == 2
@@ -92,8 +111,9 @@ def test_sim_mistakes_speak_the_units_typed(args: list[str], line: str) -> None:
 
 
 def test_sim_warns_of_surprising_network_settings_and_runs() -> None:
-    proc = teleop("sim", "--scenario", "free-space", "--duration", "0.2", "--jitter", "20ms", "--loss", "30%",
-                  "--quiet", "--json")
+    proc = teleop(
+        "sim", "--scenario", "free-space", "--duration", "0.2", "--jitter", "20ms", "--loss", "30%", "--quiet", "--json"
+    )
     assert proc.returncode == 0 and json.loads(proc.stdout)["metrics"]
     warnings = [ln for ln in proc.stderr.splitlines() if ln.startswith("teleop sim: warning:")]
     assert len(warnings) == 3, proc.stderr  # jitter above each direction's delay (0 ms), and the loss
@@ -101,16 +121,25 @@ def test_sim_warns_of_surprising_network_settings_and_runs() -> None:
     assert "loss 30% drops more than one sample in five" in warnings[2]
 
 
-@pytest.mark.parametrize("args,line", [
-    (["master", "--link-timeout-ms", "-5"], "teleop: error: link-timeout-ms: -5 ms is out of range "
-                                             "(allowed 1 to 60000 ms)"),
-    (["slave", "--rate-hz", "5000"], "teleop: error: rate-hz: 5000 Hz is out of range (allowed 1 to 1000 Hz)"),
-    (["demo", "--rate-hz", "0.5"], "teleop: error: rate-hz: 0.5 Hz is out of range (allowed 1 to 1000 Hz)"),
-    (["demo", "--duration", "-1"], "teleop: error: duration: -1 s: the demo's duration is more than 0 s "
-                                   "(or leave it out)"),
-    (["coupling", "set", "wave", "--b", "1"], "teleop: error: coupling.wave.b_nms_rad: 1.0 is out of range "
-                                              "(allowed [2, 10])"),
-])
+@pytest.mark.parametrize(
+    "args,line",
+    [
+        (
+            ["master", "--link-timeout-ms", "-5"],
+            "teleop: error: link-timeout-ms: -5 ms is out of range (allowed 1 to 60000 ms)",
+        ),
+        (["slave", "--rate-hz", "5000"], "teleop: error: rate-hz: 5000 Hz is out of range (allowed 1 to 1000 Hz)"),
+        (["demo", "--rate-hz", "0.5"], "teleop: error: rate-hz: 0.5 Hz is out of range (allowed 1 to 1000 Hz)"),
+        (
+            ["demo", "--duration", "-1"],
+            "teleop: error: duration: -1 s: the demo's duration is more than 0 s (or leave it out)",
+        ),
+        (
+            ["coupling", "set", "wave", "--b", "1"],
+            "teleop: error: coupling.wave.b_nms_rad: 1.0 is out of range (allowed [2, 10])",
+        ),
+    ],
+)
 def test_station_demo_and_coupling_mistakes_are_one_line_before_starting(args: list[str], line: str) -> None:
     proc = teleop(*args, "--rig", "units-" + uuid.uuid4().hex[:6])
     assert proc.returncode == 2
@@ -126,13 +155,14 @@ def test_gains_set_without_a_value_says_so() -> None:
     proc = teleop("gains", "set", "--side", "slave", "lambda", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "teleop: error: gains: 'lambda' needs a value: name=value, like lambda=8"]
+        "teleop: error: gains: 'lambda' needs a value: name=value, like lambda=8"
+    ]
 
 
 def test_scenario_start_needs_a_name() -> None:
     proc = teleop("scenario", "start", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert proc.returncode == 2
-    line, = proc.stderr.strip().splitlines()
+    (line,) = proc.stderr.strip().splitlines()
     assert line.startswith("teleop: error: scenario: start needs a name: one of free-space, ")
 
 
@@ -141,8 +171,9 @@ def test_status_json_offline_has_every_documented_key() -> None:
     from services.cli.status import STATUS_KEYS
 
     # a tool that listens nowhere and dials a free port: no station is there
-    proc = teleop("status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6],
-                  "--connect", f"tcp/127.0.0.1:{free_port()}")
+    proc = teleop(
+        "status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6], "--connect", f"tcp/127.0.0.1:{free_port()}"
+    )
     if proc.returncode != 0:  # Zenoh refuses to open a peer whose only endpoint is unreachable
         pytest.skip(f"no session without a peer here: {proc.stderr.strip()}")
     snap = json.loads(proc.stdout)
@@ -162,6 +193,6 @@ def test_the_readme_documents_every_status_key_and_no_other() -> None:
     from protocol.status import KEYS
 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text[text.index("### `teleop status --json`"):text.index("### Control requests")]
+    section = text[text.index("### `teleop status --json`") : text.index("### Control requests")]
     documented = re.findall(r"^\| `([a-z0-9_]+)` \|", section, flags=re.M)
     assert sorted(documented) == sorted(KEYS)

@@ -69,8 +69,15 @@ def show_delay(page: Page, d: dict[str, Any]) -> None:
 class Dashboard:
     """The dashboard process: Zenoh in, Viser out."""
 
-    def __init__(self, session: Any, rig: str, host: str = "127.0.0.1", port: int = 8080,
-                 refresh_hz: float = 10.0, allow_origins: Iterable[str] = ()) -> None:
+    def __init__(
+        self,
+        session: Any,
+        rig: str,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        refresh_hz: float = 10.0,
+        allow_origins: Iterable[str] = (),
+    ) -> None:
         self.session = session
         self.rig = rig
         self.refresh_hz = refresh_hz
@@ -78,8 +85,7 @@ class Dashboard:
         self._lock = threading.Lock()
         self.bad_telemetry = 0  # telemetry batches dropped (undecodable, or not placeable in time)
         self.bad_replies = 0  # station replies that did not validate
-        self.server, self.guard = make_server(host, port, allow_origins, label="bilateral teleoperation",
-                                              verbose=False)
+        self.server, self.guard = make_server(host, port, allow_origins, label="bilateral teleoperation", verbose=False)
         self.host, self.port = host, int(self.server.get_port())
         self.metrics = RunningMetrics()
         self.requests: queue.Queue[Callable[[], None] | None] = queue.Queue(maxsize=32)
@@ -150,6 +156,7 @@ class Dashboard:
             self._show(page, {s: ask(self.session, self.rig, s, op, args) for s in SIDES}, op)
             if op in ("scenario.start", "scenario.stop", "safe"):
                 self.metrics.reset("")
+
         self._enqueue(page, job)
 
     def hand(self, page: Page, angle_deg: float) -> None:
@@ -157,6 +164,7 @@ class Dashboard:
             r = ask(self.session, self.rig, "master", "hand", {"angle_deg": float(angle_deg)})
             if not r.ok:
                 self._show(page, {"master": r}, "hand")
+
         self._enqueue(page, job)
 
     def _on_hand_drag(self, event: Any) -> None:
@@ -172,8 +180,12 @@ class Dashboard:
             self.hand(page, angle)
 
     def apply_delay(self, page: Page) -> None:
-        link = {"m2s_s": float(page.m2s.value) / 1e3, "s2m_s": float(page.s2m.value) / 1e3,
-                "jitter_s": float(page.jitter.value) / 1e3, "loss": float(page.loss.value) / 100.0}
+        link = {
+            "m2s_s": float(page.m2s.value) / 1e3,
+            "s2m_s": float(page.s2m.value) / 1e3,
+            "jitter_s": float(page.jitter.value) / 1e3,
+            "loss": float(page.loss.value) / 100.0,
+        }
 
         def job() -> None:
             notes: list[str] = []
@@ -187,6 +199,7 @@ class Dashboard:
                 shown = d.data if d.ok else None
             if shown:
                 show_delay(page, shown)
+
         self._enqueue(page, job)
 
     def apply_coupling(self, page: Page) -> None:
@@ -198,13 +211,13 @@ class Dashboard:
             self._show(page, switch_coupling(self.session, self.rig, kind, params, notes), f"coupling {kind}")
             if notes:
                 page.reply_md.content += " · " + " · ".join(esc(n) for n in notes)
+
         self._enqueue(page, job)
 
     def select(self, page: Page, side: str) -> None:
         c = page.sides[side]
         args = {"controller": c.law.value, "observer": c.obs.value}
-        self._enqueue(page, lambda: self._show(page, {side: ask(self.session, self.rig, side, "select", args)},
-                                               "laws"))
+        self._enqueue(page, lambda: self._show(page, {side: ask(self.session, self.rig, side, "select", args)}, "laws"))
 
     def apply_gains(self, page: Page, side: str) -> None:
         c = page.sides[side]
@@ -217,6 +230,7 @@ class Dashboard:
             r = ask(self.session, self.rig, side, "gains.set", {"values": values})
             self._show(page, {side: r}, "gains " + ", ".join(f"{k}={v:g}" for k, v in values.items()))
             self._load_gains(side)  # show what the station has now (the old values if rejected)
+
         self._enqueue(page, job)
 
     def _load_gains(self, side: str) -> bool:
@@ -270,20 +284,41 @@ class Dashboard:
         th_d, th_m, th_s = m["theta_d_rad"], m["theta_rad"], on_m("theta_rad")
         xk = x_m[::k]
         return {
-            "angles": (xk, th_d[::k] * RAD2DEG, m["intent_rad"][::k] * RAD2DEG, th_m[::k] * RAD2DEG,
-                       th_s[::k] * RAD2DEG),
+            "angles": (
+                xk,
+                th_d[::k] * RAD2DEG,
+                m["intent_rad"][::k] * RAD2DEG,
+                th_m[::k] * RAD2DEG,
+                th_s[::k] * RAD2DEG,
+            ),
             "errors": (xk, (th_m - th_s)[::k] * RAD2DEG, (th_d - th_s)[::k] * RAD2DEG),
-            "torques": (xk, m["tau_ext_nm"][::k], -on_m("tau_ext_nm")[::k], m["tau_hat_nm"][::k],
-                        -on_m("tau_hat_nm")[::k]),
-            "pressures": (xk, m["delta_p_bar"][::k], on_m("delta_p_bar")[::k], m["p1_bar"][::k], m["p2_bar"][::k],
-                          on_m("p1_bar")[::k], on_m("p2_bar")[::k]),
+            "torques": (
+                xk,
+                m["tau_ext_nm"][::k],
+                -on_m("tau_ext_nm")[::k],
+                m["tau_hat_nm"][::k],
+                -on_m("tau_hat_nm")[::k],
+            ),
+            "pressures": (
+                xk,
+                m["delta_p_bar"][::k],
+                on_m("delta_p_bar")[::k],
+                m["p1_bar"][::k],
+                m["p2_bar"][::k],
+                on_m("p1_bar")[::k],
+                on_m("p2_bar")[::k],
+            ),
             "rtt": (xk, m["rtt_s"][::k] * 1e3),
-            "energy": (xk, m["w_j"][::k] * 1e3, on_m("w_j")[::k] * 1e3, m["pc_j"][::k] * 1e3,
-                       on_m("pc_j")[::k] * 1e3),
+            "energy": (xk, m["w_j"][::k] * 1e3, on_m("w_j")[::k] * 1e3, m["pc_j"][::k] * 1e3, on_m("pc_j")[::k] * 1e3),
             "_metrics": (tm, th_d, th_m, th_s),
-            "_scene": (th_m[-1:], s["theta_rad"][-1:] if ts.size else np.zeros(1), m["tau_hat_nm"][-1:],
-                       s["tau_hat_nm"][-1:] if ts.size else np.zeros(1), m["tau_ext_nm"][-1:],
-                       s["tau_ext_nm"][-1:] if ts.size else np.zeros(1)),
+            "_scene": (
+                th_m[-1:],
+                s["theta_rad"][-1:] if ts.size else np.zeros(1),
+                m["tau_hat_nm"][-1:],
+                s["tau_hat_nm"][-1:] if ts.size else np.zeros(1),
+                m["tau_ext_nm"][-1:],
+                s["tau_ext_nm"][-1:] if ts.size else np.zeros(1),
+            ),
         }
 
     def _refresh(self) -> None:
@@ -301,8 +336,11 @@ class Dashboard:
             state = rx.get("link") if rx else tx.get("link_out")
             lines.append(f"{name} {esc(state) if isinstance(state, str) else '–'}")
         differ = disagreements({**st_m, "online": "master" in self.alive}, {**st_s, "online": "slave" in self.alive})
-        online_text = "**stations:** " + " · ".join(lines) + "".join(
-            f"\n\n⚠ **the stations disagree** on the {esc(d)}" for d in differ)
+        online_text = (
+            "**stations:** "
+            + " · ".join(lines)
+            + "".join(f"\n\n⚠ **the stations disagree** on the {esc(d)}" for d in differ)
+        )
         conf = st_m.get("delay_s") if isinstance(st_m.get("delay_s"), dict) else {}
         configured = (num(conf.get("m2s_s")) + num(conf.get("s2m_s"))) * 1e3
         pages = self._all_pages()
@@ -374,19 +412,23 @@ class Dashboard:
     def _set(self, page: Page, name: str, x: np.ndarray, *ys: np.ndarray) -> None:
         page.plots[name].data = (np.asarray(x, dtype=np.float32), *plottable(ys))
 
-    def metrics_update(self, st: dict[str, Any], t: np.ndarray, th_d: np.ndarray, th_m: np.ndarray,
-                       th_s: np.ndarray) -> None:
+    def metrics_update(
+        self, st: dict[str, Any], t: np.ndarray, th_d: np.ndarray, th_m: np.ndarray, th_s: np.ndarray
+    ) -> None:
         scn = str(st.get("scenario", ""))
         if scn != self.metrics.scenario:
             self.metrics.reset(scn)
-            self.metrics.t_done = time.monotonic() - (num(st.get("scenario_time_s")) if
-                                                      math.isfinite(num(st.get("scenario_time_s"))) else 0.0)
+            self.metrics.t_done = time.monotonic() - (
+                num(st.get("scenario_time_s")) if math.isfinite(num(st.get("scenario_time_s"))) else 0.0
+            )
         self.metrics.update(t, th_d, th_m, th_s)
 
     def _summary(self, st: dict[str, Any]) -> str:
         t = num(st.get("scenario_time_s"))
-        return (f"**scenario {esc(self.metrics.scenario or '–')}** ({t if math.isfinite(t) else 0.0:.1f} s, "
-                f"{esc(st.get('controller', '?'))}+{esc(st.get('observer', '?'))})\n\n" + self.metrics.table())
+        return (
+            f"**scenario {esc(self.metrics.scenario or '–')}** ({t if math.isfinite(t) else 0.0:.1f} s, "
+            f"{esc(st.get('controller', '?'))}+{esc(st.get('observer', '?'))})\n\n" + self.metrics.table()
+        )
 
     def _loop_history(self, now: float, st_m: dict[str, Any], st_s: dict[str, Any]) -> str:
         self._hist.append((now, num(st_m.get("rate_hz")), num(st_s.get("rate_hz"))))
@@ -395,17 +437,24 @@ class Dashboard:
         def field(st: dict[str, Any], key: str) -> str:
             v = num(st.get(key))
             return f"{v:.0f}" if math.isfinite(v) else "–"
+
         rtt = num(st_m.get("rtt_s")) * 1e3
-        return (f"deadline misses: master {field(st_m, 'deadline_misses')}, slave {field(st_s, 'deadline_misses')} · "
-                f"RTT {rtt:.1f} ms · sample drops: master {count(st_m.get('sample_drops'))}, slave "
-                f"{count(st_s.get('sample_drops'))} · link trips: master {field(st_m, 'link_trips')}, slave "
-                f"{field(st_s, 'link_trips')}"
-                + (f" · bad telemetry batches: {self.bad_telemetry}" if self.bad_telemetry else "")
-                + (f" · bad replies: {self.bad_replies}" if self.bad_replies else "")
-                + (f" · refused pages of other origins: {sum(g.refused_origins.values())}" if g.refused_origins
-                   else "")
-                + (f" · client messages dropped: {sum(g.dropped.values())} ("
-                   + ", ".join(f"{esc(k)} {v}" for k, v in g.dropped.most_common(4)) + ")" if g.dropped else ""))
+        return (
+            f"deadline misses: master {field(st_m, 'deadline_misses')}, slave {field(st_s, 'deadline_misses')} · "
+            f"RTT {rtt:.1f} ms · sample drops: master {count(st_m.get('sample_drops'))}, slave "
+            f"{count(st_s.get('sample_drops'))} · link trips: master {field(st_m, 'link_trips')}, slave "
+            f"{field(st_s, 'link_trips')}"
+            + (f" · bad telemetry batches: {self.bad_telemetry}" if self.bad_telemetry else "")
+            + (f" · bad replies: {self.bad_replies}" if self.bad_replies else "")
+            + (f" · refused pages of other origins: {sum(g.refused_origins.values())}" if g.refused_origins else "")
+            + (
+                f" · client messages dropped: {sum(g.dropped.values())} ("
+                + ", ".join(f"{esc(k)} {v}" for k, v in g.dropped.most_common(4))
+                + ")"
+                if g.dropped
+                else ""
+            )
+        )
 
     # ----- run -----
     def run(self) -> None:

@@ -98,9 +98,14 @@ def origin_check(guard: Guard, origins_for_port: Callable[[int], set[str]]) -> I
             if request.headers.get("Upgrade", "").lower() == "websocket":
                 guard.origins = {o.lower() for o in origins_for_port(int(port))}
                 if not guard.origin_ok(request.headers.get("Origin")):
-                    return Response(http.HTTPStatus.FORBIDDEN, "Forbidden", Headers(),
-                                    b"this dashboard accepts its own pages only (see --allow-origin)\n")
+                    return Response(
+                        http.HTTPStatus.FORBIDDEN,
+                        "Forbidden",
+                        Headers(),
+                        b"this dashboard accepts its own pages only (see --allow-origin)\n",
+                    )
             return inner(connection, request) if inner is not None else None
+
         kw["process_request"] = process_request
         return original(handler, host, port, **kw)
 

@@ -68,37 +68,59 @@ class Page:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Motion"):
             self.plots = {
-                "angles": self._plot("angles [deg]", ("θd task", "hand intent", "θm", "θs"),
-                                     ("#888888", "#2ca02c", "#1f77b4", "#d62728")),
+                "angles": self._plot(
+                    "angles [deg]", ("θd task", "hand intent", "θm", "θs"), ("#888888", "#2ca02c", "#1f77b4", "#d62728")
+                ),
                 "errors": self._plot("tracking errors [deg]", ("θm − θs", "θd − θs"), ("#9467bd", "#ff7f0e")),
                 # the true torques (NaN on a real rig) first: a series with nothing to show is
                 # drawn as a copy of a later one, which covers it (web_ui.buffers.plottable)
-                "torques": self._plot("torques [N m]", ("τmd (true)", "−τsd (true)", "τ̂md", "−τ̂sd"),
-                                      ("#aec7e8", "#ff9896", "#1f77b4", "#d62728")),
+                "torques": self._plot(
+                    "torques [N m]",
+                    ("τmd (true)", "−τsd (true)", "τ̂md", "−τ̂sd"),
+                    ("#aec7e8", "#ff9896", "#1f77b4", "#d62728"),
+                ),
             }
-            gui.add_markdown("θd is the master's task reference (the chirp in free space). In the contact "
-                             "scenarios and in manual the operator's hand drives the master and θd stays 0: "
-                             "watch *hand intent*, the angle the hand wants (free space has no hand: no "
-                             "intent line).")
+            gui.add_markdown(
+                "θd is the master's task reference (the chirp in free space). In the contact "
+                "scenarios and in manual the operator's hand drives the master and θd stays 0: "
+                "watch *hand intent*, the angle the hand wants (free space has no hand: no "
+                "intent line)."
+            )
         with tabs.add_tab("Actuation & network"):
-            self.plots.update({
-                "pressures": self._plot("pressures [bar]", ("ΔP master", "ΔP slave", "P1 m", "P2 m", "P1 s", "P2 s"),
-                                        ("#1f77b4", "#d62728", "#9ecae1", "#c6dbef", "#fc9272", "#fcbba1")),
-                "rtt": self._plot("round trip [ms]", ("RTT measured", "configured m2s + s2m"), ("#2ca02c", "#888888")),
-                "loop": self._plot("loop", ("master rate [Hz]", "slave rate [Hz]"), ("#1f77b4", "#d62728")),
-                "energy": self._plot("coupling energy [mJ]", ("W master", "W slave", "PC dissipated master",
-                                                              "PC dissipated slave"),
-                                     ("#1f77b4", "#d62728", "#9ecae1", "#fc9272")),
-            })
+            self.plots.update(
+                {
+                    "pressures": self._plot(
+                        "pressures [bar]",
+                        ("ΔP master", "ΔP slave", "P1 m", "P2 m", "P1 s", "P2 s"),
+                        ("#1f77b4", "#d62728", "#9ecae1", "#c6dbef", "#fc9272", "#fcbba1"),
+                    ),
+                    "rtt": self._plot(
+                        "round trip [ms]", ("RTT measured", "configured m2s + s2m"), ("#2ca02c", "#888888")
+                    ),
+                    "loop": self._plot("loop", ("master rate [Hz]", "slave rate [Hz]"), ("#1f77b4", "#d62728")),
+                    "energy": self._plot(
+                        "coupling energy [mJ]",
+                        ("W master", "W slave", "PC dissipated master", "PC dissipated slave"),
+                        ("#1f77b4", "#d62728", "#9ecae1", "#fc9272"),
+                    ),
+                }
+            )
             self.coupling_md = gui.add_markdown("**coupling:** –")
             self.loop_md = gui.add_markdown("")
         with tabs.add_tab("Control"):
             with gui.add_folder("Scenario"):
                 self.scn_dd = gui.add_dropdown("scenario", SCENARIOS, initial_value="manual")
                 self.wall_dd = gui.add_dropdown("wall", (OWN_WALL, *WALL_PRESETS), initial_value=OWN_WALL)
-                gui.add_button("Start scenario").on_click(lambda _: actions.both(
-                    self, "scenario.start", {"name": self.scn_dd.value,
-                                             "wall": None if self.wall_dd.value == OWN_WALL else self.wall_dd.value}))
+                gui.add_button("Start scenario").on_click(
+                    lambda _: actions.both(
+                        self,
+                        "scenario.start",
+                        {
+                            "name": self.scn_dd.value,
+                            "wall": None if self.wall_dd.value == OWN_WALL else self.wall_dd.value,
+                        },
+                    )
+                )
                 gui.add_button("Stop scenario").on_click(lambda _: actions.both(self, "scenario.stop", {}))
                 self.stop_btn = gui.add_button("STOP: both stations to safe state", color="red")
                 self.stop_btn.on_click(lambda _: actions.both(self, "safe", {}))
@@ -113,8 +135,14 @@ class Page:
                 gui.add_button("Apply delay").on_click(lambda _: actions.apply_delay(self))
             with gui.add_folder("Coupling (both stations switch together)"):
                 self.coupling_dd = gui.add_dropdown("coupling", COUPLINGS, initial_value="direct")
-                self.wave_b = gui.add_number("wave impedance b [N m s/rad]", WaveParams().b_nms_rad, min=_WAVE_B["lo"],
-                                             max=_WAVE_B["hi"], step=0.5, hint=f"wave only: {_WAVE_B['doc']}")
+                self.wave_b = gui.add_number(
+                    "wave impedance b [N m s/rad]",
+                    WaveParams().b_nms_rad,
+                    min=_WAVE_B["lo"],
+                    max=_WAVE_B["hi"],
+                    step=0.5,
+                    hint=f"wave only: {_WAVE_B['doc']}",
+                )
                 gui.add_button("Switch coupling").on_click(lambda _: actions.apply_coupling(self))
             self.sides: dict[str, SideControls] = {}
             for side in SIDES:
@@ -144,17 +172,26 @@ class Page:
                         lo = "(" if f.lo_open else "["
                         hi = ")" if f.hi_open else "]"
                         c.fields[f.name] = self.gui.add_number(
-                            f.label(), f.value, hint=f"{f.doc}; allowed {lo}{f.lo:g}, {f.hi:g}{hi}")
+                            f.label(), f.value, hint=f"{f.doc}; allowed {lo}{f.lo:g}, {f.hi:g}{hi}"
+                        )
         for f in specs:
             c.specs[f.name] = f
             if f.name in c.fields:
                 c.fields[f.name].value = f.value
 
     def _plot(self, title: str, labels: tuple[str, ...], colors: tuple[str, ...]) -> Any:
-        series = (uplot.Series(label="t [s]"), *[uplot.Series(label=lab, stroke=c, width=1.5)
-                                                 for lab, c in zip(labels, colors, strict=True)])
+        series = (
+            uplot.Series(label="t [s]"),
+            *[uplot.Series(label=lab, stroke=c, width=1.5) for lab, c in zip(labels, colors, strict=True)],
+        )
         empty = tuple(np.zeros(2, dtype=np.float32) for _ in range(len(labels) + 1))
         # padding: room above the top tick label, which uPlot otherwise clips
-        return self.gui.add_uplot(data=empty, series=series, title=title, aspect=3.4, padding=(14, 8, 0, 0),
-                                  scales={"x": uplot.Scale(time=False, auto=True)},
-                                  legend=uplot.Legend(show=True))
+        return self.gui.add_uplot(
+            data=empty,
+            series=series,
+            title=title,
+            aspect=3.4,
+            padding=(14, 8, 0, 0),
+            scales={"x": uplot.Scale(time=False, auto=True)},
+            legend=uplot.Legend(show=True),
+        )

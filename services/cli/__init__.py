@@ -44,8 +44,23 @@ from services.cli import (
 )
 
 #: The command groups, in the order ``teleop --help`` lists them.
-GROUPS = (sim, experiment, station, router, delay, coupling, gains, record, replay, report, scenario, status,
-          dashboard, demo, bench)
+GROUPS = (
+    sim,
+    experiment,
+    station,
+    router,
+    delay,
+    coupling,
+    gains,
+    record,
+    replay,
+    report,
+    scenario,
+    status,
+    dashboard,
+    demo,
+    bench,
+)
 
 #: Options whose value may start with "-" (a negative number with a unit, reported as negative).
 VALUE_OPTIONS = ("--m2s", "--s2m", "--jitter", "--loss")
@@ -64,11 +79,16 @@ def version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``teleop`` parser: each group adds its own subcommand(s)."""
-    p = argparse.ArgumentParser(prog="teleop",
-                                description="Bilateral APAM teleoperation: simulate, run stations, watch.")
+    p = argparse.ArgumentParser(
+        prog="teleop", description="Bilateral APAM teleoperation: simulate, run stations, watch."
+    )
     p.add_argument("--version", action="version", version=f"teleop {version()}")
-    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-                   help="diagnostics on stderr (default INFO); Zenoh's own log follows RUST_LOG")
+    p.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="diagnostics on stderr (default INFO); Zenoh's own log follows RUST_LOG",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     for group in GROUPS:
         group.add_parser(sub)

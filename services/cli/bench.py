@@ -34,6 +34,9 @@ def add_parser(sub: Any) -> None:
     b = sub.add_parser("bench", help="benchmarks (print figures, assert nothing)")
     b.add_argument("which", choices=BENCHMARKS)
     b.add_argument("--quick", action="store_true", help="shorter runs")
-    b.add_argument("--hostile", action="store_true",
-                   help="faults: the adversarial run's attacks instead (forged samples, replays, a fake master)")
+    b.add_argument(
+        "--hostile",
+        action="store_true",
+        help="faults: the adversarial run's attacks instead (forged samples, replays, a fake master)",
+    )
     b.set_defaults(func=run)

@@ -65,8 +65,6 @@ def base_config(args: argparse.Namespace) -> SimConfig:
     return load_config_file(getattr(args, "config", None))
 
 
-
-
 def tool_session(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     from services.zenoh_setup import make_config, open_session
 
@@ -80,8 +78,9 @@ def sides(arg: str | None) -> list[str]:
 def report(replies: dict[str, Any], as_json: bool, show: Any) -> int:
     ok = all(r.ok for r in replies.values())
     if as_json:
-        print_json({side: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error})
-                     for side, r in replies.items()})
+        print_json(
+            {side: ({"ok": True, **r.data} if r.ok else {"ok": False, "error": r.error}) for side, r in replies.items()}
+        )
     else:
         for side, r in replies.items():
             if r.ok:
@@ -95,8 +94,10 @@ def report(replies: dict[str, Any], as_json: bool, show: Any) -> int:
 
 def fmt_delay(d: dict[str, Any]) -> str:
     """The network emulation as the wire carries it (seconds, loss a fraction), read in ms and %."""
-    return (f"m2s {d['m2s_s'] * 1e3:g} ms, s2m {d['s2m_s'] * 1e3:g} ms, jitter {d['jitter_s'] * 1e3:g} ms, "
-            f"loss {d['loss'] * 100:g} %")
+    return (
+        f"m2s {d['m2s_s'] * 1e3:g} ms, s2m {d['s2m_s'] * 1e3:g} ms, jitter {d['jitter_s'] * 1e3:g} ms, "
+        f"loss {d['loss'] * 100:g} %"
+    )
 
 
 #: What a station's loop runs at: the paper's 200 Hz by default, up to 1 kHz.
@@ -120,7 +121,6 @@ def check_runnable(cfg: SimConfig, period_s: float, which: tuple[str, ...] = ("m
             raise ConfigError(f"{name}.{key}", why)
     for key, why in coupling_problems(cfg.coupling, period_s):
         raise ConfigError(f"coupling.{key}", why)
-
 
 
 def check_record_path(path: str | None, overwrite: bool) -> None:

@@ -27,12 +27,16 @@ OPTIONS: dict[str, tuple[str, type]] = {
 def add_coupling_options(p: argparse.ArgumentParser, with_kind: bool = True) -> None:
     """``--coupling C`` and the coupling parameters (wave's --b and the rest)."""
     if with_kind:
-        p.add_argument("--coupling", choices=COUPLINGS,
-                       help="how the stations are coupled across the delay (default direct, the paper's)")
+        p.add_argument(
+            "--coupling",
+            choices=COUPLINGS,
+            help="how the stations are coupled across the delay (default direct, the paper's)",
+        )
     g = p.add_argument_group("coupling parameters (ranges: teleop coupling show)")
     for opt, (path, kind) in OPTIONS.items():
-        g.add_argument(f"--{opt}", type=kind, dest=f"cp_{opt.replace('-', '_')}", metavar="X" if kind is float else "S",
-                       help=path)
+        g.add_argument(
+            f"--{opt}", type=kind, dest=f"cp_{opt.replace('-', '_')}", metavar="X" if kind is float else "S", help=path
+        )
 
 
 def coupling_params(args: argparse.Namespace) -> dict[str, Any]:
@@ -63,8 +67,10 @@ def fmt(d: dict[str, Any]) -> str:
     e = d.get("energy", {})
     params = ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in d.get("params", {}).items())
     text = f"{d['coupling']}" + (f" ({params})" if params else "")
-    text += (f"; energy in {e.get('e_in_j', 0.0):.4f} J, out {e.get('e_out_j', 0.0):.4f} J, "
-             f"W {e.get('w_j', 0.0):.4f} J, PC dissipated {e.get('pc_dissipated_j', 0.0):.4f} J")
+    text += (
+        f"; energy in {e.get('e_in_j', 0.0):.4f} J, out {e.get('e_out_j', 0.0):.4f} J, "
+        f"W {e.get('w_j', 0.0):.4f} J, PC dissipated {e.get('pc_dissipated_j', 0.0):.4f} J"
+    )
     for key, why in d.get("bounds", {}).items():
         text += f"; {key}: {why}"
     if d.get("peer_mismatch"):

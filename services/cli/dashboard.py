@@ -24,8 +24,12 @@ def run(args: argparse.Namespace) -> int:
         moved = f" ({args.port} was busy)" if dash.port != args.port else ""
         print(f"teleop dashboard: http://{shown}:{dash.port}{moved} (rig {args.rig!r})", flush=True)
         if args.host not in ("127.0.0.1", "localhost", "::1"):
-            print("teleop dashboard: warning: bound beyond loopback and the page has no authentication; "
-                  "anyone who can reach it can steer the robot", file=sys.stderr, flush=True)
+            print(
+                "teleop dashboard: warning: bound beyond loopback and the page has no authentication; "
+                "anyone who can reach it can steer the robot",
+                file=sys.stderr,
+                flush=True,
+            )
         dash.run()
     finally:
         session.close()
@@ -37,8 +41,12 @@ def add_parser(sub: Any) -> None:
     db = sub.add_parser("dashboard", help="the live web dashboard (Viser)")
     db.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback only)")
     db.add_argument("--port", type=int, default=8080)
-    db.add_argument("--allow-origin", action="append", metavar="URL",
-                    help="another origin whose pages may open the dashboard, e.g. http://lab-pc:8080 behind a "
-                         "proxy or tunnel (repeatable; its own loopback and bound address always may)")
+    db.add_argument(
+        "--allow-origin",
+        action="append",
+        metavar="URL",
+        help="another origin whose pages may open the dashboard, e.g. http://lab-pc:8080 behind a "
+        "proxy or tunnel (repeatable; its own loopback and bound address always may)",
+    )
     add_zenoh_arguments(db)
     db.set_defaults(func=run)

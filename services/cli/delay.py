@@ -63,8 +63,9 @@ def add_parser(sub: Any) -> None:
     d.add_argument("--jitter", metavar="DURATION", help="uniform +- jitter, both directions: 5ms")
     d.add_argument("--loss", metavar="PERCENT", help="sample loss, both directions, as a percentage: 1%%")
     d.add_argument("--side", choices=["master", "slave", "both"], default="both")
-    d.add_argument("--keep-coupling", action="store_true",
-                   help="above 100 ms stay on the direct coupling (default: switch to mmt)")
+    d.add_argument(
+        "--keep-coupling", action="store_true", help="above 100 ms stay on the direct coupling (default: switch to mmt)"
+    )
     d.add_argument("--json", action="store_true")
     add_zenoh_arguments(d)
     d.set_defaults(func=run)

@@ -23,8 +23,12 @@ def add_parser(sub: Any) -> None:
     """Add this group's subcommand(s) to ``sub``."""
     dm = sub.add_parser("demo", help="master and slave (and the dashboard) on this machine")
     dm.add_argument("--rate-hz", type=float, default=200.0)
-    dm.add_argument("--scenario", default="tour", choices=["tour", *SCENARIOS],
-                    help="what to show (default tour: free space, soft wall, stiff wall, looping)")
+    dm.add_argument(
+        "--scenario",
+        default="tour",
+        choices=["tour", *SCENARIOS],
+        help="what to show (default tour: free space, soft wall, stiff wall, looping)",
+    )
     dm.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     dm.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080)")
     dm.add_argument("--master-port", type=int, default=7447, help="the master station's Zenoh port (default 7447)")

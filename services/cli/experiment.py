@@ -92,10 +92,20 @@ def run_delay(args: argparse.Namespace) -> int:
     for r in ordered:
         if r["scenario"].startswith("contact-"):
             r["goals"] = delaymap.goals(r)
-    best = [{"scenario": k[0], "delay_ms": k[1], "loss": k[2], "coupling": b["coupling"] if b else None}
-            for k, b in delaymap.best(ordered).items()]
-    summary = {"runs": ordered, "best": best, "best_rule": delaymap.BEST_RULE, "wall_s": wall_s,
-               "runs_per_s": len(todo) / wall_s, "jobs": jobs, "quick": args.quick, "hold_s": todo[0].hold_s}
+    best = [
+        {"scenario": k[0], "delay_ms": k[1], "loss": k[2], "coupling": b["coupling"] if b else None}
+        for k, b in delaymap.best(ordered).items()
+    ]
+    summary = {
+        "runs": ordered,
+        "best": best,
+        "best_rule": delaymap.BEST_RULE,
+        "wall_s": wall_s,
+        "runs_per_s": len(todo) / wall_s,
+        "jobs": jobs,
+        "quick": args.quick,
+        "hold_s": todo[0].hold_s,
+    }
     if args.out:
         from services.report import write_delay_map
 
@@ -171,9 +181,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         from services.report import write_runs
 
-        files = write_runs({**{f"free-space_{k}": v for k, v in runs.free.items()},
-                            **{f"free-space-received-velocity_{k}": v for k, v in runs.free_received.items()},
-                            **runs.contact}, Path(args.out))
+        files = write_runs(
+            {
+                **{f"free-space_{k}": v for k, v in runs.free.items()},
+                **{f"free-space-received-velocity_{k}": v for k, v in runs.free_received.items()},
+                **runs.contact,
+            },
+            Path(args.out),
+        )
         print(f"wrote {len(files)} files to {args.out}", file=sys.stderr)
     if args.json:
         out = experiment.as_json(runs)
@@ -188,20 +203,31 @@ def run(args: argparse.Namespace) -> int:
 
 def add_parser(sub: Any) -> None:
     """Add this group's subcommand(s) to ``sub``."""
-    e = sub.add_parser("experiment", help="the paper's comparisons (paper), the delay couplings' map of verdict and "
-                                          "transparency (delay), or the master's Z-width (zwidth)")
+    e = sub.add_parser(
+        "experiment",
+        help="the paper's comparisons (paper), the delay couplings' map of verdict and "
+        "transparency (delay), or the master's Z-width (zwidth)",
+    )
     e.add_argument("which", choices=["paper", "delay", "zwidth"])
-    e.add_argument("--quick", action="store_true", help="delay, zwidth: 3 s holds instead of 27 s / 8 s (a faster, "
-                                                        "weaker map)")
+    e.add_argument(
+        "--quick", action="store_true", help="delay, zwidth: 3 s holds instead of 27 s / 8 s (a faster, weaker map)"
+    )
     e.add_argument("--jobs", type=int, help="delay, zwidth: processes (default: the cores available)")
-    e.add_argument("--couplings", metavar="C,C", help="delay: only these couplings (direct always runs: the ratios "
-                                                      "are to it)")
+    e.add_argument(
+        "--couplings", metavar="C,C", help="delay: only these couplings (direct always runs: the ratios are to it)"
+    )
     e.add_argument("--walls", metavar="W,W", help="delay: only these walls (soft, stiff, soft-literal, stiff-literal)")
-    e.add_argument("--delays", metavar="MS,MS", help="delay: only these one-way delays, each with its unit: "
-                                                     "0,1000ms,2s (0 always runs)")
+    e.add_argument(
+        "--delays",
+        metavar="MS,MS",
+        help="delay: only these one-way delays, each with its unit: 0,1000ms,2s (0 always runs)",
+    )
     e.add_argument("--config", help="TOML file over the reference configuration")
-    e.add_argument("--out", help="paper: each run's CSV, PNG and MCAP recording; delay: the map's JSON and PNG "
-                                 "and each run's MCAP recording; zwidth: its JSON and PNG")
+    e.add_argument(
+        "--out",
+        help="paper: each run's CSV, PNG and MCAP recording; delay: the map's JSON and PNG "
+        "and each run's MCAP recording; zwidth: its JSON and PNG",
+    )
     e.add_argument("--json", action="store_true")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=run)

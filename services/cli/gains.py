@@ -28,9 +28,12 @@ def run(args: argparse.Namespace) -> int:
             def show(d: dict[str, Any]) -> str:
                 lines = [f"controller {d['controller']}, observer {d['observer']}"]
                 for f in map(FieldSpec.from_wire, d["fields"]):
-                    lines.append(f"  {f.group:<18} {f.label():<28} {f.value:<12g} (default {f.default:g}, "
-                                 f"allowed {'(' if f.lo_open else '['}{f.lo:g}, {f.hi:g}{')' if f.hi_open else ']'})")
+                    lines.append(
+                        f"  {f.group:<18} {f.label():<28} {f.value:<12g} (default {f.default:g}, "
+                        f"allowed {'(' if f.lo_open else '['}{f.lo:g}, {f.hi:g}{')' if f.hi_open else ']'})"
+                    )
                 return "\n".join(lines)
+
             return report(replies, args.json, show)
         if args.side not in ("master", "slave"):
             raise ConfigError("side", "gains set needs --side master or --side slave")
@@ -46,8 +49,9 @@ def run(args: argparse.Namespace) -> int:
             replies[args.side] = ask(session, args.rig, args.side, "select", sel)
         if values and (not replies or replies[args.side].ok):
             replies[args.side] = ask(session, args.rig, args.side, "gains.set", {"values": values})
-        return report(replies, args.json,
-                      lambda d: "applied " + ", ".join(f"{k}={v}" for k, v in d.get("applied", d).items()))
+        return report(
+            replies, args.json, lambda d: "applied " + ", ".join(f"{k}={v}" for k, v in d.get("applied", d).items())
+        )
     finally:
         session.close()
 

@@ -26,10 +26,15 @@ def run(args: argparse.Namespace) -> int:
                 print_json(results)
             for r in results:
                 if not args.json:
-                    verdict = "bit for bit" if not r["mismatches"] else (
-                        f"{r['mismatches']} MISMATCHES, first at tick {r['first_tick']}")
-                    print(f"{r['side']}: {r['ticks']} ticks replayed, valve commands {verdict}; largest difference "
-                          f"{r['max_abs_diff_bar']:.3g} bar")
+                    verdict = (
+                        "bit for bit"
+                        if not r["mismatches"]
+                        else (f"{r['mismatches']} MISMATCHES, first at tick {r['first_tick']}")
+                    )
+                    print(
+                        f"{r['side']}: {r['ticks']} ticks replayed, valve commands {verdict}; largest difference "
+                        f"{r['max_abs_diff_bar']:.3g} bar"
+                    )
             return 0 if all(r["mismatches"] == 0 and r["ticks"] > 0 for r in results) else 1
         from services.replay_publish import publish
 
@@ -43,12 +48,20 @@ def add_parser(sub: Any) -> None:
     """Add this group's subcommand(s) to ``sub``."""
     r = sub.add_parser("replay", help="re-run a recording's stations offline (--verify), or re-publish it (--publish)")
     r.add_argument("file", help="a .mcap recording")
-    r.add_argument("--verify", action="store_true",
-                   help="replay each station through the station code; exit 1 unless every valve command matches")
+    r.add_argument(
+        "--verify",
+        action="store_true",
+        help="replay each station through the station code; exit 1 unless every valve command matches",
+    )
     r.add_argument("--publish", action="store_true", help="re-publish the telemetry on --rig as if live (dashboard)")
     r.add_argument("--speed", type=float, default=1.0, help="--publish: playback speed (default 1)")
-    r.add_argument("--wait", type=float, default=10.0, metavar="S",
-                   help="--publish: wait up to S seconds for a viewer (a dashboard) before playing (default 10)")
+    r.add_argument(
+        "--wait",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="--publish: wait up to S seconds for a viewer (a dashboard) before playing (default 10)",
+    )
     r.add_argument("--json", action="store_true")
     add_zenoh_arguments(r)
     r.set_defaults(func=run)

@@ -11,8 +11,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         import matplotlib  # noqa: F401  (the figures)
     except ImportError:
-        print("teleop report: the figures need matplotlib: pip install 'bilateral-teleop[plots]' "
-              "(or pip install -e '.[plots]' in a checkout)", file=sys.stderr)
+        print(
+            "teleop report: the figures need matplotlib: pip install 'bilateral-teleop[plots]' "
+            "(or pip install -e '.[plots]' in a checkout)",
+            file=sys.stderr,
+        )
         return 1
     from services.report_html import write
 

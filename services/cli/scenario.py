@@ -28,8 +28,9 @@ def run(args: argparse.Namespace) -> int:
             replies = {s: ask(session, args.rig, s, "scenario.start", req) for s in ("master", "slave")}
         else:
             replies = {s: ask(session, args.rig, s, "scenario.stop") for s in ("master", "slave")}
-        return report(replies, args.json,
-                      lambda d: f"scenario {d['scenario']}" + (f", wall {d['wall']}" if d.get("wall") else ""))
+        return report(
+            replies, args.json, lambda d: f"scenario {d['scenario']}" + (f", wall {d['wall']}" if d.get("wall") else "")
+        )
     finally:
         session.close()
 

@@ -84,8 +84,14 @@ def run(args: argparse.Namespace) -> int:
         from bilateral.params import as_dict
         from services.recording import write_simulation
 
-        path = write_simulation(args.record, as_dict(cfg), cfg.dt_s, {s: sim.records[s].rows for s in sim.records},
-                                sim.logs, overwrite=args.overwrite)
+        path = write_simulation(
+            args.record,
+            as_dict(cfg),
+            cfg.dt_s,
+            {s: sim.records[s].rows for s in sim.records},
+            sim.logs,
+            overwrite=args.overwrite,
+        )
         print(f"recorded {path} ({path.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
     out = summary(result, wall_s)
     if args.out:
@@ -96,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
         print_json(out)
         return 0
     m = result.metrics
-    print(f"scenario {cfg.scenario}, controller {out['controller']}, observer {out['observer']}, "
-          f"coupling {cfg.coupling.kind}, delay m2s {cfg.link.m2s_delay_s * 1e3:g} ms / s2m "
-          f"{cfg.link.s2m_delay_s * 1e3:g} ms, jitter {cfg.link.jitter_s * 1e3:g} ms, loss {cfg.link.loss * 100:g} %")
+    print(
+        f"scenario {cfg.scenario}, controller {out['controller']}, observer {out['observer']}, "
+        f"coupling {cfg.coupling.kind}, delay m2s {cfg.link.m2s_delay_s * 1e3:g} ms / s2m "
+        f"{cfg.link.s2m_delay_s * 1e3:g} ms, jitter {cfg.link.jitter_s * 1e3:g} ms, loss {cfg.link.loss * 100:g} %"
+    )
     print(f"simulated {out['duration_s']:.2f} s in {wall_s:.2f} s ({out['realtime_factor']:.0f}x real time)")
     print()
     print("| tracking error | L2[e] (deg) | e_max (deg) |")
@@ -113,32 +121,45 @@ def run(args: argparse.Namespace) -> int:
         print(f"| {n.upper()}{sel} | {o['rmse_slave_nm']:.4f} | {o['rmse_master_nm']:.4f} |")
     print()
     print(f"transparency error τ̂md + τ̂sd: RMS {m['transparency_rms_nm']:.4f} N m")
-    print(f"contact episodes: {m['contact_episodes']}"
-          + (" (" + ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in m["contact_intervals_s"]) + ")"  # type: ignore[union-attr]
-             if m["contact_episodes"] else ""))
+    print(
+        f"contact episodes: {m['contact_episodes']}"
+        + (
+            " (" + ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in m["contact_intervals_s"]) + ")"  # type: ignore[union-attr]
+            if m["contact_episodes"]
+            else ""
+        )
+    )
     print(f"largest |ΔP| commanded: {m['max_abs_delta_p_bar']:.3f} bar")
-    print(f"coupling {cfg.coupling.kind}: channel energy generated {m['channel_energy_generated_j']:.4f} J, "
-          f"PC dissipated {m['pc_dissipated_j']:.4f} J")
+    print(
+        f"coupling {cfg.coupling.kind}: channel energy generated {m['channel_energy_generated_j']:.4f} J, "
+        f"PC dissipated {m['pc_dissipated_j']:.4f} J"
+    )
     if "verdict" in m:
         pp, mg = m["hold_pp_nm"], m["verdict_margins"]
-        print(f"verdict: {m['verdict']} (hold peak-to-peak {pp[0]:.3f} -> {pp[1]:.3f} N m, ratio "
-              f"{mg.get('pp_ratio', math.nan):.2f} of 0.8, {mg.get('pp_over_bound', math.nan):.2f} of its bound; "
-              f"|dP| at its limit {mg.get('dp_at_limit_pct', 0.0):.0f} % of the hold (10 divergent); "
-              f"{mg['episodes']} contact episode(s), {len(mg['separations'])} separation(s); drift 2 s after release "
-              f"{m['drift_after_release_deg']:.3f} deg)")
+        print(
+            f"verdict: {m['verdict']} (hold peak-to-peak {pp[0]:.3f} -> {pp[1]:.3f} N m, ratio "
+            f"{mg.get('pp_ratio', math.nan):.2f} of 0.8, {mg.get('pp_over_bound', math.nan):.2f} of its bound; "
+            f"|dP| at its limit {mg.get('dp_at_limit_pct', 0.0):.0f} % of the hold (10 divergent); "
+            f"{mg['episodes']} contact episode(s), {len(mg['separations'])} separation(s); drift 2 s after release "
+            f"{m['drift_after_release_deg']:.3f} deg)"
+        )
     tr = m.get("transparency") or {}
     if "steady_force_error_pct" in tr:
         ratio = tr.get("slave_force_ratio")
-        print(f"what the operator feels: shown {tr['shown_force_nm']:.3f} N m against the true "
-              f"{tr['true_force_nm']:.3f} (error {tr['steady_force_error_pct']:.1f} %), peak ratio "
-              f"{tr['peak_ratio']:.2f}, largest one-tick change {tr['force_step_max_nm']:.3f} N m, felt stiffness "
-              f"{tr['k_felt_nm_rad']:.0f} against {tr['k_true_nm_rad']:.0f} N m/rad, master "
-              f"{tr['master_offset_deg']:.3f} deg past the slave, onset {tr['onset_s']:.2f} s"
-              + (f", slave's force {ratio:.2f}x direct's at 0 ms" if isinstance(ratio, float) else ""))
+        print(
+            f"what the operator feels: shown {tr['shown_force_nm']:.3f} N m against the true "
+            f"{tr['true_force_nm']:.3f} (error {tr['steady_force_error_pct']:.1f} %), peak ratio "
+            f"{tr['peak_ratio']:.2f}, largest one-tick change {tr['force_step_max_nm']:.3f} N m, felt stiffness "
+            f"{tr['k_felt_nm_rad']:.0f} against {tr['k_true_nm_rad']:.0f} N m/rad, master "
+            f"{tr['master_offset_deg']:.3f} deg past the slave, onset {tr['onset_s']:.2f} s"
+            + (f", slave's force {ratio:.2f}x direct's at 0 ms" if isinstance(ratio, float) else "")
+        )
     elif "effort_rms_nm" in tr:
-        print(f"free space with the hand on the master: force shown {tr['shown_rms_nm']:.3f} N m RMS, the "
-              f"operator's effort {tr['effort_rms_nm']:.3f} N m RMS, the master {tr['hand_lag_deg']:.3f} deg RMS "
-              f"behind the hand")
+        print(
+            f"free space with the hand on the master: force shown {tr['shown_rms_nm']:.3f} N m RMS, the "
+            f"operator's effort {tr['effort_rms_nm']:.3f} N m RMS, the master {tr['hand_lag_deg']:.3f} deg RMS "
+            f"behind the hand"
+        )
     return 0
 
 
@@ -165,19 +186,30 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--controller", choices=CONTROLLERS, help="both sides (default fntsmc)")
     s.add_argument("--observer", choices=OBSERVERS, help="the one fed to the controllers (all three run)")
     s.add_argument("--delay-ms", type=float, help="one-way delay each direction [ms]")
-    s.add_argument("--jitter", metavar="DURATION", help="uniform +- jitter on each delay, with its unit: 20ms "
-                   "(seeded by --seed: the same run twice gives the same result)")
+    s.add_argument(
+        "--jitter",
+        metavar="DURATION",
+        help="uniform +- jitter on each delay, with its unit: 20ms "
+        "(seeded by --seed: the same run twice gives the same result)",
+    )
     s.add_argument("--loss", metavar="PERCENT", help="sample loss each direction: 10%% (seeded)")
-    s.add_argument("--hold-s", type=float, metavar="S",
-                   help="contact: the operator keeps pushing S seconds before the ramp-down (the run lengthens)")
+    s.add_argument(
+        "--hold-s",
+        type=float,
+        metavar="S",
+        help="contact: the operator keeps pushing S seconds before the ramp-down (the run lengthens)",
+    )
     s.add_argument("--duration", type=float, help="run length [s] (default: the scenario's)")
     s.add_argument("--wall", help="wall preset: soft, stiff, soft-literal, stiff-literal")
     s.add_argument("--seed", type=int)
     add_coupling_options(s)
     s.add_argument("--config", help="TOML file with any parameters")
     s.add_argument("--out", help="write the time series (CSV) and a plot (PNG) to this folder")
-    s.add_argument("--record", metavar="FILE.mcap",
-                   help="record the run (MCAP, JSON channels; teleop replay --verify, teleop report)")
+    s.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="record the run (MCAP, JSON channels; teleop replay --verify, teleop report)",
+    )
     s.add_argument("--overwrite", action="store_true", help="let --record replace an existing file")
     s.add_argument("--json", action="store_true", help="print one JSON object (see README)")
     s.add_argument("--quiet", action="store_true", help="no progress on stderr")

@@ -44,30 +44,54 @@ def run(args: argparse.Namespace) -> int:
     cfg = _station_config(args, args.command)
     check_runnable(cfg, 1.0 / args.rate_hz, (args.command,))
     factory = load_plant_factory(args.plant) if args.plant else simulated_plant
-    return run_station(args.command, cfg, args.rig, args.rate_hz, make_config(args, args.command), args.scenario,
-                       args.rt_priority, factory, args.record or "", args.overwrite)
+    return run_station(
+        args.command,
+        cfg,
+        args.rig,
+        args.rate_hz,
+        make_config(args, args.command),
+        args.scenario,
+        args.rt_priority,
+        factory,
+        args.record or "",
+        args.overwrite,
+    )
 
 
 def add_parser(sub: Any) -> None:
     """Add this group's subcommand(s) to ``sub``."""
     for side in ("master", "slave"):
         st = sub.add_parser(side, help=f"run the {side} station (real time, Zenoh)")
-        st.add_argument("--rate-hz", type=float, default=200.0,
-                        help="control rate (default 200 Hz, the paper's 5 ms; up to 1000)")
+        st.add_argument(
+            "--rate-hz", type=float, default=200.0, help="control rate (default 200 Hz, the paper's 5 ms; up to 1000)"
+        )
         st.add_argument("--config", help="TOML file with any parameters")
-        st.add_argument("--scenario", default="manual", choices=SCENARIOS,
-                        help="scenario to start in (default manual: hold home)")
+        st.add_argument(
+            "--scenario", default="manual", choices=SCENARIOS, help="scenario to start in (default manual: hold home)"
+        )
         st.add_argument("--controller", choices=CONTROLLERS)
         st.add_argument("--observer", choices=OBSERVERS)
-        st.add_argument("--link-timeout-ms", type=float,
-                        help="watchdog margin beyond the configured delay (default 100)")
-        st.add_argument("--plant", metavar="MODULE:FACTORY",
-                        help="the arm: a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
-                             "default: the simulated APAM rig")
-        st.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                        help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)")
-        st.add_argument("--record", metavar="FILE.mcap",
-                        help="record every tick, sample, request and event of this station (MCAP; replay --verify)")
+        st.add_argument(
+            "--link-timeout-ms", type=float, help="watchdog margin beyond the configured delay (default 100)"
+        )
+        st.add_argument(
+            "--plant",
+            metavar="MODULE:FACTORY",
+            help="the arm: a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
+            "default: the simulated APAM rig",
+        )
+        st.add_argument(
+            "--rt-priority",
+            type=int,
+            default=0,
+            metavar="N",
+            help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)",
+        )
+        st.add_argument(
+            "--record",
+            metavar="FILE.mcap",
+            help="record every tick, sample, request and event of this station (MCAP; replay --verify)",
+        )
         st.add_argument("--overwrite", action="store_true", help="let --record replace an existing file")
         add_coupling_options(st)
         add_zenoh_arguments(st)

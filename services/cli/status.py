@@ -58,21 +58,27 @@ def run(args: argparse.Namespace) -> int:
                         print(f"{side:<6}  online, but: {st['error']}")
                         continue
                     rtt = st["rtt_s"]
-                    print(f"{side:<6}  online  {st['rate_hz'] or 0.0:7.1f} Hz  misses {st['deadline_misses']:<5} "
-                          f"rtt {'-' if rtt is None else f'{rtt * 1e3:.1f} ms':<9} link {st['link']:<5} "
-                          f"delay {fmt_delay(st['delay_s'])}")
+                    print(
+                        f"{side:<6}  online  {st['rate_hz'] or 0.0:7.1f} Hz  misses {st['deadline_misses']:<5} "
+                        f"rtt {'-' if rtt is None else f'{rtt * 1e3:.1f} ms':<9} link {st['link']:<5} "
+                        f"delay {fmt_delay(st['delay_s'])}"
+                    )
                     left = st.get("scenario_remaining_s")
-                    print(f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s"
-                          + (f", {max(left, 0.0):.1f} s left" if left is not None else "")
-                          + f"), link trips {st.get('link_trips', 0)}, {st['controller']}+"
-                          f"{st['observer']}, θ {math.degrees(st['theta_rad']):+.2f} deg, tracking error "
-                          f"{math.degrees(st['tracking_error_rad']):+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
-                          f"drops {sum(st['sample_drops'].values())}")
+                    print(
+                        f"        scenario {st['scenario']} ({st['scenario_time_s']:.1f} s"
+                        + (f", {max(left, 0.0):.1f} s left" if left is not None else "")
+                        + f"), link trips {st.get('link_trips', 0)}, {st['controller']}+"
+                        f"{st['observer']}, θ {math.degrees(st['theta_rad']):+.2f} deg, tracking error "
+                        f"{math.degrees(st['tracking_error_rad']):+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
+                        f"drops {sum(st['sample_drops'].values())}"
+                    )
                     e = st.get("energy") or {}
-                    print(f"        coupling {st.get('coupling')}"
-                          + (" (the peer runs another!)" if st.get("coupling_mismatch") else "")
-                          + f": W {e.get('w_j', 0.0):.4f} J, PC dissipated {e.get('pc_dissipated_j', 0.0):.4f} J"
-                          + (f"; {st['refused']}" if st.get("refused") else ""))
+                    print(
+                        f"        coupling {st.get('coupling')}"
+                        + (" (the peer runs another!)" if st.get("coupling_mismatch") else "")
+                        + f": W {e.get('w_j', 0.0):.4f} J, PC dissipated {e.get('pc_dissipated_j', 0.0):.4f} J"
+                        + (f"; {st['refused']}" if st.get("refused") else "")
+                    )
                 for line in snap["master"]["disagreements"]:
                     print(f"warning: the stations disagree on the {line}")
             if not args.watch:

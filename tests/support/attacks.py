@@ -39,8 +39,9 @@ def _window(series: dict[str, np.ndarray], t0: float, t1: float) -> np.ndarray:
     return (series["mono"] >= t0) & (series["mono"] < t1)
 
 
-def figures(series: dict[str, np.ndarray], t_attack: float, before_s: float = 3.0, after_s: float = 3.0) -> dict[
-        str, float]:
+def figures(
+    series: dict[str, np.ndarray], t_attack: float, before_s: float = 3.0, after_s: float = 3.0
+) -> dict[str, float]:
     """What one station did around ``t_attack``: steady vs after for the delta P step, reflected
     torque, travel from where it was, outage (link down) in ticks."""
     pre = _window(series, t_attack - before_s, t_attack)
@@ -83,8 +84,9 @@ def one_forgery(s: Any, rig: Any, direction: str, window_s: float = 2.5, **field
     return out
 
 
-def burst(s: Any, rig: Any, direction: str, make: Callable[[Forger, int], None], n: int, every_s: float = 0.0
-          ) -> dict[str, Any]:
+def burst(
+    s: Any, rig: Any, direction: str, make: Callable[[Forger, int], None], n: int, every_s: float = 0.0
+) -> dict[str, Any]:
     """``n`` forgeries made by ``make(forger, i)``; figures of the victim around the first."""
     victim = "slave" if direction == "m2s" else "master"
     log = TelemetryLog(s, rig.name)
@@ -115,21 +117,24 @@ def replay(s: Any, rig: Any, capture_s: float = 4.0, later_s: float = 10.0) -> d
     from protocol.messages import ControlSample
 
     captured: list[Sample] = []
-    sub = s.declare_subscriber(f"teleop/{rig.name}/m2s", lambda zs: captured.append(
-        ControlSample.decode(zs.payload.to_bytes())))
+    sub = s.declare_subscriber(
+        f"teleop/{rig.name}/m2s", lambda zs: captured.append(ControlSample.decode(zs.payload.to_bytes()))
+    )
     time.sleep(capture_s)
     sub.undeclare()
     time.sleep(max(0.0, later_s - capture_s))
 
     def make(f: Forger, i: int) -> None:
         f.put(captured[i])
+
     out = burst(s, rig, "m2s", make, len(captured), every_s=0.005)
     out["replayed"] = len(captured)
     return out
 
 
-def fake_master(s: Any, rig: Any, amplitude_rad: float, seconds: float = 4.0, kill: bool = True,
-                epoch: int = 777) -> dict[str, Any]:
+def fake_master(
+    s: Any, rig: Any, amplitude_rad: float, seconds: float = 4.0, kill: bool = True, epoch: int = 777
+) -> dict[str, Any]:
     """The real master killed, a fake one (its own epoch) on m2s at the slave's rate, its angle
     alternating +-amplitude every tick (the Nyquist rate): how hard do the slave's valves chatter,
     against the same slave's steady state before."""
@@ -147,8 +152,19 @@ def fake_master(s: Any, rig: Any, amplitude_rad: float, seconds: float = 4.0, ki
         k = 0
         while time.monotonic() < t0 + seconds:
             sign = 1.0 if k % 2 else -1.0
-            forger.put(Sample(k, time.monotonic(), sign * amplitude_rad, -sign * amplitude_rad / 0.005, 0.0, -1, 0.0,
-                              epoch=epoch, rx_ok=1))
+            forger.put(
+                Sample(
+                    k,
+                    time.monotonic(),
+                    sign * amplitude_rad,
+                    -sign * amplitude_rad / 0.005,
+                    0.0,
+                    -1,
+                    0.0,
+                    epoch=epoch,
+                    rx_ok=1,
+                )
+            )
             k += 1
             time.sleep(0.005)
         st = ask(s, rig.name, "slave", "status").data
@@ -164,9 +180,15 @@ def fake_master(s: Any, rig: Any, amplitude_rad: float, seconds: float = 4.0, ki
         d = dp[w]
         flips = float(np.sum(np.diff(np.sign(d)) != 0)) / max(b - a, 1e-9)
         return flips, float(np.ptp(d)) if d.size else math.nan, float(np.abs(np.diff(d)).max()) if d.size > 1 else 0.0
+
     steady, attacked = chatter(t_pre - 3.0, t_pre), chatter(t0 + 0.5, t0 + seconds)
-    return {"sign_changes_per_s_steady": steady[0], "sign_changes_per_s_attack": attacked[0],
-            "dp_pp_steady_bar": steady[1], "dp_pp_attack_bar": attacked[1],
-            "dp_step_steady_bar": steady[2], "dp_step_attack_bar": attacked[2],
-            "ref_pp_attack_deg": float(np.ptp(series["ref_rad"][(t >= t0 + 0.5) & (t < t0 + seconds)])) * RAD2DEG,
-            "door": st.get("sample_drops", {})}
+    return {
+        "sign_changes_per_s_steady": steady[0],
+        "sign_changes_per_s_attack": attacked[0],
+        "dp_pp_steady_bar": steady[1],
+        "dp_pp_attack_bar": attacked[1],
+        "dp_step_steady_bar": steady[2],
+        "dp_step_attack_bar": attacked[2],
+        "ref_pp_attack_deg": float(np.ptp(series["ref_rad"][(t >= t0 + 0.5) & (t < t0 + seconds)])) * RAD2DEG,
+        "door": st.get("sample_drops", {}),
+    }

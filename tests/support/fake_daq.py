@@ -49,7 +49,12 @@ class FakeDevice:
 
 def make_plant(side: str, config: Any, clock: Any, period_s: float) -> DaqPlant:
     """``--plant tests.support.fake_daq:make_plant``: the example driver on a fake card."""
-    rig = SimulatedAPAM(config.nominal, config.master_rig if side == "master" else config.slave_rig,
-                        clock=clock, max_advance_s=4 * period_s, operator=config.operator)
+    rig = SimulatedAPAM(
+        config.nominal,
+        config.master_rig if side == "master" else config.slave_rig,
+        clock=clock,
+        max_advance_s=4 * period_s,
+        operator=config.operator,
+    )
     n = config.nominal
     return DaqPlant(FakeDevice(rig), clock, Wiring(p0_bar=n.p0_bar, dp_max_bar=n.dp_max_bar, p_max_bar=n.p_max_bar))

@@ -21,8 +21,9 @@ from protocol.client import ask, online
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
 
-def measure(series: dict[str, np.ndarray], t0: float, t1: float, window_s: float = 3.0,
-            rows_may_be_missed: bool = False) -> dict[str, Any]:
+def measure(
+    series: dict[str, np.ndarray], t0: float, t1: float, window_s: float = 3.0, rows_may_be_missed: bool = False
+) -> dict[str, Any]:
     """The figures of one fault from one station's telemetry (``mono`` on the machine's clock).
 
     A gap between rows is a stall of the station itself, and the change across it is a real step
@@ -42,7 +43,8 @@ def measure(series: dict[str, np.ndarray], t0: float, t1: float, window_s: float
     return {
         "rows_missing_s": float(np.max(gaps[judged], initial=0.0)) if judged.any() else 0.0,
         "rows_may_be_missed": rows_may_be_missed,
-        "dp_step_before_bar": float(dp[before].max()), "dp_step_after_bar": float(dp[after].max()),
+        "dp_step_before_bar": float(dp[before].max()),
+        "dp_step_after_bar": float(dp[after].max()),
         "ref_step_before_deg": float(np.degrees(ref[before].max())),
         "ref_step_after_deg": float(np.degrees(ref[after].max())),
         "detect_s": float(lost[0] - t0) if lost.size else None,
@@ -61,8 +63,12 @@ def main() -> int:
     session = open_session(make_config(args, "tool"))
     try:
         wait_until(lambda: online(session, args.rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
-        wait_until(lambda: all(ask(session, args.rig, s, "status").data.get("link") == "ok"
-                               for s in ("master", "slave")), 20.0, 0.1, "both links ok")
+        wait_until(
+            lambda: all(ask(session, args.rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
+            20.0,
+            0.1,
+            "both links ok",
+        )
         log = TelemetryLog(session, args.rig)
         try:
             for side in ("slave", "master"):
@@ -95,11 +101,27 @@ def partition(seconds: float, rig: str = "part") -> dict[str, Any]:
         va, vb = h.link("a", "10.239.0.1", "b", "10.239.0.2")
         h.spawn("a", ["master", "--rig", rig, "--listen", "tcp/10.239.0.1:7447", "--connect", "tcp/10.239.0.2:7448"])
         h.spawn("b", ["slave", "--rig", rig, "--listen", "tcp/10.239.0.2:7448", "--connect", "tcp/10.239.0.1:7447"])
-        probe = subprocess.Popen(h.command("b", [sys.executable, "-m", "tests.support.fault_probe", "--rig", rig,
-                                                 "--connect", "tcp/10.239.0.2:7448",
-                                                 "--connect", "tcp/10.239.0.1:7447"]),
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                 cwd=ROOT)
+        probe = subprocess.Popen(
+            h.command(
+                "b",
+                [
+                    sys.executable,
+                    "-m",
+                    "tests.support.fault_probe",
+                    "--rig",
+                    rig,
+                    "--connect",
+                    "tcp/10.239.0.2:7448",
+                    "--connect",
+                    "tcp/10.239.0.1:7447",
+                ],
+            ),
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
         try:
             line = probe.stdout.readline()  # type: ignore[union-attr]
             if line.strip() != "READY":

@@ -60,8 +60,13 @@ class Rig:
     def start(self, side: str, *extra: str) -> subprocess.Popen[str]:
         if REALTIME and "--rt-priority" not in extra:
             extra = (*extra, "--rt-priority", "50")
-        p = subprocess.Popen([sys.executable, "-m", "services.cli", *self.station_args(side), *extra],
-                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(
+            [sys.executable, "-m", "services.cli", *self.station_args(side), *extra],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.procs[side] = p
         return p
 
@@ -91,8 +96,9 @@ def http_ok(port: int, host: str = "127.0.0.1") -> bool:
 
 def teleop(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     """Run a `teleop` command to completion."""
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def wait_until(pred: Any, timeout: float, every: float = 0.05, what: str = "condition") -> Any:
@@ -126,8 +132,9 @@ class TelemetryLog:
             return {}
         out = {k: np.concatenate([b.channels[k].astype(float) for b in batches]) for k in batches[0].channels}
         # each batch against its own process's start (a restarted station has a new one)
-        out["mono"] = np.concatenate([b.channels["t_s"].astype(float) + b.status.get("t_start_mono", 0.0)
-                                      for b in batches])
+        out["mono"] = np.concatenate(
+            [b.channels["t_s"].astype(float) + b.status.get("t_start_mono", 0.0) for b in batches]
+        )
         return out
 
     def last_status(self, side: str) -> dict[str, Any]:
@@ -154,11 +161,13 @@ def running_rig(*extra: str, slave_args: tuple[str, ...] = ()) -> Iterator[tuple
         wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
         from protocol.client import ask
 
-        wait_until(lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok"
-                               for s in ("master", "slave")),
-                   15.0, 0.1, "both links ok")
+        wait_until(
+            lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
+            15.0,
+            0.1,
+            "both links ok",
+        )
         yield rig, session
     finally:
         session.close()
         rig.stop_all()
-

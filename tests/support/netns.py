@@ -96,8 +96,13 @@ class Hosts:
 
         if REALTIME and teleop_args[:1] in (["master"], ["slave"]) and "--rt-priority" not in teleop_args:
             teleop_args = [*teleop_args, "--rt-priority", "50"]
-        p = subprocess.Popen(self.command(host, [sys.executable, "-m", "services.cli", *teleop_args]),
-                             cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        p = subprocess.Popen(
+            self.command(host, [sys.executable, "-m", "services.cli", *teleop_args]),
+            cwd=cwd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.procs.append(p)
         return p
 
@@ -113,11 +118,13 @@ class Hosts:
             time.sleep(0.1)
         raise TimeoutError(f"nothing listens on port {port} in {host} after {timeout} s")
 
-    def run(self, host: str, argv: list[str], timeout: float = 120.0,
-            cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    def run(
+        self, host: str, argv: list[str], timeout: float = 120.0, cwd: Path = ROOT
+    ) -> subprocess.CompletedProcess[str]:
         """Run a Python module's command line inside ``host`` to completion."""
-        return subprocess.run(self.command(host, [sys.executable, *argv]), cwd=cwd, capture_output=True, text=True,
-                              timeout=timeout)
+        return subprocess.run(
+            self.command(host, [sys.executable, *argv]), cwd=cwd, capture_output=True, text=True, timeout=timeout
+        )
 
     def close(self) -> None:
         from services.demo import stop_all

@@ -29,8 +29,12 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
     from .harness import TelemetryLog, wait_until
 
     wait_until(lambda: online(session, rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
-    wait_until(lambda: all(ask(session, rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
-               20.0, 0.1, "both links ok")
+    wait_until(
+        lambda: all(ask(session, rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
+        20.0,
+        0.1,
+        "both links ok",
+    )
     trips0 = {side: ask(session, rig, side, "status").data.get("link_trips", 0) for side in ("master", "slave")}
     log = TelemetryLog(session, rig)
     try:

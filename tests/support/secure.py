@@ -16,8 +16,7 @@ def make_certs(dest: Path, *sans: str) -> None:
 
 def setup_dir(tmp: Path, *sans: str) -> Path:
     """``tmp`` as deploy/make-secure.sh leaves it (certs/, credentials.txt, <who>.json5)."""
-    subprocess.run(["bash", str(ROOT / "deploy" / "make-secure.sh"), str(tmp), *sans], check=True,
-                   capture_output=True)
+    subprocess.run(["bash", str(ROOT / "deploy" / "make-secure.sh"), str(tmp), *sans], check=True, capture_output=True)
     return tmp
 
 

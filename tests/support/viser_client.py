@@ -18,7 +18,7 @@ def decode_frame(frame: bytes) -> list[dict[str, Any]]:
     """The messages of one server -> client frame (zstd-compressed msgpack, then binary buffers)."""
     inner_len = int.from_bytes(frame[:8], "little")
     comp_len = int.from_bytes(frame[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + comp_len], max_output_size=inner_len)
+    inner = zstandard.ZstdDecompressor().decompress(frame[16 : 16 + comp_len], max_output_size=inner_len)
     return list(msgspec.msgpack.decode(inner)["messages"])
 
 
@@ -27,11 +27,28 @@ def client(port: int, origin: str | None) -> Iterator[ClientConnection]:
     """A websocket to the dashboard claiming ``origin`` (None: no Origin header), introduced as a
     browser is (viser builds a client's GUI after its first camera message)."""
     headers = {"Origin": origin} if origin is not None else None
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
-                 additional_headers=headers, open_timeout=10, max_size=None) as ws:
-        send(ws, {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (0.0, 0.0, 1.0),
-                  "image_height": 800, "image_width": 1200, "fov": 1.0, "near": 0.01, "far": 100.0,
-                  "look_at": (0.0, 0.0, 0.0), "up_direction": (0.0, 1.0, 0.0)})
+    with connect(
+        f"ws://127.0.0.1:{port}",
+        subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+        additional_headers=headers,
+        open_timeout=10,
+        max_size=None,
+    ) as ws:
+        send(
+            ws,
+            {
+                "type": "ViewerCameraMessage",
+                "wxyz": (1.0, 0.0, 0.0, 0.0),
+                "position": (0.0, 0.0, 1.0),
+                "image_height": 800,
+                "image_width": 1200,
+                "fov": 1.0,
+                "near": 0.01,
+                "far": 100.0,
+                "look_at": (0.0, 0.0, 0.0),
+                "up_direction": (0.0, 1.0, 0.0),
+            },
+        )
         yield ws
 
 
