@@ -9,7 +9,7 @@ delta P; :func:`verify` compares.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
 from .config import SimConfig
@@ -108,10 +108,10 @@ def replay(
 def verify(
     side: str,
     config: SimConfig,
-    inputs: list[Mapping[str, Any]],
-    received: list[Mapping[str, Any]],
-    ops: list[Mapping[str, Any]],
-    states: list[Mapping[str, Any]],
+    inputs: Sequence[Mapping[str, Any]],
+    received: Sequence[Mapping[str, Any]],
+    ops: Sequence[Mapping[str, Any]],
+    states: Sequence[Mapping[str, Any]],
 ) -> dict[str, Any]:
     """Replay ``side`` and compare with the recorded ``delta_p_bar`` of each ``/<side>/state``.
 

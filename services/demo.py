@@ -138,7 +138,7 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
                 return
             step += 1
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]
 
 
 def run_demo(args: argparse.Namespace) -> int:

@@ -298,14 +298,14 @@ class McapFile:
         self._w.add_message(ch, log_time=log_ns, data=data, publish_time=log_ns, sequence=self._seq)
 
     def flush(self) -> None:
-        self._w.flush()
+        self._w.flush()  # type: ignore[no-untyped-call]
 
     def tell(self) -> int:
-        return self._f.tell()
+        return int(self._f.tell())
 
     def close(self) -> None:
         try:
-            self._w.finish()
+            self._w.finish()  # type: ignore[no-untyped-call]
         finally:
             self._f.close()
 

@@ -139,18 +139,18 @@ def build(path: str | Path) -> str:
     margin_rows: list[tuple[str, str]] = []
     felt_rows: list[tuple[str, str]] = []
     if len(sides) == 2:
-        m, s = rec["master"], rec["slave"]
-        if len(m["t_s"]) != len(s["t_s"]):  # two clocks: the slave on the master's grid
-            s = {k: np.interp(tax["master"], tax["slave"], v) for k, v in s.items()}
+        m, sl = rec["master"], rec["slave"]
+        if len(m["t_s"]) != len(sl["t_s"]):  # two clocks: the slave on the master's grid
+            sl = {k: np.interp(tax["master"], tax["slave"], v) for k, v in sl.items()}
         scn = cfg.resolve_scenario()
         wall = math.radians(scn.wall.theta_w_deg) if scn.wall is not None else None
         quantum = cfg.encoder_quantum("slave")
-        out = metrics.compute(m, s, wall, quantum)
+        out = metrics.compute(m, sl, wall, quantum)
         push = (scn.intent.down_s, scn.intent.ramp_s) if isinstance(scn.intent, PushIntent) else None
         out.update(
             metrics.coupling_metrics(
                 m,
-                s,
+                sl,
                 wall,
                 cfg.dt_s,
                 (cfg.link.m2s_delay_s, cfg.link.s2m_delay_s),

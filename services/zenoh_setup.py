@@ -94,7 +94,7 @@ def open_session(conf: zenoh.Config) -> Any:
     config raises :class:`SystemExit` with one readable line (and exit status 1), never a hang:
     a client gives up after its connect timeout. Zenoh only says it could not connect, so the
     line adds what :func:`diagnose` finds out about the first endpoint."""
-    zenoh.try_init_log_from_env()  # Zenoh's own log, as RUST_LOG asks
+    zenoh.try_init_log_from_env()  # type: ignore[no-untyped-call]  # Zenoh's own log, as RUST_LOG asks
     try:
         return zenoh.open(conf)
     except Exception as err:  # zenoh.ZError, and config errors surfacing as other types

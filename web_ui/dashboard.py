@@ -37,6 +37,7 @@ import numpy as np
 
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
+from bilateral.scenarios import SCENARIOS
 from protocol import keys
 from protocol.client import ask, disagreements, online, set_delay, switch_coupling
 from protocol.gains import FieldSpec
@@ -44,7 +45,7 @@ from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
 from web_ui.buffers import RunningMetrics, SideBuffer, decimate, esc, plottable
 from web_ui.guard import make_server
-from web_ui.page import SCENARIOS, Page
+from web_ui.page import Page
 from web_ui.scene import Scene
 
 RAD2DEG = 180.0 / math.pi
@@ -341,7 +342,8 @@ class Dashboard:
             + " · ".join(lines)
             + "".join(f"\n\n⚠ **the stations disagree** on the {esc(d)}" for d in differ)
         )
-        conf = st_m.get("delay_s") if isinstance(st_m.get("delay_s"), dict) else {}
+        d = st_m.get("delay_s")
+        conf: dict[str, Any] = d if isinstance(d, dict) else {}
         configured = (num(conf.get("m2s_s")) + num(conf.get("s2m_s"))) * 1e3
         pages = self._all_pages()
         by_window: dict[float, Any] = {}

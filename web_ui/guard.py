@@ -109,11 +109,11 @@ def origin_check(guard: Guard, origins_for_port: Callable[[int], set[str]]) -> I
         kw["process_request"] = process_request
         return original(handler, host, port, **kw)
 
-    ws_server.serve = serve  # type: ignore[assignment]
+    ws_server.serve = serve  # type: ignore[assignment,misc]
     try:
         yield
     finally:
-        ws_server.serve = original  # type: ignore[assignment]
+        ws_server.serve = original  # type: ignore[misc]
 
 
 def message_filter(guard: Guard) -> None:

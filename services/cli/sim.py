@@ -116,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     print()
     print("| observer | RMSE slave (N m) | RMSE master (N m) |")
     print("|---|---:|---:|")
-    for n, o in m["observers"].items():  # type: ignore[union-attr]
+    for n, o in m["observers"].items():
         sel = " (selected)" if n == cfg.master.observer else ""
         print(f"| {n.upper()}{sel} | {o['rmse_slave_nm']:.4f} | {o['rmse_master_nm']:.4f} |")
     print()
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"contact episodes: {m['contact_episodes']}"
         + (
-            " (" + ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in m["contact_intervals_s"]) + ")"  # type: ignore[union-attr]
+            " (" + ", ".join(f"{a:.2f}–{b:.2f} s" for a, b in m["contact_intervals_s"]) + ")"
             if m["contact_episodes"]
             else ""
         )
