@@ -17,7 +17,7 @@ from typing import Any
 
 from bench.loop import print_table, timing
 from protocol.client import ask
-from tests.support.harness import ROOT, free_port, http_ok, running_rig, wait_until
+from services.testbed.rig import ROOT, free_port, http_ok, running_rig, wait_until
 
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 FLAGS = [

@@ -22,9 +22,9 @@ import numpy as np
 
 from protocol import keys
 from protocol.client import ask
-from tests.support.fault_probe import measure, partition
-from tests.support.harness import ROOT, Rig, TelemetryLog, free_port, running_rig, wait_until
-from tests.support.netns import why_not
+from services.testbed.fault_probe import measure, partition
+from services.testbed.netns import why_not
+from services.testbed.rig import ROOT, Rig, TelemetryLog, free_port, running_rig, wait_until
 
 
 def _free_space(rig: Any, s: Any) -> None:
@@ -160,10 +160,10 @@ def _row(label: str, fn: Any) -> tuple[str, dict[str, Any] | str]:
 
 
 def hostile() -> int:
-    """The adversarial run's attacks (tests/support/attacks.py), each with its figures."""
+    """The adversarial run's attacks (services/testbed/attacks.py), each with its figures."""
     import math
 
-    from tests.support import attacks
+    from services.testbed import attacks
 
     out: list[tuple[str, dict[str, Any]]] = []
     with running_rig("--coupling", "wave") as (rig, s):

@@ -21,7 +21,7 @@ import numpy as np
 
 from bilateral.sample import Sample
 from protocol.messages import ControlSample
-from tests.support.harness import free_port
+from services.testbed.rig import free_port
 
 
 def _zenoh_config(listen: list[str], connect: list[str], lowlatency: bool = False) -> Any:

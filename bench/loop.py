@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from protocol.client import ask
-from tests.support.harness import TelemetryLog, running_rig
+from services.testbed.rig import TelemetryLog, running_rig
 
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:

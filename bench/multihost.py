@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from tests.support.netns import Hosts, why_not
-from tests.support.secure import setup_dir
+from services.testbed.netns import Hosts, why_not
+from services.testbed.secure import setup_dir
 
 ADDR = {"a": "10.236.1.2", "b": "10.236.2.2", "r1": "10.236.1.1", "r2": "10.236.2.1"}
 
@@ -76,7 +76,7 @@ def _run(name: str, s: dict[str, list[str]], rate: float, n: int, secs: float) -
         normal = ["--rt-priority", "0"]  # the stations' default scheduling
         h.spawn("a", ["master", "--rig", "mh", "--rate-hz", str(rate), *normal, *s["master"]])
         h.spawn("b", ["slave", "--rig", "mh", "--rate-hz", str(rate), *normal, *s["slave"]])
-        r = h.run("a", ["-m", "tests.support.probe", "--rig", "mh", "--seconds", str(secs), *s["tool"]])
+        r = h.run("a", ["-m", "services.testbed.probe", "--rig", "mh", "--seconds", str(secs), *s["tool"]])
         if r.returncode != 0:
             raise SystemExit(f"{name}: probe failed: {r.stderr.strip()}")
         probe = json.loads(r.stdout.strip().splitlines()[-1])

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from bench.loop import print_table, timing
 from protocol.client import ask
-from tests.support.harness import running_rig
+from services.testbed.rig import running_rig
 
 
 def run(rate_hz: float, seconds: float, record_dir: Path | None) -> tuple[list[dict[str, float]], dict[str, dict]]:

@@ -132,7 +132,7 @@ def record(
 
 
 def run(args: Any) -> int:
-    from services.cli.common import tool_session
+    from services.zenoh_setup import tool_session
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

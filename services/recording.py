@@ -16,7 +16,8 @@ Channels (topic -> schema; ``<side>`` is ``master`` or ``slave``):
 
 Floats are written with Python's shortest round-trip repr, so every number reads back bit for bit;
 NaN ("not applicable") is written as null. A writer never blocks its producer: a bounded queue to a
-writer thread, drops counted (and written into the file), chunks flushed at least every second (a
+writer of its own (a process at a station, ``Recorder(process=True)``; a thread for ``teleop record``),
+drops counted (and written into the file), chunks flushed at least every second (a
 SIGKILL loses at most that, and the file still reads: :func:`read`), a full disk or an unwritable path
 is one warning line and the producer carries on.
 """
@@ -175,7 +176,7 @@ def encode(msg: dict[str, Any]) -> bytes:
 
 def header(sides: list[str], config: dict[str, Any], dt_s: float, mode: str, rig: str = "") -> dict[str, Any]:
     """The ``/config`` message every recording starts with."""
-    from services.cli import version
+    from services import version
 
     return {
         "software_version": version(),
@@ -194,7 +195,8 @@ def tick_messages(
 ) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """(topic, log time ns, message) for a batch of ticks of one station: the record rows (one per
     tick, aligned with ``inputs``) and the :class:`bilateral.record.TickLog` batch. The per-tick
-    messages come out JSON-clean already (NaN as None), so :func:`encode_clean` needs no walk."""
+    messages come out JSON-clean already (NaN as None), so the writer encodes them without :func:`clean`'s walk
+    (``_Writer.write(..., is_clean=True)``)."""
     names = list(rows)
     cols = [[v if v == v and v not in _INF else None for v in rows[name]] for name in names]
     ops_at: dict[int, list[Any]] = {}

@@ -48,7 +48,7 @@ def _status(side: str, rig: str, cfg: Any, t_start: float, scenario: str) -> dic
 
 
 def publish(args: argparse.Namespace) -> int:
-    from services.cli.common import tool_session
+    from services.zenoh_setup import tool_session
 
     if not (args.speed > 0 and math.isfinite(args.speed)):
         print("teleop replay: --speed must be a positive number", file=sys.stderr)

@@ -588,10 +588,29 @@ class StationRuntime:
             timer.done()
 
 
-def load_plant_factory(spec: str) -> PlantFactory:
-    """``module:Factory`` -> the callable, or a :class:`ConfigError` saying what is wrong."""
-    import importlib
+#: The entry-point group a package names its plants in (``[project.entry-points."teleop.plants"]``).
+PLANT_GROUP = "teleop.plants"
 
+
+def plant_names() -> list[str]:
+    """The plants installed packages offer by name (the :data:`PLANT_GROUP` entry points)."""
+    from importlib.metadata import entry_points
+
+    return sorted(ep.name for ep in entry_points(group=PLANT_GROUP))
+
+
+def load_plant_factory(spec: str) -> PlantFactory:
+    """A plant's name (an entry point of :data:`PLANT_GROUP`, e.g. ``daq-example``) or
+    ``module:Factory`` -> the callable, or a :class:`ConfigError` saying what is wrong."""
+    import importlib
+    from importlib.metadata import entry_points
+
+    if ":" not in spec:
+        found = [ep for ep in entry_points(group=PLANT_GROUP) if ep.name == spec]
+        if not found:
+            names = ", ".join(plant_names()) or "none installed"
+            raise ConfigError("plant", f"{spec!r} is neither an installed plant ({names}) nor module:Factory")
+        spec = found[0].value
     module_name, sep, attr = spec.partition(":")
     if not sep or not module_name or not attr:
         raise ConfigError("plant", f"{spec!r} is not module:Factory (e.g. examples.daq_plant:make_plant)")

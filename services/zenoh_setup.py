@@ -231,3 +231,8 @@ def load_config_file(path: str) -> zenoh.Config:
             "credentials with deploy/make-secure.sh DIR and use DIR's configurations"
         )
     return conf
+
+
+def tool_session(args: argparse.Namespace) -> Any:
+    """A tool's session (the CLI's commands, bag, replay --publish) from its Zenoh arguments."""
+    return open_session(make_config(args, "tool"))

@@ -123,7 +123,7 @@ def test_the_router_names_the_endpoint_it_listens_on() -> None:
     import subprocess
     import sys
 
-    from support.harness import ROOT, free_port
+    from services.testbed.rig import ROOT, free_port
 
     port = free_port()
     p = subprocess.Popen(

@@ -7,9 +7,9 @@ import subprocess
 import sys
 
 import pytest
-from support.harness import ROOT, running_rig
 
 from protocol.client import ask
+from services.testbed.rig import ROOT, running_rig
 
 pytestmark = [pytest.mark.network]
 

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.harness import TelemetryLog, running_rig, teleop
 
 from bilateral.environment import wall_preset
 from bilateral.metrics import contact_intervals, verdict
 from bilateral.scenarios import ScenarioParams
 from protocol.client import ask
+from services.testbed.rig import TelemetryLog, running_rig, teleop
 
 pytestmark = [pytest.mark.network]
 

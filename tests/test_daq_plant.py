@@ -9,13 +9,13 @@ import sys
 import numpy as np
 import pytest
 from support.fake_daq import make_plant
-from support.harness import ROOT, running_rig, wait_until
 
 from bilateral import metrics
 from bilateral.config import SimConfig
 from bilateral.simulator import Simulation, simulate, simulated_plant
 from examples.daq_plant import DaqPlant, PlaceholderDevice
 from protocol.client import ask
+from services.testbed.rig import ROOT, running_rig, wait_until
 
 RAD2DEG = 180.0 / math.pi
 
@@ -79,3 +79,18 @@ def test_a_bad_plant_option_is_one_line() -> None:
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("teleop: error: plant: cannot import 'nowhere'")
+
+
+def test_installed_plants_are_found_by_name_and_a_wrong_name_lists_them() -> None:
+    """`--plant daq-example` is the example driver through the teleop.plants entry points (installed
+    with the package, so it works from any directory); module:Factory still works; a wrong name
+    says which plants are installed."""
+    import examples.daq_plant
+    from bilateral.params import ConfigError
+    from services.station import load_plant_factory, plant_names
+
+    assert "daq-example" in plant_names()
+    assert load_plant_factory("daq-example") is examples.daq_plant.make_plant
+    assert load_plant_factory("examples.daq_plant:make_plant") is examples.daq_plant.make_plant
+    with pytest.raises(ConfigError, match="daq-example"):
+        load_plant_factory("no-such-plant")

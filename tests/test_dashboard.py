@@ -17,9 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 
 from protocol.client import ask
+from services.testbed.rig import ROOT, free_port, http_ok, running_rig, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 

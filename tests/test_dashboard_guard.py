@@ -26,12 +26,12 @@ import pytest
 import viser
 import zenoh
 from support import viser_client
-from support.attacks import rss_mb
-from support.harness import ROOT, free_port, http_ok, running_rig, wait_until
 
 from protocol import keys
 from protocol.client import ask
 from protocol.messages import Telemetry
+from services.testbed.attacks import rss_mb
+from services.testbed.rig import ROOT, free_port, http_ok, running_rig, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 

@@ -11,10 +11,10 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from support.harness import ROOT, free_port, http_ok, wait_until
 
 from protocol import keys
 from protocol.messages import Reply, Telemetry
+from services.testbed.rig import ROOT, free_port, http_ok, wait_until
 
 pytestmark = [pytest.mark.network]
 

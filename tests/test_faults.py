@@ -17,9 +17,9 @@ import uuid
 
 import numpy as np
 import pytest
-from support.harness import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
 
 from protocol.client import ask
+from services.testbed.rig import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
 
 pytestmark = [pytest.mark.network]
 

@@ -1,7 +1,7 @@
 """The adversarial run's sample attacks, re-run against real stations over Zenoh on loopback.
 
 Every attacker reads the live stream first (the live epoch, the next sequence number, a current
-stamp: tests/support/forger.py), so nothing here relies on it being polite. Figures print with
+stamp: services/testbed/forger.py), so nothing here relies on it being polite. Figures print with
 ``pytest -s``; ``teleop bench faults --hostile`` prints the same table.
 """
 
@@ -11,10 +11,10 @@ import math
 import time
 
 import pytest
-from support import attacks
-from support.harness import running_rig
 
 from protocol.client import ask
+from services.testbed import attacks
+from services.testbed.rig import running_rig
 
 pytestmark = [pytest.mark.network]
 
@@ -89,7 +89,7 @@ def test_each_station_reports_both_directions_of_the_link_truly() -> None:
             m, sl = (ask(s, r.name, x, "status").data for x in ("master", "slave"))
             return m["link"], m["link_out"], sl["link"], sl["link_out"]
 
-        from support.harness import wait_until
+        from services.testbed.rig import wait_until
 
         wait_until(lambda: states() == ("ok", "lost", "lost", "unknown"), 10.0, 0.2, "m2s reported lost on both")
         assert ask(s, r.name, "slave", "delay.set", {"loss": 0.0}).ok

@@ -19,9 +19,9 @@ import pytest
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Schema
-from support.harness import ROOT, teleop
 
 from services.recording import MAX_CHUNK_BYTES, McapFile, create, unique
+from services.testbed.rig import ROOT, teleop
 
 
 def one_line(proc: subprocess.CompletedProcess[str]) -> str:

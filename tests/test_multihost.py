@@ -8,7 +8,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from support.netns import Hosts, why_not
+
+from services.testbed.netns import Hosts, why_not
 
 REASON = why_not()
 pytestmark = [
@@ -19,7 +20,7 @@ pytestmark = [
 
 
 def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]
-    r = h.run(host, ["-m", "tests.support.probe", "--seconds", str(seconds), *zenoh_args])
+    r = h.run(host, ["-m", "services.testbed.probe", "--seconds", str(seconds), *zenoh_args])
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     print(

@@ -14,7 +14,6 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from support.harness import TelemetryLog, running_rig, teleop, wait_until
 
 from bilateral import metrics
 from bilateral.config import SimConfig
@@ -23,6 +22,7 @@ from bilateral.simulator import simulate
 from protocol import keys
 from protocol.client import ask
 from protocol.messages import SCHEMA_VERSION, ControlSample, Request
+from services.testbed.rig import TelemetryLog, running_rig, teleop, wait_until
 
 pytestmark = [pytest.mark.network]
 

@@ -86,3 +86,44 @@ def test_layers_import_only_downwards() -> None:
     assert bad == {}
     services_to_web = {f for f, names in project_imports("services").items() if "web_ui" in names}
     assert services_to_web <= {"services/cli/dashboard.py"}, services_to_web
+
+
+def _modules_imported(path: Path) -> set[str]:
+    """Every module a file imports, in full (``services.cli.common``), wherever the import stands."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}
+    return out
+
+
+def test_nothing_outside_the_cli_imports_the_cli() -> None:
+    """The CLI is the top: recordings, bag, replay, the stations and the dashboard never import it
+    (they once did, through a 15-module circle); the shared pieces live below it."""
+    users = {
+        str(f.relative_to(PROJECT)): sorted(m for m in _modules_imported(f) if m.split(".")[:2] == ["services", "cli"])
+        for pkg in ("bilateral", "protocol", "services", "web_ui", "bench", "examples")
+        for f in sorted((PROJECT / pkg).rglob("*.py"))
+        if not str(f.relative_to(PROJECT)).startswith("services/cli/")
+    }
+    assert {f: m for f, m in users.items() if m} == {}
+
+
+def test_bench_and_the_stations_never_import_the_tests() -> None:
+    """What the suite and `teleop bench` share is services/testbed; bench imports no test module."""
+    bad = {f: sorted(n & {"tests", "support", "conftest"}) for f, n in project_imports("bench").items()}
+    assert {f: n for f, n in bad.items() if n} == {}
+
+
+def test_the_cli_docstring_lists_every_command() -> None:
+    import argparse
+    import re
+
+    import services.cli as cli
+
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    listed = set(re.findall(r"^    teleop (\S+)", cli.__doc__ or "", re.M))
+    assert listed == set(sub.choices), (sorted(set(sub.choices) - listed), sorted(listed - set(sub.choices)))

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
-from support.harness import ROOT, running_rig, teleop, wait_until
 
 from protocol.client import ask
+from services.testbed.rig import ROOT, running_rig, teleop, wait_until
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 
@@ -245,9 +245,9 @@ def test_replay_publish_shows_a_recording_as_if_live(tmp_path: Path) -> None:
     """A recorded simulation re-published at 4x on a rig: both sides' telemetry arrives with the
     recorded values, and both stations look online (their liveliness tokens)."""
     import zenoh
-    from support.harness import TelemetryLog, free_port
 
     from protocol.client import online
+    from services.testbed.rig import TelemetryLog, free_port
 
     f = tmp_path / "sim.mcap"
     assert teleop("sim", "--duration", "4", "--record", str(f), "--quiet").returncode == 0

@@ -15,11 +15,11 @@ import time
 import msgpack
 import numpy as np
 import pytest
-from support.forger import Forger
-from support.harness import TelemetryLog, running_rig, teleop, wait_until
 
 from protocol import keys
 from protocol.client import ask
+from services.testbed.forger import Forger
+from services.testbed.rig import TelemetryLog, running_rig, teleop, wait_until
 
 pytestmark = [pytest.mark.network]
 RAD2DEG = 180.0 / math.pi
@@ -240,12 +240,12 @@ def test_wrong_types_and_disagreements_get_an_answer() -> None:
 def test_a_three_second_partition_ends_without_a_jump() -> None:
     """veth down for 3 s between the stations' namespaces, then up: TCP delivers its backlog at once;
     the slave drops it (stale by the sender's clock) and glides back."""
-    from support.netns import why_not
+    from services.testbed.netns import why_not
 
     reason = why_not()
     if reason is not None:
         pytest.skip(f"network namespaces: {reason}")
-    from tests.support.fault_probe import partition
+    from services.testbed.fault_probe import partition
 
     out = partition(3.0)
     print(f"partition 3 s: {out}")

@@ -15,13 +15,13 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from support.harness import ROOT, TelemetryLog, free_port, wait_until
-from support.secure import make_certs, password, setup_dir
 
 from protocol import keys
 from protocol.client import ask, online
 from protocol.messages import Reply, Request
 from services.demo import stop_all
+from services.testbed.rig import ROOT, TelemetryLog, free_port, wait_until
+from services.testbed.secure import make_certs, password, setup_dir
 
 pytestmark = [
     pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make certificates"),

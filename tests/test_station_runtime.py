@@ -7,12 +7,12 @@ import threading
 import time
 
 import pytest
-from support.harness import Rig, wait_until
 
 from bilateral.config import SimConfig
 from bilateral.params import as_dict
 from services.requests import SetLink
 from services.station import Mailbox
+from services.testbed.rig import Rig, wait_until
 
 
 def _loop(box: Mailbox, take_after_s: float, apply_s: float, applied: list[object]) -> threading.Thread:

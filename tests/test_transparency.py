@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.harness import teleop
 
 from bilateral import coupling as cp
 from bilateral import delaymap, zwidth
 from bilateral.config import SimConfig
 from bilateral.sample import Sample
 from bilateral.transparency import free_space, measure, relate
+from services.testbed.rig import teleop
 
 DT = 0.005
 WALL = 0.087  # rad

@@ -10,9 +10,9 @@ import uuid
 from pathlib import Path
 
 import pytest
-from support.harness import free_port
 
 from bilateral.params import ConfigError
+from services.testbed.rig import free_port
 from services.units import delay_warnings, fix_negative_values, parse_duration_ms, parse_percent
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,12 +5,16 @@
     teleop slave       the slave station (environment side)
     teleop router      a Zenoh router for setups that need one
     teleop dashboard   the live web dashboard
-    teleop delay       show or set the emulated network delay, jitter and loss
-    teleop gains       show or set controller, observer and impedance gains
-    teleop scenario    start or stop a scenario on both stations
     teleop status      both stations at a glance (or --json)
+    teleop scenario    start or stop a scenario on both stations
+    teleop delay       show or set the emulated network delay, jitter and loss
+    teleop coupling    show the coupling, or switch both stations to another one
+    teleop gains       show or set controller, observer and impedance gains
+    teleop record      record a rig (MCAP, like a bag)
+    teleop replay      re-run a recording offline (--verify), or re-publish it (--publish)
+    teleop report      a recording as one self-contained HTML page
     teleop sim         one lock-step simulation, metrics in degrees and N m
-    teleop experiment  the paper's comparisons beside its published values
+    teleop experiment  the paper's comparisons, the delay couplings' map, the master's Z-width
     teleop bench       benchmarks that print their figures
 
 Configuration errors (unknown keys, out-of-range values, bad files) print one line naming the
@@ -25,6 +29,7 @@ import sys
 from collections.abc import Sequence
 
 from bilateral.params import ConfigError
+from services import version
 from services.cli import (
     bench,
     coupling,
@@ -64,17 +69,6 @@ GROUPS = (
 
 #: Options whose value may start with "-" (a negative number with a unit, reported as negative).
 VALUE_OPTIONS = ("--m2s", "--s2m", "--jitter", "--loss")
-
-
-def version() -> str:
-    """The installed package's version (or "unknown" when run from an uninstalled tree)."""
-    from importlib.metadata import PackageNotFoundError
-    from importlib.metadata import version as installed
-
-    try:
-        return installed("bilateral-teleop")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 from typing import Any
 
 from bilateral.params import ConfigError
@@ -13,14 +11,9 @@ BENCHMARKS = ("sim", "loop", "link", "dashboard", "multihost", "faults", "coupli
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``bench/<which>.py`` of the checkout this package runs from (bench/ is not installed)."""
+    """Run the benchmark ``bench.<which>`` (installed with the package)."""
     import importlib
 
-    root = Path(__file__).resolve().parents[2]
-    if not (root / "bench" / f"{args.which}.py").is_file():
-        raise ConfigError("bench", f"the benchmarks run from a checkout; no bench/{args.which}.py under {root}")
-    if str(root) not in sys.path:
-        sys.path.insert(0, str(root))
     module = importlib.import_module(f"bench.{args.which}")
     if args.hostile:
         if args.which != "faults":

@@ -65,10 +65,11 @@ def base_config(args: argparse.Namespace) -> SimConfig:
     return load_config_file(getattr(args, "config", None))
 
 
-def tool_session(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    from services.zenoh_setup import make_config, open_session
+def tool_session(args: argparse.Namespace) -> Any:
+    """:func:`services.zenoh_setup.tool_session`, imported when a command needs it (not at start)."""
+    from services.zenoh_setup import tool_session as open_tool_session
 
-    return open_session(make_config(args, "tool"))
+    return open_tool_session(args)
 
 
 def sides(arg: str | None) -> list[str]:

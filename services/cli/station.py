@@ -76,8 +76,9 @@ def add_parser(sub: Any) -> None:
         )
         st.add_argument(
             "--plant",
-            metavar="MODULE:FACTORY",
-            help="the arm: a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
+            metavar="NAME|MODULE:FACTORY",
+            help="the arm: an installed plant's name (entry-point group teleop.plants, e.g. daq-example) "
+            "or a factory (side, config, clock, period_s) -> Plant, e.g. a DAQ driver; "
             "default: the simulated APAM rig",
         )
         st.add_argument(

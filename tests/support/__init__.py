@@ -1,1 +1,2 @@
-"""Test support: harnesses that start real stations, and fakes of what the project talks to."""
+"""Test support: fakes of what the project talks to (a DAQ card, a viser client). The rigs and probes
+the suite starts are in services/testbed, shared with `teleop bench`."""

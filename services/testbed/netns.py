@@ -91,8 +91,8 @@ class Hosts:
         return ["ip", "netns", "exec", self.ns[host], *argv]
 
     def spawn(self, host: str, teleop_args: list[str], cwd: Path = ROOT) -> subprocess.Popen[str]:
-        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in tests.support.harness)."""
-        from .harness import REALTIME
+        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in services.testbed.rig)."""
+        from .rig import REALTIME
 
         if REALTIME and teleop_args[:1] in (["master"], ["slave"]) and "--rt-priority" not in teleop_args:
             teleop_args = [*teleop_args, "--rt-priority", "50"]

@@ -36,7 +36,7 @@ REALTIME = os.geteuid() == 0 and not os.environ.get("TELEOP_TEST_NORMAL_PRIORITY
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        return int(s.getsockname()[1])
 
 
 class Rig:
@@ -89,7 +89,7 @@ def http_ok(port: int, host: str = "127.0.0.1") -> bool:
 
     try:
         with urllib.request.urlopen(f"http://{host}:{port}/", timeout=1.0) as r:
-            return r.status == 200
+            return bool(r.status == 200)
     except OSError:
         return False
 

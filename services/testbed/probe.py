@@ -1,4 +1,4 @@
-"""Run a scenario on running stations and report what a user would check (``python -m tests.support.probe``).
+"""Run a scenario on running stations and report what a user would check (``python -m services.testbed.probe``).
 
 Opens a tool session with the usual Zenoh options, starts ``free-space`` on both stations,
 collects both sides' telemetry for ``--seconds``, and prints one JSON object: L2 of theta_m - theta_s
@@ -26,7 +26,7 @@ RAD2DEG = 180.0 / math.pi
 
 
 def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space") -> dict[str, Any]:
-    from .harness import TelemetryLog, wait_until
+    from .rig import TelemetryLog, wait_until
 
     wait_until(lambda: online(session, rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
     wait_until(
@@ -66,7 +66,7 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="tests.support.probe")
+    p = argparse.ArgumentParser(prog="services.testbed.probe")
     p.add_argument("--seconds", type=float, default=6.0)
     add_zenoh_arguments(p)
     args = p.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Measures a fault from inside a host: ``python -m tests.support.fault_probe --rig R --connect ...``.
+"""Measures a fault from inside a host: ``python -m services.testbed.fault_probe --rig R --connect ...``.
 
 Starts free space on both stations, prints ``READY`` and waits for one line on stdin,
 ``FAULT <t_start> <t_end>`` (monotonic seconds, shared by every namespace of the machine), then
@@ -53,9 +53,9 @@ def measure(
 
 
 def main() -> int:
-    from tests.support.harness import TelemetryLog, wait_until
+    from services.testbed.rig import TelemetryLog, wait_until
 
-    p = argparse.ArgumentParser(prog="tests.support.fault_probe")
+    p = argparse.ArgumentParser(prog="services.testbed.fault_probe")
     p.add_argument("--side", default="slave", help="the station whose figures are reported")
     p.add_argument("--after", type=float, default=4.0)
     add_zenoh_arguments(p)
@@ -95,7 +95,7 @@ def partition(seconds: float, rig: str = "part") -> dict[str, Any]:
     the slave's figures (:func:`measure`), watched from inside the slave's host. Needs root."""
     import subprocess
 
-    from tests.support.netns import ROOT, Hosts
+    from services.testbed.netns import ROOT, Hosts
 
     with Hosts("a", "b") as h:
         va, vb = h.link("a", "10.239.0.1", "b", "10.239.0.2")
@@ -107,7 +107,7 @@ def partition(seconds: float, rig: str = "part") -> dict[str, Any]:
                 [
                     sys.executable,
                     "-m",
-                    "tests.support.fault_probe",
+                    "services.testbed.fault_probe",
                     "--rig",
                     rig,
                     "--connect",

@@ -1,7 +1,7 @@
 """The adversarial run's sample attacks against real stations, each measured the same way for the
 test suite and for ``teleop bench faults --hostile``.
 
-Every attack forges on top of the live stream (:class:`support.forger.Forger`: the live epoch, the
+Every attack forges on top of the live stream (:class:`services.testbed.forger.Forger`: the live epoch, the
 next sequence number), so it is judged by what it claims, not by a clumsy header. Each returns the
 figures the issue asks for: the reflected torque, arm travel, the largest delta P step beside the
 steady one, the outage (ticks the victim's link was down) and what the door said.
@@ -21,7 +21,7 @@ import numpy as np
 from protocol.client import ask
 
 from .forger import Forger
-from .harness import TelemetryLog
+from .rig import TelemetryLog
 
 RAD2DEG = 180.0 / math.pi
 

@@ -1,0 +1,1 @@
+"""Examples: a DAQ plant driver (``--plant daq-example``) and a protocol client."""
