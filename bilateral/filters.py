@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 
 class SecondOrderZOH:
@@ -39,6 +38,12 @@ class SecondOrderZOH:
             self._discretise(dt)
 
     def _discretise(self, dt: float) -> None:
+        # scipy.linalg is imported here, when a filter is first discretised, not with the package: it
+        # is a quarter of a second of every `teleop` command's start. The 2x2 system has a closed form,
+        # but scipy's Pade expm is kept on purpose: every recording made so far replays bit for bit,
+        # and the paper's figures stay bit-identical (tests/test_purity.py pins both choices).
+        from scipy.linalg import expm
+
         a = np.array([[0.0, 1.0], [-self.k / self.m, -self.b / self.m]])
         bvec = np.array([0.0, self.g / self.m])
         aug = np.zeros((3, 3))

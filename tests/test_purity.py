@@ -127,3 +127,20 @@ def test_the_cli_docstring_lists_every_command() -> None:
     sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     listed = set(re.findall(r"^    teleop (\S+)", cli.__doc__ or "", re.M))
     assert listed == set(sub.choices), (sorted(set(sub.choices) - listed), sorted(listed - set(sub.choices)))
+
+
+def test_the_cli_starts_without_the_heavy_science() -> None:
+    """`teleop --version` and every command's start import neither scipy.linalg nor scipy.integrate,
+    viser nor matplotlib: each is imported where it is used (a filter's first discretisation, a
+    reference run, the dashboard, a figure). (zenoh's binding itself costs 3 ms and comes with the
+    connection arguments.)"""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, services.cli as c; c.build_parser(); "
+        "print(' '.join(m for m in ('scipy.linalg', 'scipy.integrate', 'viser', 'matplotlib') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=PROJECT)
+    assert out.stdout.strip() == "", out.stdout
