@@ -2,7 +2,7 @@
 
 Every other place that knows the sample's fields derives them from :class:`Sample`: the wire codec
 (``protocol/messages.py``: field order, integer or float, the accepted range), the recordings'
-JSON Schemas (``services/recording.py``), replay and the tick log. Adding a field touches this file
+JSON Schemas (``services/recording/schema.py``), replay and the tick log. Adding a field touches this file
 and the code that fills and reads it, nothing else.
 
 A field's *wire range* is what the decoder lets through at all (anything outside is malformed);
