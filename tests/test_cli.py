@@ -83,9 +83,25 @@ def test_bad_config_file_gives_one_line_and_status_2(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "duration" in proc.stderr
 
 
-def test_experiment_paper_json_and_tables(tmp_path: Path) -> None:
-    proc = teleop("experiment", "paper", "--json", "--out", str(tmp_path))
-    out = json.loads(proc.stdout)
+def test_experiment_paper_json_and_tables(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`teleop experiment paper`, in this process: the paper's runs are computed once, and both the
+    JSON (with --out's files) and the markdown tables are rendered from them by the command itself."""
+    import services.cli
+    from bilateral import experiment
+
+    real, kept = experiment.run_paper, []
+
+    def once(*args: object, **kw: object) -> object:  # the second command renders the same runs
+        if not kept:
+            kept.append(real(*args, **kw))  # type: ignore[arg-type]
+        return kept[0]
+
+    monkeypatch.setattr(experiment, "run_paper", once)
+    assert services.cli.main(["experiment", "paper", "--json", "--out", str(tmp_path)]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
     assert set(out["table3"]) == {"pid", "tsmc", "fntsmc"}
     assert out["table3"]["pid"]["paper"]["l2_ms_deg"] == 0.6496
     verdicts = {c["text"]: c["reproduced"] for c in out["claims"]}
@@ -98,13 +114,15 @@ def test_experiment_paper_json_and_tables(tmp_path: Path) -> None:
     fnt = out["table3"]["fntsmc"]
     assert fnt["simulated"]["l2_ms_deg"] < 0.4  # the slave tracks theta_m itself (0.29 deg measured)
     assert set(fnt["simulated_received_velocity"]) == set(fnt["simulated"])
-    assert "done" in proc.stderr  # progress went to stderr
+    assert "done" in cap.err  # progress went to stderr
     assert len(list(tmp_path.glob("*.csv"))) == 8
-    md = teleop("experiment", "paper", "--quiet").stdout
+    assert services.cli.main(["experiment", "paper", "--quiet"]) == 0
+    md = capsys.readouterr().out
     assert "## Table 3" in md and "| PID sim | paper |" in md.replace("  ", " ")
     assert "- Table 3 ordering PID > TSMC > FNTSMC+AFOB for θm−θs  L2[e]: reproduced (" in md
     assert "- FNTSMC+AFOB free-space errors within a factor 2 of Table 3: **NOT reproduced** (" in md
     assert "from the received ω_m" in md
+    assert len(kept) == 1
 
 
 def test_rtob_driving_a_controller_warns_in_one_line_and_runs() -> None:

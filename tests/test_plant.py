@@ -1,8 +1,15 @@
-"""The fixed-step simulated rig against scipy's Radau at tight tolerances, and its sensors."""
+"""The fixed-step simulated rig against scipy's Radau at tight tolerances, and its sensors.
+
+The Radau trajectories (rtol 1e-10, atol 1e-12) are stored in ``tests/golden/radau.npz``: they cost
+~55 s to integrate and never change with the project's code. ``python tests/test_plant.py`` writes
+them again; ``test_the_stored_radau_references_are_radau`` recomputes the start of
+each one, so a stale or doctored file fails.
+"""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,13 +42,32 @@ def radau_reference(wall: Wall | None, bias: float, steps: int) -> np.ndarray:
     return np.array(out)
 
 
-def run_both(wall: Wall | None, bias: float, steps: int = 1200):  # type: ignore[no-untyped-def]
+GOLDEN = Path(__file__).resolve().parent / "golden" / "radau.npz"
+#: name -> (wall preset or None, delta P bias, periods)
+CASES = {"free": (None, 0.0, 1200), "soft": ("soft", 0.35, 800), "stiff": ("stiff", 0.35, 800),
+         "stiff-literal": ("stiff-literal", 0.35, 800)}
+
+
+def _wall(preset: str | None) -> Wall | None:
+    return Wall(wall_preset(preset)) if preset is not None else None
+
+
+def stored_reference(name: str) -> np.ndarray:
+    with np.load(GOLDEN) as z:
+        return np.asarray(z[name])
+
+
+def run_both(name: str):  # type: ignore[no-untyped-def]
+    preset, bias, steps = CASES[name]
+    wall = _wall(preset)
     rig = SimulatedAPAM(NominalParams(), RigParams(inertia_factor=0.9), wall)
     th_rk4 = []
     for k in range(steps):
         rig.step(chirp_dp(k, bias), 0.0, DT)
         th_rk4.append(rig.theta)
-    return np.array(th_rk4), radau_reference(wall, bias, steps), rig
+    ref = stored_reference(name)
+    assert ref.shape == (steps,)
+    return np.array(th_rk4), ref, wall
 
 
 ENCODER_COUNT_RAD = 2 * math.pi / 4096
@@ -49,7 +75,7 @@ TOL_RAD = 0.01 * ENCODER_COUNT_RAD  # 1 % of one encoder count = 1.5e-5 rad
 
 
 def test_rk4_matches_radau_in_free_motion() -> None:
-    a, b, _ = run_both(None, 0.0)
+    a, b, _ = run_both("free")
     assert np.max(np.abs(b)) > math.radians(20)  # the chirp really swings the arm
     # 2.5 ms RK4 substeps, exact pressures: measured 2.9e-6 rad over 6 s; bound 1 % of a count.
     assert np.max(np.abs(a - b)) < TOL_RAD
@@ -57,13 +83,27 @@ def test_rk4_matches_radau_in_free_motion() -> None:
 
 @pytest.mark.parametrize("preset", ["soft", "stiff", "stiff-literal"])
 def test_rk4_matches_radau_into_a_wall(preset: str) -> None:
-    wall = Wall(wall_preset(preset))
-    a, b, rig = run_both(wall, 0.35, steps=800)
+    a, b, wall = run_both(preset)
     inside = b > wall.theta_w
     assert 0.5 < np.mean(inside) < 1.0  # it hits the wall and spends most of the run pushing
     # Located switching instants and 1 ms substeps near contact: measured 6.4e-6 rad (soft),
     # 1.8e-7 rad (stiff, stiff-literal); bound 1 % of an encoder count.
     assert np.max(np.abs(a - b)) < TOL_RAD
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_stored_radau_references_are_radau(name: str) -> None:
+    """The first 60 periods of each stored trajectory, integrated again now (the wall cases reach
+    it within them: the bias pushes the arm there at once), agree to 1e-9 rad."""
+    preset, bias, _ = CASES[name]
+    again = radau_reference(_wall(preset), bias, 60)
+    assert np.max(np.abs(again - stored_reference(name)[:60])) < 1e-9
+
+
+def write_golden() -> None:
+    GOLDEN.parent.mkdir(exist_ok=True)
+    np.savez_compressed(GOLDEN, **{n: radau_reference(_wall(p), b, k) for n, (p, b, k) in CASES.items()})
+    print(f"wrote {GOLDEN}")
 
 
 def test_encoder_and_pressure_quantisation() -> None:
@@ -96,3 +136,7 @@ def test_regulator_lag_fills_faster_than_it_exhausts() -> None:
     fall = (3.0 - rig.p2) / 1.0
     assert rise == pytest.approx(1 - math.exp(-1), rel=1e-9)
     assert fall == pytest.approx(1 - math.exp(-27 / 33), rel=1e-9)
+
+
+if __name__ == "__main__":
+    write_golden()
