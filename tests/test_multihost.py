@@ -36,6 +36,10 @@ def check(out: dict) -> None:  # type: ignore[type-arg]
         assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
         drops = dict(st["sample_drops"])
         late = drops.pop("stale", 0)  # arrived over 100 ms later than the best path: dropped by design
+        # a start on a loaded host: the first samples came slow, the offset was learnt from them, and the
+        # first one over the normal path looks stamped in the future; the next re-learns (one sample)
+        early = drops.pop("early", 0)
+        assert early <= 1, (side, st["sample_drops"])
         assert sum(drops.values()) == 0, (side, st["sample_drops"])  # nothing malformed or out of order
         # and late ones are rare: measured 0-1 in a run (route set-up across the routers)
         assert late <= 0.01 * st["samples_received"], (side, late, st["samples_received"])
