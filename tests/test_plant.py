@@ -44,8 +44,12 @@ def radau_reference(wall: Wall | None, bias: float, steps: int) -> np.ndarray:
 
 GOLDEN = Path(__file__).resolve().parent / "golden" / "radau.npz"
 #: name -> (wall preset or None, delta P bias, periods)
-CASES = {"free": (None, 0.0, 1200), "soft": ("soft", 0.35, 800), "stiff": ("stiff", 0.35, 800),
-         "stiff-literal": ("stiff-literal", 0.35, 800)}
+CASES = {
+    "free": (None, 0.0, 1200),
+    "soft": ("soft", 0.35, 800),
+    "stiff": ("stiff", 0.35, 800),
+    "stiff-literal": ("stiff-literal", 0.35, 800),
+}
 
 
 def _wall(preset: str | None) -> Wall | None:
