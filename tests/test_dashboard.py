@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from protocol.client import ask
-from services.testbed.rig import ROOT, free_port, http_ok, running_rig, wait_until
+from services.testbed.rig import PATIENCE, ROOT, free_port, http_ok, running_rig, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 
@@ -67,9 +67,10 @@ def dashboard_page(width: int, height: int = 1000) -> Iterator[tuple[Any, Any, A
             with playwright.sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
                 page = browser.new_page(viewport={"width": width, "height": height})
+                page.set_default_timeout(PATIENCE * 30_000)
                 wait_until(lambda: http_ok(port), 30.0, 0.2, "dashboard HTTP")
                 page.goto(f"http://127.0.0.1:{port}/")
-                page.get_by_text("master online").wait_for(timeout=30_000)
+                page.get_by_text("master online").wait_for(timeout=PATIENCE * 30_000)
                 yield rig, s, page
                 browser.close()
         finally:
@@ -81,19 +82,19 @@ def dashboard_page(width: int, height: int = 1000) -> Iterator[tuple[Any, Any, A
 
 def test_dashboard_shows_data_and_steers_the_stations() -> None:
     with dashboard_page(1500) as (rig, s, page):
-        page.get_by_text("slave online").wait_for(timeout=30_000)
+        page.get_by_text("slave online").wait_for(timeout=PATIENCE * 30_000)
         # plot data arrives: the loop line is filled from telemetry, the summary table too
         page.get_by_role("tab", name="Actuation & network").click()
-        page.get_by_text("deadline misses: master").wait_for(timeout=20_000)
+        page.get_by_text("deadline misses: master").wait_for(timeout=PATIENCE * 20_000)
         assert "link trips: master " in page.inner_text("body")  # counts shown (a loaded CI may trip)
         page.get_by_role("tab", name="Summary").click()
-        page.get_by_text("L2[e] (deg)").wait_for(timeout=20_000)  # the running-metrics table
+        page.get_by_text("L2[e] (deg)").wait_for(timeout=PATIENCE * 20_000)  # the running-metrics table
 
         page.get_by_role("tab", name="Control").click()
         # a delay through the page
         page.get_by_label("m2s delay [ms]").fill("40")
         page.get_by_role("button", name="Apply delay").click()
-        page.get_by_text("delay applied").first.wait_for(timeout=10_000)
+        page.get_by_text("delay applied").first.wait_for(timeout=PATIENCE * 10_000)
         assert ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.04
         assert ask(s, rig.name, "master", "delay.show").data["m2s_s"] == 0.04
 
@@ -101,10 +102,10 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         page.get_by_label("coupling", exact=True).click()
         page.get_by_role("option", name="tdpa").click()
         page.get_by_role("button", name="Switch coupling").click()
-        page.get_by_text("coupling tdpa applied").first.wait_for(timeout=10_000)
+        page.get_by_text("coupling tdpa applied").first.wait_for(timeout=PATIENCE * 10_000)
         assert {ask(s, rig.name, side, "coupling.show").data["coupling"] for side in ("master", "slave")} == {"tdpa"}
         page.get_by_role("tab", name="Actuation & network").click()
-        page.get_by_text("coupling energy [mJ]").wait_for(timeout=10_000)
+        page.get_by_text("coupling energy [mJ]").wait_for(timeout=PATIENCE * 10_000)
         wait_until(lambda: "master tdpa · slave tdpa" in page.inner_text("body"), 10.0, 0.2, "the coupling line")
         page.get_by_role("tab", name="Control").click()
 
@@ -114,13 +115,13 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         box = page.get_by_label("lambda [1/s^(1-alpha)]").last
         box.fill("7")
         page.get_by_role("button", name="Apply slave gains").click()
-        page.get_by_text("gains lambda=7 applied").wait_for(timeout=10_000)
+        page.get_by_text("gains lambda=7 applied").wait_for(timeout=PATIENCE * 10_000)
         assert slave_gain(s, rig, "lambda") == 7.0
 
         # out of range: the page shows the rejection, the station keeps its value
         box.fill("-5")
         page.get_by_role("button", name="Apply slave gains").click()
-        page.get_by_text("REJECTED").wait_for(timeout=10_000)
+        page.get_by_text("REJECTED").wait_for(timeout=PATIENCE * 10_000)
         assert "lambda" in page.inner_text("body").split("REJECTED", 1)[1][:200]
         assert slave_gain(s, rig, "lambda") == 7.0
         wait_until(lambda: box.input_value() == "7", 5.0, 0.1, "the input to show the station's value")
@@ -174,12 +175,12 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
     with dashboard_page(1600) as (rig, s, page):
         for side in ("master", "slave"):  # as `teleop scenario start contact-soft` does
             assert ask(s, rig.name, side, "scenario.start", {"name": "contact-soft"}).ok
-        page.get_by_text("scenario: contact-soft").wait_for(timeout=10_000)
+        page.get_by_text("scenario: contact-soft").wait_for(timeout=PATIENCE * 10_000)
         assert "s left, then manual" in page.inner_text("body")
         boxes = {}
         for title in ("angles [deg]", "tracking errors [deg]", "torques [N m]"):
             plot = page.locator(".uplot", has=page.get_by_text(title, exact=True)).first
-            plot.wait_for(timeout=10_000)
+            plot.wait_for(timeout=PATIENCE * 10_000)
             boxes[title] = plot.bounding_box()
         print("plot boxes at 1600x1000:", boxes)
         for title, b in boxes.items():

@@ -31,7 +31,7 @@ from protocol import keys
 from protocol.client import ask
 from protocol.messages import Telemetry
 from services.testbed.attacks import rss_mb
-from services.testbed.rig import ROOT, free_port, http_ok, running_rig, wait_until
+from services.testbed.rig import PATIENCE, ROOT, free_port, http_ok, running_rig, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 
@@ -118,8 +118,9 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
         try:
             with chromium() as browser:
                 evil = browser.new_page()
+                evil.set_default_timeout(PATIENCE * 30_000)
                 evil.goto(f"http://127.0.0.1:{evil_port}/")
-                evil.wait_for_function("window.wsDone === true", timeout=10_000)
+                evil.wait_for_function("window.wsDone === true", timeout=PATIENCE * 10_000)
                 time.sleep(1.0)
                 got = evil.evaluate("window.got")
                 print(f"a page of another origin received {got} messages")
@@ -148,13 +149,14 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
                 for side in ("master", "slave"):
                     assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
                 page = browser.new_page()
+                page.set_default_timeout(PATIENCE * 30_000)
                 page.goto(own + "/")
-                page.get_by_text("master online").wait_for(timeout=30_000)
+                page.get_by_text("master online").wait_for(timeout=PATIENCE * 30_000)
                 page.get_by_role("tab", name="Control").click()
                 page.get_by_role("button", name="STOP: both stations to safe state").click()
                 wait_until(lambda: scenario_of(s, rig.name) == {"manual"}, 10.0, 0.2, "the page's STOP to work")
                 page.get_by_role("tab", name="Actuation & network").click()
-                page.get_by_text("client messages dropped").wait_for(timeout=10_000)
+                page.get_by_text("client messages dropped").wait_for(timeout=PATIENCE * 10_000)
                 line = next(ln for ln in page.inner_text("body").splitlines() if "client messages dropped" in ln)
                 print("the page's loop line:", line)
                 wait_until(
@@ -177,9 +179,11 @@ def test_two_browsers_have_their_own_inputs() -> None:
     """Old code: two clients shared one set of inputs (12 of 15 racing rounds applied the other's value)."""
     with running_rig() as (rig, s), dashboard(*rig.tool_args()[3::2], rig=rig.name) as (port, _), chromium() as browser:
         a, b = browser.new_page(), browser.new_page()
+        a.set_default_timeout(PATIENCE * 30_000)
+        b.set_default_timeout(PATIENCE * 30_000)
         for page in (a, b):
             page.goto(f"http://127.0.0.1:{port}/")
-            page.get_by_text("master online").wait_for(timeout=30_000)
+            page.get_by_text("master online").wait_for(timeout=PATIENCE * 30_000)
             page.get_by_role("tab", name="Control").click()
         a.get_by_label("m2s delay [ms]").fill("123")
         b.get_by_label("m2s delay [ms]").fill("45")
@@ -187,7 +191,7 @@ def test_two_browsers_have_their_own_inputs() -> None:
         assert a.get_by_label("m2s delay [ms]").input_value() == "123"
         assert b.get_by_label("m2s delay [ms]").input_value() == "45"
         a.get_by_role("button", name="Apply delay").click()
-        a.get_by_text("delay applied").first.wait_for(timeout=10_000)
+        a.get_by_text("delay applied").first.wait_for(timeout=PATIENCE * 10_000)
         assert ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.123
         b.get_by_role("button", name="Apply delay").click()
         wait_until(lambda: ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.045, 10.0, 0.2, "b's own value")
@@ -221,6 +225,7 @@ def test_forged_station_strings_are_shown_as_text_and_unknown_channels_allocate_
                 "sample_drops": {"a": "b"},
             }
             page = browser.new_page()
+            page.set_default_timeout(PATIENCE * 30_000)
             page.goto(f"http://127.0.0.1:{port}/")
             for k in range(60):
                 session.put(
@@ -230,7 +235,7 @@ def test_forged_station_strings_are_shown_as_text_and_unknown_channels_allocate_
                     ).encode(),
                 )
                 time.sleep(0.05)
-            page.get_by_text("<img src=x", exact=False).first.wait_for(timeout=20_000)
+            page.get_by_text("<img src=x", exact=False).first.wait_for(timeout=PATIENCE * 20_000)
             body = page.inner_text("body")
             print("scenario line as shown:", next(ln for ln in body.splitlines() if "scenario:" in ln))
             assert page.title() != "pwned" and "pwned" not in page.title()

@@ -22,7 +22,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
 from protocol.client import ask
-from services.testbed.rig import ROOT, running_rig, teleop, wait_until
+from services.testbed.rig import PATIENCE, ROOT, running_rig, teleop, wait_until
 
 CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 
@@ -218,6 +218,7 @@ def test_the_report_opens_in_chromium_with_its_figures(tmp_path: Path) -> None:
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=["--no-sandbox", "--disable-gpu"])
         page = browser.new_page(viewport={"width": 1100, "height": 1400})
+        page.set_default_timeout(PATIENCE * 30_000)
         page.goto((tmp_path / "report.html").as_uri())
         page.wait_for_load_state("load")
         widths = page.eval_on_selector_all("img", "els => els.map(e => e.naturalWidth)")

@@ -32,6 +32,11 @@ ROOT = Path(__file__).resolve().parents[2]
 #: runs. TELEOP_TEST_NORMAL_PRIORITY=1 turns it off; `teleop bench loop` measures both.
 REALTIME = os.geteuid() == 0 and not os.environ.get("TELEOP_TEST_NORMAL_PRIORITY")
 
+#: How much longer than on an idle machine a readiness wait may take before it is a failure (a
+#: loaded 2-core machine starts a station and a browser page several times slower). Waits return as
+#: soon as the thing waited for is there, so this costs nothing when it works.
+PATIENCE = float(os.environ.get("TELEOP_TEST_PATIENCE", "3"))
+
 
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -70,6 +75,17 @@ class Rig:
         self.procs[side] = p
         return p
 
+    def describe(self) -> str:
+        """Each station's state: running, or its exit status and the end of what it printed."""
+        out = []
+        for side, p in self.procs.items():
+            if p.poll() is None:
+                out.append(f"{side}: running")
+            else:
+                err = (p.stderr.read() if p.stderr else "")[-800:]
+                out.append(f"{side}: exited {p.returncode}: {err!r}")
+        return "; ".join(out)
+
     def stop_all(self) -> None:
         stop_all(list(self.procs.values()))  # type: ignore[arg-type]
         self.procs.clear()
@@ -102,13 +118,15 @@ def teleop(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str
 
 
 def wait_until(pred: Any, timeout: float, every: float = 0.05, what: str = "condition") -> Any:
-    end = time.monotonic() + timeout
+    """``pred()``'s first true value, polled every ``every`` s; an AssertionError naming ``what``
+    after ``timeout`` s (times :data:`PATIENCE`: a bound on failure, not a timing verdict)."""
+    end = time.monotonic() + timeout * PATIENCE
     while time.monotonic() < end:
         v = pred()
         if v:
             return v
         time.sleep(every)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    raise AssertionError(f"timed out after {timeout * PATIENCE:g} s waiting for {what}")
 
 
 class TelemetryLog:
@@ -158,7 +176,10 @@ def running_rig(*extra: str, slave_args: tuple[str, ...] = ()) -> Iterator[tuple
     try:
         from protocol.client import online
 
-        wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
+        try:
+            wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
+        except AssertionError as err:
+            raise AssertionError(f"{err}; {rig.describe()}") from None
         from protocol.client import ask
 
         wait_until(
