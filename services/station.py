@@ -191,7 +191,7 @@ class StationRuntime:
         self.recorder: Recorder | None = None
         self.ticklog = TickLog()
         self._events_pub: Any = None
-        self._announce: Callable[[], None] | None = None  # declares the queryables and liveliness
+        self._ticked = threading.Event()  # the loop's first tick is done: announce the station
 
     # ----- what a request handler reads (services.requests.StationView) -----
     def coupling_state(self) -> tuple[dict[str, float], bool]:
@@ -449,12 +449,17 @@ class StationRuntime:
         sub = session.declare_subscriber(keys.inbound(rig, side), self.link.on_sample)
         announced: list[Any] = []
 
-        def announce() -> None:  # (loop, after its first tick: a status query then has every key)
+        def announce() -> None:
+            """(Own thread, normal scheduling) once the loop has ticked, so a status query then has
+            every key. Not from the loop itself: Zenoh's callback threads are created by the
+            declaring thread and would inherit the loop's SCHED_FIFO."""
+            while not self._ticked.wait(0.1):
+                if self.stop_event.is_set():
+                    return
             announced.append(session.declare_queryable(keys.control(rig, side), self._on_query))
             announced.append(session.declare_queryable(keys.info(rig, side), self._on_query))
             announced.append(session.liveliness().declare_token(keys.alive(rig, side)))
 
-        self._announce = announce
         self._events_pub = session.declare_publisher(keys.events(rig, side))
         if self.record_path:
             self.recorder = Recorder(
@@ -464,6 +469,7 @@ class StationRuntime:
                 overwrite=self.overwrite,
             )
         threads = [
+            threading.Thread(target=announce, name="announce", daemon=True),
             threading.Thread(target=self._control_thread, name="control", daemon=True),
             threading.Thread(
                 target=publish_telemetry,
@@ -512,6 +518,12 @@ class StationRuntime:
         """Put the loop thread (only it) under SCHED_FIFO if asked and permitted."""
         if self.rt_priority <= 0:
             return
+        # Load the linear algebra before the switch: scipy's bundled OpenBLAS starts its worker
+        # threads when it is imported, and threads created by a SCHED_FIFO thread inherit its
+        # policy. Imported later (a filter's first discretisation runs in the loop), two stations'
+        # spinning workers at FIFO 50 starved both machines' cores for good (found as root, 2 cores).
+        import scipy.linalg  # noqa: F401
+
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
             self.scheduling = f"fifo:{self.rt_priority}"
@@ -571,9 +583,8 @@ class StationRuntime:
                 gc.collect(0)
             if n % status_every == 0 or not self.status:
                 self.status = self._status(now)
-            if self._announce is not None:  # the first tick is done: now answer and be seen
-                self._announce()
-                self._announce = None
+            if n == 1:  # the first tick is done: now answer and be seen
+                self._ticked.set()
             if n % batch == 0:
                 ticks = record.take()
                 self._telemetry_q.put((ticks, late, compute))

@@ -85,3 +85,30 @@ def test_a_station_is_seen_only_once_it_has_ticked_and_its_status_then_has_every
     finally:
         s.close()
         rig.stop_all()
+
+
+@pytest.mark.network
+def test_only_the_loop_thread_runs_under_sched_fifo() -> None:
+    """--rt-priority puts the loop thread, and no other, under SCHED_FIFO: a library's worker threads
+    (scipy's OpenBLAS, imported at a filter's first discretisation) or Zenoh's callback threads
+    created by the loop would inherit it; two stations' spinning BLAS workers at FIFO 50 once
+    starved a 2-core machine for good."""
+    import os
+
+    if os.geteuid() != 0:
+        pytest.skip("SCHED_FIFO needs root (or CAP_SYS_NICE): not measured here")
+    from protocol.client import online
+
+    rig = Rig()
+    rig.start("master", "--rt-priority", "50")
+    s = rig.session()
+    try:
+        wait_until(lambda: "master" in online(s, rig.name, timeout_s=0.2), 30.0, 0.05, "the master's liveliness")
+        pid = rig.procs["master"].pid
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        fifo = [t for t in tids if os.sched_getscheduler(t) == os.SCHED_FIFO]
+        print(f"{len(fifo)} of {len(tids)} threads under SCHED_FIFO")
+        assert fifo == [pid], (fifo, pid)  # the loop runs in the main thread
+    finally:
+        s.close()
+        rig.stop_all()
