@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from .environment import HeldIntent, Intent, Load, NoLoad, Operator, OperatorParams, Wall
 from .link import Clock
@@ -92,11 +92,9 @@ class Plant(Protocol):
     """An APAM joint as a station sees it: a real rig's DAQ driver, or the simulated rig.
 
     A station reads once per tick and commands once per tick; the plant applies the last command
-    until the next (sample and hold). ``world`` is what surrounds a *simulated* arm (wall,
-    operator's hand), None on a real rig, where the world is physical.
+    until the next (sample and hold). That is all a driver implements; what only a simulated arm
+    has is :class:`Simulated`.
     """
-
-    world: SimWorld | None
 
     def connect(self) -> None:
         """Open the device (or reset the simulation) and start holding the balanced command."""
@@ -114,9 +112,23 @@ class Plant(Protocol):
         """Leave the valves balanced and release the device."""
         ...
 
+
+@runtime_checkable
+class Simulated(Protocol):
+    """What a simulated (or recorded) arm has beyond :class:`Plant`: ``world``, its surroundings
+    (the wall on the slave, the operator's hand on the master; None when it has none), and the
+    true state. A real rig has neither: its world is physical and its truth unknown."""
+
+    world: SimWorld | None
+
     def truth(self) -> Truth | None:
-        """The true state, for metrics and tests; None on a real rig."""
+        """The true state, for metrics and tests."""
         ...
+
+
+def simulated(plant: Plant) -> Simulated | None:
+    """``plant``'s simulated extras, or None for a real rig's driver."""
+    return plant if isinstance(plant, Simulated) else None
 
 
 def _shifted(intent: Intent, t0_s: float) -> Intent:

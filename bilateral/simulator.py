@@ -24,7 +24,7 @@ from .environment import PushIntent, Wall
 from .journal import perform
 from .link import Clock, DelayLine, SimClock
 from .params import as_dict
-from .plant import Plant, SimulatedAPAM
+from .plant import Plant, SimulatedAPAM, simulated
 from .record import Record, TickLog
 from .sample import Sample
 from .scenarios import Scenario
@@ -131,8 +131,9 @@ def build(
     slave_plant = make("slave", config, clock, config.dt_s)
     for side, plant in (("master", master_plant), ("slave", slave_plant)):
         plant.connect()
-        if plant.world is not None:
-            plant.world.start(scn, side)
+        sim = simulated(plant)
+        if sim is not None and sim.world is not None:
+            sim.world.start(scn, side)
     master = make_station("master", config, SIM_EPOCH["master"])
     slave = make_station("slave", config, SIM_EPOCH["slave"])
     assert isinstance(master, MasterStation) and isinstance(slave, SlaveStation)

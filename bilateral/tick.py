@@ -15,7 +15,7 @@ import math
 from typing import Protocol
 
 from .link import Received
-from .plant import Plant
+from .plant import Plant, simulated
 from .record import Record, TickLog
 from .sample import Sample
 from .station import Station, StepOutput
@@ -67,6 +67,7 @@ class Driver:
         self.last: StepOutput | None = None
         self.applied_bar = math.nan
         self.rx: Received[Sample] | None = None
+        self.sim = simulated(plant)  # a simulated arm's world and truth (None on a real rig)
 
     def tick(self, k: int, now_s: float, dt: float, t_record_s: float | None = None) -> StepOutput:
         """Tick ``k`` at station time ``now_s`` (the record's time ``t_record_s``, default ``now_s``)."""
@@ -74,14 +75,15 @@ class Driver:
         if log is not None:
             log.ops_before(k)
         meas = plant.read()
-        truth = plant.truth()
+        sim = self.sim
+        truth = sim.truth() if sim is not None else None
         rx = self.rx = self.link.poll(now_s)
         out = self.station.step(meas.theta_rad, meas.p1_bar, meas.p2_bar, rx, now_s, dt)
         applied = plant.command(out.delta_p_bar)
         self.applied_bar = math.nan if applied is None else float(applied)  # a driver may not say
         self.link.send(out.sample, now_s)
         if self.record is not None:
-            world = plant.world
+            world = sim.world if sim is not None else None
             self.record.add(
                 now_s if t_record_s is None else t_record_s,
                 meas,

@@ -20,6 +20,7 @@ from .coupling import CODE
 from .journal import perform
 from .link import Received, SimClock
 from .metrics import verdict
+from .plant import simulated
 from .record import Record
 from .sample import Sample
 from .simulator import make_station, simulated_plant
@@ -77,8 +78,9 @@ def render(base: SimConfig, k_nm_rad: float, b_nms_rad: float, hold_s: float = H
     clock = SimClock()
     plant = simulated_plant("master", cfg, clock, dt)
     plant.connect()
-    assert plant.world is not None
-    plant.world.start(scn, "master")
+    sim = simulated(plant)
+    assert sim is not None and sim.world is not None
+    sim.world.start(scn, "master")
     station = make_station("master", cfg, epoch=1)
     perform(station, "start_task", {"name": scn.name, "wall": None, "now_s": 0.0}, cfg.scenarios)
     station.prepare(dt)

@@ -1,16 +1,16 @@
 """A skeleton driver for a real APAM rig: the four methods of the station's Plant interface on a DAQ card.
 
 Shows what replacing the simulated arm with hardware takes: a class with ``connect``, ``read``,
-``command`` and ``close`` (plus ``world = None`` and ``truth() -> None``: a real rig has no
-simulated surroundings and no ground truth). It talks to a :class:`Device`, the few calls a DAQ
+``command`` and ``close``, nothing else (the simulated rig's surroundings and ground truth are
+``bilateral.plant.Simulated``, which a real rig does not have). It talks to a :class:`Device`, the few calls a DAQ
 card offers; :class:`PlaceholderDevice` marks where your card's library goes. The paper's rig
 reads the joint with a PCI-QUAD04 quadrature counter (1024 pulses x4 per revolution) and the two
 muscle pressures on PCI-1711 analogue inputs, and drives two proportional pressure regulators
 from its analogue outputs (0-10 V for 0-10 bar here; set :class:`Wiring` to your rig).
 
-Run a station on it (from a checkout)::
+Run a station on it::
 
-    teleop slave --plant examples.daq_plant:make_plant
+    teleop slave --plant daq-example    (or --plant examples.daq_plant:make_plant)
 
 The station calls ``read`` once per tick and ``command`` once per tick; the valves hold the last
 command in between. ``close`` leaves both muscles at the balanced pressure P0, whatever ended the
@@ -76,8 +76,6 @@ class Wiring:
 class DaqPlant:
     """A real rig behind a :class:`Device`, as a station's Plant."""
 
-    world = None  # no simulated surroundings: the wall and the operator are physical
-
     def __init__(self, device: Device, clock: Any, wiring: Wiring = Wiring()) -> None:
         self.device = device
         self.clock = clock
@@ -112,12 +110,9 @@ class DaqPlant:
         finally:
             self.device.close()
 
-    def truth(self) -> None:
-        return None
-
 
 def make_plant(side: str, config: Any, clock: Any, period_s: float) -> DaqPlant:
-    """The factory ``--plant examples.daq_plant:make_plant`` names: one rig per station process."""
+    """The factory ``--plant daq-example`` names (``examples.daq_plant:make_plant``): one rig per station process."""
     n = config.nominal
     rig = config.master_rig if side == "master" else config.slave_rig
     wiring = Wiring(

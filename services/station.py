@@ -39,7 +39,7 @@ from bilateral.environment import WALL_PRESETS, wall_preset
 from bilateral.journal import perform
 from bilateral.observers import observer_warning
 from bilateral.params import ConfigError, as_dict
-from bilateral.plant import Plant
+from bilateral.plant import Plant, simulated
 from bilateral.record import Record, TickLog
 from bilateral.scenarios import make_scenario
 from bilateral.simulator import PlantFactory, make_door, make_station, simulated_plant
@@ -157,7 +157,9 @@ class StationRuntime:
         self.zconf = zconf
         self.clock = MonotonicClock()
         self.plant: Plant = plant_factory(side, self.config, self.clock, self.period_s)
-        self.has_world = self.plant.world is not None
+        sim = simulated(self.plant)
+        self.world = sim.world if sim is not None else None  # a simulated arm's wall or hand
+        self.has_world = self.world is not None
         # this run's number in every sample: a restarted station is told from a replay of this one
         self.station: Station = make_station(side, self.config, epoch=secrets.randbits(52) | 1)
         self.link = ZenohLink(
@@ -233,7 +235,7 @@ class StationRuntime:
             self.event("coupling", {"coupling": change.params.kind, "params": as_dict(change.params)}, now)
             return coupling_dict(change.params, self.station.coupling.energy.as_dict(), False)
         if isinstance(change, MoveHand):
-            world = self.plant.world
+            world = self.world
             if world is None:
                 raise ConfigError("hand", "on a real rig the operator's hand is their own")
             try:
@@ -250,8 +252,8 @@ class StationRuntime:
         self.perform(
             "start_task", {"name": name, "wall": as_dict(scn.wall) if scn.wall is not None else None, "now_s": now}
         )
-        if self.plant.world is not None:  # a simulated arm: its wall or operator's hand changes too
-            self.plant.world.start(scn, self.side)
+        if self.world is not None:  # a simulated arm: its wall or operator's hand changes too
+            self.world.start(scn, self.side)
         self.scenario_name = name
         self.config = dataclasses.replace(self.config, scenario=name)
         self.wall_name = wall or (

@@ -93,3 +93,53 @@ def test_a_recording_made_before_the_applied_command_existed_still_conforms() ->
     row = {"tick": 1, **{k: 0.0 for k in FIELDS if k != "delta_p_applied_bar"}}
     assert conforms(SCHEMAS["teleop.State"], row)
     assert not conforms(SCHEMAS["teleop.State"], {k: v for k, v in row.items() if k != "delta_p_bar"})
+
+
+class _DriverOnly:
+    """A real rig's driver as a station sees it: the four methods of Plant and nothing else (here
+    backed by the simulated arm, whose world and truth it does not show)."""
+
+    def __init__(self, inner: object) -> None:
+        self._inner = inner
+
+    def connect(self) -> None:
+        self._inner.connect()  # type: ignore[attr-defined]
+
+    def read(self) -> Measurement:
+        return self._inner.read()  # type: ignore[attr-defined, no-any-return]
+
+    def command(self, delta_p_bar: float) -> float:
+        return self._inner.command(delta_p_bar)  # type: ignore[attr-defined, no-any-return]
+
+    def close(self) -> None:
+        self._inner.close()  # type: ignore[attr-defined]
+
+
+def test_a_plant_with_only_the_four_methods_drives_and_records_no_truth() -> None:
+    """The Plant protocol is connect/read/command/close; world and truth() are the Simulated
+    protocol's, which a driver need not have: the tick runs, the truth columns are NaN."""
+    from bilateral.plant import Simulated, simulated
+
+    cfg = apply(SimConfig(), {"scenario": "manual"})
+    clock = SimClock()
+    sim_plant = simulated_plant("slave", cfg, clock, cfg.dt_s)
+    plant = _DriverOnly(sim_plant)
+    assert simulated(plant) is None and isinstance(sim_plant, Simulated)
+    plant.connect()
+
+    class Silent:
+        def poll(self, now_s: float) -> None:
+            return None
+
+        def send(self, sample: Sample, now_s: float) -> None:
+            pass
+
+    rec = Record()
+    driver = Driver(make_station("slave", cfg), plant, Silent(), rec)  # type: ignore[arg-type]
+    for k in range(50):
+        clock.t_s = k * cfg.dt_s
+        driver.tick(k, clock.t_s, cfg.dt_s)
+    r = rec.arrays()
+    truth_cols = [k for k in FIELDS if k.startswith(("true_", "tau_ext"))]
+    assert truth_cols and all(np.isnan(r[k]).all() for k in truth_cols), truth_cols
+    assert np.isfinite(r["theta_rad"]).all() and np.isnan(r["intent_rad"]).all()
