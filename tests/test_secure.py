@@ -88,12 +88,23 @@ class Secure:
         stop_all(self.procs)  # type: ignore[arg-type]
 
 
+def _listening(port: int) -> bool:
+    """Something accepts TCP connections on localhost:``port``."""
+    import socket
+
+    try:
+        with socket.create_connection(("localhost", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
 @pytest.fixture(scope="module")
 def secure(tmp_path_factory):  # type: ignore[no-untyped-def]
     s = Secure(tmp_path_factory.mktemp("secure"))
     try:
         s.start("router", "--zenoh-config", str(s.tmp / "router.json5"), "--listen", f"tls/localhost:{s.port}")
-        time.sleep(1.0)
+        wait_until(lambda: _listening(s.port), 30.0, 0.05, "the router listening")  # clients give up at once
         s.station("master")
         s.station("slave")
         cli = session(s.tmp, "cli", s.port)
