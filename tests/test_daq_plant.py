@@ -27,7 +27,10 @@ def slave_on_the_driver(side, config, clock, period_s):  # type: ignore[no-untyp
 def test_the_slave_tracks_the_master_through_the_driver() -> None:
     cfg = SimConfig(scenario="free-space", duration_s=8.0)
     sim = Simulation(cfg, plant_factory=slave_on_the_driver)
-    assert isinstance(sim.slave_plant, DaqPlant) and sim.slave_plant.truth() is None
+    from bilateral.plant import simulated
+
+    # a real rig's driver: the four Plant methods, no simulated world or truth
+    assert isinstance(sim.slave_plant, DaqPlant) and simulated(sim.slave_plant) is None
     res = sim.run()
     sim.close()
     # the driver's angle is the encoder's (counts -> rad), the same quantisation as the simulated rig
