@@ -17,18 +17,8 @@ from typing import Any
 
 from bench.loop import print_table, timing
 from protocol.client import ask
+from services.testbed.browser import CHROMIUM, FLAGS
 from services.testbed.rig import ROOT, free_port, http_ok, running_rig, wait_until
-
-CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 class Pages:

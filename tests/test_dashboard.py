@@ -7,8 +7,6 @@ Needs Debian's chromium (``/usr/bin/chromium``, or $CHROMIUM) and the PyPI ``pla
 from __future__ import annotations
 
 import contextlib
-import os
-import shutil
 import subprocess
 import sys
 import time
@@ -19,21 +17,12 @@ from typing import Any
 import pytest
 
 from protocol.client import ask
+from services.testbed.browser import CHROMIUM, FLAGS
 from services.testbed.rig import PATIENCE, ROOT, free_port, http_ok, running_rig, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 
-CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = ROOT / "out"
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 playwright = pytest.importorskip("playwright.sync_api", reason="the PyPI playwright package is not installed")
 if not Path(CHROMIUM).exists():

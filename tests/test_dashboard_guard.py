@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import http.server
-import os
-import shutil
 import subprocess
 import sys
 import threading
@@ -31,20 +29,11 @@ from protocol import keys
 from protocol.client import ask
 from protocol.messages import Telemetry
 from services.testbed.attacks import rss_mb
+from services.testbed.browser import CHROMIUM, FLAGS
 from services.testbed.rig import PATIENCE, ROOT, free_port, http_ok, running_rig, wait_until
 
 pytestmark = [pytest.mark.network, pytest.mark.browser]
 
-CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 playwright = pytest.importorskip("playwright.sync_api", reason="the PyPI playwright package is not installed")
 if not Path(CHROMIUM).exists():
     pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)", allow_module_level=True)

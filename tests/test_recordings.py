@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -22,9 +21,8 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
 from protocol.client import ask
+from services.testbed.browser import CHROMIUM
 from services.testbed.rig import PATIENCE, ROOT, running_rig, teleop, wait_until
-
-CHROMIUM = os.environ.get("CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 
 
 def plain_read(path: Path, truncated_ok: bool = False) -> tuple[Counter[str], dict[str, list[dict]]]:
