@@ -571,8 +571,9 @@ class StationRuntime:
             if now - self.scenario_t0 > self.scenario_duration:
                 self.start_scenario("manual", self.wall_name or None, now)
             driver.tick(n, now, dt, now - self.t_start)
-            for change in st.machine.take():  # the link's transitions, each one event
-                self.event("link", change.as_dict(), now)
+            if st.machine.transitions:  # the link's transitions, each one event (no list built per tick)
+                for change in st.machine.take():
+                    self.event("link", change.as_dict(), now)
             if self.link.door.events:  # a clock re-learnt, a restarted peer: one line each
                 for line in self.link.door.events:
                     log.warning("teleop %s: %s", self.side, line)
