@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+import threading
 import time
 from typing import Any
 
@@ -144,6 +145,42 @@ def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:
     except Exception:
         pass
     return out
+
+
+class Presence:
+    """The sides of a rig whose liveliness token is visible, kept current by a liveliness subscriber
+    (tokens that exist when it starts arrive as history; a station that stops or is cut off arrives
+    as a DELETE). Unlike :func:`online` it asks nothing: a loaded machine where a query reply takes
+    longer than its timeout cannot make a live station look offline. ``close()`` undeclares it."""
+
+    def __init__(self, session: Any, rig: str) -> None:
+        import zenoh  # the session's own library (protocol stays importable without it)
+
+        self._delete = zenoh.SampleKind.DELETE
+        self._lock = threading.Lock()
+        self._sides: set[str] = set()
+        self._sub = session.liveliness().declare_subscriber(keys.alive(rig), self._on, history=True)
+
+    def _on(self, sample: Any) -> None:
+        try:
+            side = keys.side_of(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._lock:
+            if sample.kind == self._delete:
+                self._sides.discard(side)
+            else:
+                self._sides.add(side)
+
+    def sides(self) -> set[str]:
+        with self._lock:
+            return set(self._sides)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:
+            pass
 
 
 def disagreements(master: dict[str, Any], slave: dict[str, Any]) -> list[str]:

@@ -7,6 +7,7 @@ Needs Debian's chromium (``/usr/bin/chromium``, or $CHROMIUM) and the PyPI ``pla
 from __future__ import annotations
 
 import contextlib
+import re
 import subprocess
 import sys
 import time
@@ -205,19 +206,44 @@ def test_free_space_angle_plot_draws_although_the_hand_intent_is_nan() -> None:
     blanked the whole angles plot with it; the page sends no NaN, and the angles of both arms are
     drawn (the intent adds no line of its colour)."""
     with dashboard_page(1600) as (rig, s, page):
-        for side in ("slave", "master"):
-            assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
-        # a 5 s window, then more than 5 s of free space: the intent is NaN in the whole window
+        # a 5 s window, then more than 5 s of free space (as the page sees it): the intent is NaN in
+        # the whole window
         page.get_by_label("window [s]").first.click()
         page.get_by_role("option", name="5", exact=True).click()
-        time.sleep(7.0)
         plot = page.locator(".uplot", has=page.get_by_text("angles [deg]", exact=True)).first
-        png = plot.screenshot()
-        blue, red = _line_pixels(png, (0x1F, 0x77, 0xB4)), _line_pixels(png, (0xD6, 0x27, 0x28))
-        green = _line_pixels(png, (0x2C, 0xA0, 0x2C))
-        print(
-            f"angles plot in free space: {blue} px of the theta_m line's colour, {red} of theta_s's, "
-            f"{green} of the hand intent's"
-        )
+        seen: list[tuple[int, int, int]] = []
+
+        def start() -> None:
+            for side in ("slave", "master"):
+                assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
+
+        def drawn_without_intent() -> bool:
+            # polled: a loaded machine lags; a blank plot never passes. The 30 s scenario is started
+            # again if it ran out before the page had shown 7 s of it.
+            shown = re.search(r"scenario: free-space · (\d+) s left", page.inner_text("body"))
+            if shown is None:
+                if ask(s, rig.name, "master", "status").data.get("scenario") != "free-space":
+                    start()
+                return False
+            if int(shown.group(1)) > 23:
+                return False
+            png = plot.screenshot()
+            px = (
+                _line_pixels(png, (0x1F, 0x77, 0xB4)),
+                _line_pixels(png, (0xD6, 0x27, 0x28)),
+                _line_pixels(png, (0x2C, 0xA0, 0x2C)),
+            )
+            seen.append(px)
+            return px[0] > 300 and px[1] > 300 and px[2] < 100
+
+        start()
+        try:
+            wait_until(drawn_without_intent, 30.0, 0.5, "both arms drawn and no intent line in the angles plot")
+        finally:
+            blue, red, green = seen[-1] if seen else (0, 0, 0)
+            print(
+                f"angles plot in free space: {blue} px of the theta_m line's colour, {red} of theta_s's, "
+                f"{green} of the hand intent's"
+            )
         assert blue > 300 and red > 300, (blue, red)  # drawn curves (a blank plot has only its legend's markers)
         assert green < 100, green  # its legend marker only: no intent line

@@ -39,7 +39,7 @@ from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from bilateral.scenarios import SCENARIOS
 from protocol import keys
-from protocol.client import ask, disagreements, online, set_delay, switch_coupling
+from protocol.client import Presence, ask, disagreements, set_delay, switch_coupling
 from protocol.gains import FieldSpec
 from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
@@ -461,6 +461,7 @@ class Dashboard:
     # ----- run -----
     def run(self) -> None:
         sub = self.session.declare_subscriber(keys.telemetry(self.rig), self._on_telemetry)
+        presence = Presence(self.session, self.rig)  # pushed, not polled: no reply timeout under load
         worker = threading.Thread(target=self._request_worker, name="requests", daemon=True)
         worker.start()
         loaded = {s: False for s in SIDES}
@@ -470,9 +471,9 @@ class Dashboard:
             next_t = time.monotonic()
             while not self.stop_event.is_set():
                 now = time.monotonic()
+                self.alive = presence.sides()
                 if now - last_poll > 1.0:
                     last_poll = now
-                    self.alive = online(self.session, self.rig, timeout_s=0.3)
                     for side in SIDES:
                         if not loaded[side] and side in self.alive:
                             loaded[side] = self._load_gains(side)
@@ -485,6 +486,7 @@ class Dashboard:
                 self.stop_event.wait(max(0.0, next_t - time.monotonic()))
         finally:
             sub.undeclare()
+            presence.close()
             try:
                 self.requests.put_nowait(None)
             except queue.Full:
