@@ -112,3 +112,26 @@ def test_only_the_loop_thread_runs_under_sched_fifo() -> None:
     finally:
         s.close()
         rig.stop_all()
+
+
+@pytest.mark.network
+def test_presence_is_pushed_as_stations_come_and_go() -> None:
+    """The dashboard's online set (protocol.client.Presence): a station that starts appears, one that
+    stops disappears, without a query (a loaded machine once made a live station look offline when
+    the liveliness reply took longer than the dashboard's 0.3 s timeout)."""
+    from protocol.client import Presence
+
+    rig = Rig()
+    s = rig.session()
+    presence = Presence(s, rig.name)
+    try:
+        assert presence.sides() == set()
+        rig.start("slave")
+        wait_until(lambda: presence.sides() == {"slave"}, 30.0, 0.05, "the slave to appear")
+        rig.procs["slave"].terminate()
+        rig.procs["slave"].wait(timeout=15)
+        wait_until(lambda: presence.sides() == set(), 30.0, 0.05, "the slave to disappear")
+    finally:
+        presence.close()
+        s.close()
+        rig.stop_all()
