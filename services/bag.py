@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from bilateral.sample import FIELDS as SAMPLE_FIELDS
 from bilateral.sample import values
@@ -27,10 +27,17 @@ from services.recording import Recorder, header, unique
 log = logging.getLogger("teleop.record")
 
 
-class BagRecorder:
-    """Callbacks from Zenoh into a :class:`services.recording.Recorder` (thread-safe by its queue)."""
+class Sink(Protocol):
+    """Where the messages go: a :class:`services.recording.Recorder` (a file), or a live viewer's
+    channels (:mod:`services.foxglove_live`)."""
 
-    def __init__(self, recorder: Recorder) -> None:
+    def put(self, topic: str, log_ns: int, msg: dict[str, Any]) -> None: ...
+
+
+class BagRecorder:
+    """Callbacks from Zenoh into a :class:`Sink` (a recorder is thread-safe by its queue)."""
+
+    def __init__(self, recorder: Sink) -> None:
         self.rec = recorder
         self.ticks = {"master": 0, "slave": 0}
         self.got: collections.Counter[str] = collections.Counter()  # messages recorded, by kind
@@ -42,10 +49,14 @@ class BagRecorder:
             ns = time.monotonic_ns()
             names = list(tm.channels)
             n = len(tm.channels[names[0]]) if names else 0
+            t = tm.channels.get("t_s")
             for i in range(n):
                 msg = {"tick": self.ticks[tm.side], **{k: float(tm.channels[k][i]) for k in names}}
                 self.ticks[tm.side] += 1
-                self.rec.put(f"/{tm.side}/state", ns, msg)
+                # a batch arrives at once; each tick is logged at its own time before the arrival
+                back = float(t[-1] - t[i]) if t is not None else 0.0
+                at = ns - int(back * 1e9) if 0.0 <= back < 1.0 else ns
+                self.rec.put(f"/{tm.side}/state", at, msg)
             self.got[f"{tm.side} ticks"] += n
         except (DecodeError, KeyError, ValueError):
             self.bad += 1

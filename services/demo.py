@@ -70,6 +70,8 @@ def busy_port_message(args: argparse.Namespace) -> str | None:
     wanted = [("master station", args.master_port), ("slave station", args.slave_port)]
     if not args.no_dashboard:
         wanted.append(("dashboard", args.port))
+    if getattr(args, "foxglove", False):
+        wanted.append(("Foxglove server", args.foxglove_port))
     for what, port in wanted:
         if port_in_use(port):
             taken = {p for _, p in wanted}
@@ -165,6 +167,8 @@ def run_demo(args: argparse.Namespace) -> int:
     dashboard = not args.no_dashboard and importlib.util.find_spec("web_ui.dashboard") is not None
     if dashboard:
         children.append(spawn(["dashboard", "--port", str(args.port), *common, *connect]))
+    if args.foxglove:
+        children.append(spawn(["foxglove", "--port", str(args.foxglove_port), *common, *connect]))
     default_net = (args.master_port, args.slave_port, args.rig) == (7447, 7448, "default")
     tools = "" if default_net else " " + " ".join([*common, *connect])
     tour: threading.Thread | None = None
@@ -176,6 +180,12 @@ def run_demo(args: argparse.Namespace) -> int:
         )
         if dashboard:
             print(f"  dashboard: http://127.0.0.1:{args.port}", flush=True)
+        if args.foxglove:
+            print(
+                f"  foxglove:  ws://127.0.0.1:{args.foxglove_port} (Open connection → Foxglove WebSocket; "
+                "layout docs/foxglove-layout.json)",
+                flush=True,
+            )
         if args.scenario == "tour":
             print(
                 "  showing:   a tour — free space, the soft wall, the stiff wall, looping; starting any "

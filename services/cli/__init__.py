@@ -5,6 +5,7 @@
     teleop slave       the slave station (environment side)
     teleop router      a Zenoh router for setups that need one
     teleop dashboard   the live web dashboard
+    teleop foxglove    the live rig in Foxglove (WebSocket server; gains, delay, coupling as parameters)
     teleop status      both stations at a glance (or --json)
     teleop scenario    start or stop a scenario on both stations
     teleop delay       show or set the emulated network delay, jitter and loss
@@ -13,6 +14,7 @@
     teleop record      record a rig (MCAP, like a bag)
     teleop replay      re-run a recording offline (--verify), or re-publish it (--publish)
     teleop report      a recording as one self-contained HTML page
+    teleop export      a recording as a dataset: LeRobot v3, Parquet or CSV (force at its native rate)
     teleop sim         one lock-step simulation, metrics in degrees and N m
     teleop experiment  the paper's comparisons, the delay couplings' map, the master's Z-width
     teleop bench       benchmarks that print their figures
@@ -37,6 +39,8 @@ from services.cli import (
     delay,
     demo,
     experiment,
+    export,
+    foxglove,
     gains,
     record,
     replay,
@@ -60,9 +64,11 @@ GROUPS = (
     record,
     replay,
     report,
+    export,
     scenario,
     status,
     dashboard,
+    foxglove,
     demo,
     bench,
 )

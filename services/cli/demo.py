@@ -31,6 +31,10 @@ def add_parser(sub: Any) -> None:
     )
     dm.add_argument("--no-dashboard", action="store_true", help="do not start the dashboard")
     dm.add_argument("--port", type=int, default=8080, help="dashboard port (default 8080)")
+    dm.add_argument(
+        "--foxglove", action="store_true", help="also serve the rig to Foxglove (teleop foxglove, loopback)"
+    )
+    dm.add_argument("--foxglove-port", type=int, default=8765, help="the Foxglove server's port (default 8765)")
     dm.add_argument("--master-port", type=int, default=7447, help="the master station's Zenoh port (default 7447)")
     dm.add_argument("--slave-port", type=int, default=7448, help="the slave station's Zenoh port (default 7448)")
     dm.add_argument("--duration", type=float, help="stop by itself after this many seconds")
