@@ -13,10 +13,20 @@ from services.zenoh_setup import add_zenoh_arguments
 def run(args: argparse.Namespace) -> int:
     from services import recording
 
-    if args.verify == args.publish:
-        print("teleop replay: give --verify or --publish", file=sys.stderr)
+    if sum(map(bool, (args.verify, args.publish, args.what_if))) != 1:
+        print("teleop replay: give one of --verify, --publish or --what-if", file=sys.stderr)
         return 2
     try:
+        if args.what_if:
+            from services.whatif_report import run as what_if
+
+            text, figures = what_if(args.file, args.what_if, args.report)
+            if args.json:
+                print_json(figures)
+            else:
+                print(text)
+                print(f"report: {figures['report']}")
+            return 0
         if args.verify:
             results = recording.verify_file(args.file)
             if not results:
@@ -53,6 +63,15 @@ def add_parser(sub: Any) -> None:
         action="store_true",
         help="replay each station through the station code; exit 1 unless every valve command matches",
     )
+    r.add_argument(
+        "--what-if",
+        nargs="+",
+        metavar="NAME=VALUE",
+        help="re-run the recorded operator with changes (coupling=mmt delay=500ms jitter=20ms loss=10%% "
+        "wall=stiff controller=pid, or any configuration key: slave.gains.fntsmc.lambda=7) and report the "
+        "recorded and the counterfactual run side by side",
+    )
+    r.add_argument("--report", metavar="FILE.md", help="--what-if: where the report goes (default FILE.whatif.md)")
     r.add_argument("--publish", action="store_true", help="re-publish the telemetry on --rig as if live (dashboard)")
     r.add_argument("--speed", type=float, default=1.0, help="--publish: playback speed (default 1)")
     r.add_argument(
