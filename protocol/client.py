@@ -154,9 +154,6 @@ class Presence:
     longer than its timeout cannot make a live station look offline. ``close()`` undeclares it."""
 
     def __init__(self, session: Any, rig: str) -> None:
-        import zenoh  # the session's own library (protocol stays importable without it)
-
-        self._delete = zenoh.SampleKind.DELETE
         self._lock = threading.Lock()
         self._sides: set[str] = set()
         self._sub = session.liveliness().declare_subscriber(keys.alive(rig), self._on, history=True)
@@ -167,7 +164,7 @@ class Presence:
         except ValueError:
             return
         with self._lock:
-            if sample.kind == self._delete:
+            if str(sample.kind) == "SampleKind.DELETE":  # by name: protocol does not import zenoh
                 self._sides.discard(side)
             else:
                 self._sides.add(side)

@@ -157,3 +157,50 @@ def test_foxglove_sees_the_live_rig_and_sets_a_gain_the_station_reports() -> Non
         finally:
             fg.close()
     assert "refused" in proc.captured  # type: ignore[attr-defined]
+
+
+def test_demo_with_foxglove_serves_the_rig_and_takes_a_gain() -> None:
+    """`teleop demo --foxglove`, as the README says: live state in Foxglove's protocol, a gain set from it."""
+    import signal
+    import uuid
+
+    mp, sp, fp, rig = free_port(), free_port(), free_port(), "fg-" + uuid.uuid4().hex[:6]
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "demo", "--no-dashboard", "--foxglove", "--foxglove-port", str(fp),
+         "--rig", rig, "--master-port", str(mp), "--slave-port", str(sp)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    fg = None
+    try:
+        assert demo.stdout is not None
+        printed = "".join(demo.stdout.readline() for _ in range(3))
+        assert f"ws://127.0.0.1:{fp}" in printed, printed
+
+        def connected() -> FoxgloveClient | None:
+            try:
+                return FoxgloveClient(f"ws://127.0.0.1:{fp}")
+            except OSError:
+                return None
+
+        fg = wait_until(connected, 30.0, 0.5, "the demo's Foxglove server")
+        wait_until(lambda: (fg.pump(0.2), "/master/state" in fg.channels)[1], 30.0, 0.0, "the master's state channel")
+        fg.send(op="subscribe", subscriptions=[{"id": 1, "channelId": fg.channels["/master/state"]["id"]}])
+        wait_until(lambda: (fg.pump(0.2), len(fg.messages.get(1, [])) >= 5)[1], 20.0, 0.0, "master state messages")
+        assert "theta_rad" in json.loads(fg.messages[1][-1][1])
+        after = fg.set_parameters("demo-1", master__rho1=12.0)
+        assert after["master.rho1"] == 12.0
+        tools = ["--rig", rig, "--connect", f"tcp/127.0.0.1:{mp}", "--connect", f"tcp/127.0.0.1:{sp}"]
+        r = subprocess.run(
+            [sys.executable, "-m", "services.cli", "gains", "show", "--side", "master", "--json", *tools],
+            cwd=ROOT, capture_output=True, text=True,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        shown = {f["name"]: f["value"] for f in json.loads(r.stdout)["master"]["fields"]}
+        assert shown["rho1"] == 12.0
+    finally:
+        if fg is not None:
+            fg.close()
+        demo.send_signal(signal.SIGTERM)
+        out, _ = demo.communicate(timeout=20)
+        assert demo.returncode == 0, out
+        assert "Traceback" not in out, out
