@@ -1,7 +1,7 @@
 """The delay couplings over Zenoh: real stations, contact-stiff with a long hold at 1000 ms one way
 and 10 % loss. `teleop delay set` above 100 ms moves the stations from direct to mmt (with a line
-saying so); mmt holds one contact episode. With direct, and with tdpa (whose energy accounts must
-stay passive), the same run's verdict is reported as measured."""
+saying so); mmt holds one contact episode. With tdpa (whose energy accounts must stay passive) the
+same run's verdict is reported as measured."""
 
 from __future__ import annotations
 
@@ -90,11 +90,12 @@ def test_mmt_over_zenoh_holds_a_stiff_contact_at_one_second_with_loss(tmp_path: 
     assert np.nanmax(np.abs(slave["model_k_nm_rad"])) > 0  # the slave did fit and send a wall
 
 
-def test_direct_and_tdpa_over_zenoh_are_reported_as_measured(tmp_path: Path) -> None:
-    """Direct's verdict depends on timing noise: printed, not asserted. TDPA's energy accounts
-    (each station's own passivity observer) must stay passive whatever happens."""
-    v_direct, ep_direct, *_ = contact_run(tmp_path, "direct")
+def test_tdpa_over_zenoh_stays_passive_and_is_reported_as_measured(tmp_path: Path) -> None:
+    """TDPA's energy accounts (each station's own passivity observer) must stay passive whatever
+    happens; its verdict depends on timing noise: printed, not asserted. (Direct's networked run,
+    printed only, was dropped: the delay map judges direct in the simulator, and the run cost 37 s.)"""
     v, episodes, slave, master, st, _ = contact_run(tmp_path, "tdpa")
+    print(f"tdpa over Zenoh, stiff wall, 1000 ms + 10 % loss: verdict {v}, {episodes} contact episode(s)")
     for side, series in (("master", master), ("slave", slave)):
         w = series["w_j"]
         print(f"tdpa {side}: min W {np.nanmin(w):.3g} J, PC dissipated {st[side]['energy']['pc_dissipated_j']:.4f} J")

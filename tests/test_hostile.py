@@ -55,12 +55,12 @@ def test_forged_stamps_sequences_and_replays_cut_nothing_and_a_fake_master_is_he
             ("stamp +150 ms", "s2m", {"ahead_s": 0.15}, "early"),
             ("sequence +1e9", "m2s", {"seq_step": 10**9}, "seq_jump"),
         ):
-            d = attacks.one_forgery(s, r, direction, **fields)
+            d = attacks.one_forgery(s, r, direction, window_s=1.5, **fields)
             show(f"{name} on {direction}", d)
             assert d["door"] == {reason: 1}
             assert d["outage_s"] == 0.0
-        d = attacks.replay(s, r)
-        show("replay of 4 s of m2s, 10 s later", d)
+        d = attacks.replay(s, r, later_s=7.0)
+        show("replay of 4 s of m2s, 7 s later", d)
         assert d["door"] == {"out_of_order": d["replayed"]}
         assert d["outage_s"] == 0.0 and d["link"] == "ok" and d["link_out"] == "ok"
         # (refused whole, the replay leaves the chirp's own delta P, which grows with its frequency)
