@@ -19,6 +19,7 @@ from typing import Any
 
 import zenoh
 
+from bilateral.params import ConfigError
 from protocol.keys import DEFAULT_RIG, check_rig
 
 DEFAULT_PORTS = {"master": 7447, "slave": 7448, "router": 7446}
@@ -27,7 +28,7 @@ DEFAULT_PORTS = {"master": 7447, "slave": 7448, "router": 7446}
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     """The Zenoh options every process takes."""
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--rig", default=DEFAULT_RIG, type=check_rig, help="rig name (key prefix teleop/<rig>/)")
+    g.add_argument("--rig", default=DEFAULT_RIG, type=rig_name, help="rig name (key prefix teleop/<rig>/)")
     g.add_argument(
         "--connect",
         "-e",
@@ -45,6 +46,37 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--zenoh-config", metavar="FILE.json5", help="a Zenoh configuration file")
     g.add_argument("--mode", choices=["peer", "client"], help="Zenoh session mode (default peer)")
     g.add_argument("--scout", action="store_true", help="enable multicast scouting (off by default)")
+
+
+def rig_name(text: str) -> str:
+    """``--rig``: a valid rig name, or argparse's one line saying what a name may hold."""
+    try:
+        return check_rig(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+#: The transports an endpoint may name (Zenoh's ``<protocol>/<address>``).
+PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "serial", "vsock")
+
+
+def check_endpoints(flag: str, endpoints: list[str]) -> list[str]:
+    """Endpoints as Zenoh takes them (``tcp/10.0.0.2:7447``); a missing or unknown protocol is one
+    line with the corrected form, before Zenoh's own parser turns it into a traceback.
+
+    Raises:
+        ConfigError: The first endpoint that is not ``<protocol>/<address>``.
+    """
+    for ep in endpoints:
+        proto, slash, address = ep.partition("/")
+        if not slash or proto not in PROTOCOLS or not address:
+            fixed = f"tcp/{ep}" if not slash and ep else "tcp/<host>:<port>"
+            raise ConfigError(
+                flag.lstrip("-"),
+                f"{ep!r} is not an endpoint; write it as <protocol>/<host>:<port>, e.g. {fixed} "
+                f"(protocols: {', '.join(PROTOCOLS[:4])}, ...)",
+            )
+    return endpoints
 
 
 def default_endpoints(role: str, host: str = "127.0.0.1") -> tuple[list[str], list[str]]:
@@ -77,11 +109,11 @@ def make_config(args: argparse.Namespace, role: str) -> zenoh.Config:
     elif not path:
         conf.insert_json5("mode", json.dumps("peer"))
     if args.listen is not None:
-        conf.insert_json5("listen/endpoints", json.dumps(args.listen))
+        conf.insert_json5("listen/endpoints", json.dumps(check_endpoints("--listen", args.listen)))
     elif not path:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     if args.connect is not None:
-        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+        conf.insert_json5("connect/endpoints", json.dumps(check_endpoints("--connect", args.connect)))
     elif not path:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
     if not path or args.scout:

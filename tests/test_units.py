@@ -174,8 +174,7 @@ def test_status_json_offline_has_every_documented_key() -> None:
     proc = teleop(
         "status", "--json", "--rig", "units-" + uuid.uuid4().hex[:6], "--connect", f"tcp/127.0.0.1:{free_port()}"
     )
-    if proc.returncode != 0:  # Zenoh refuses to open a peer whose only endpoint is unreachable
-        pytest.skip(f"no session without a peer here: {proc.stderr.strip()}")
+    assert proc.returncode == 1 and "nothing answered at" in proc.stderr, proc.stderr  # offline: exit 1, says why
     snap = json.loads(proc.stdout)
     for side in ("master", "slave"):
         assert set(STATUS_KEYS) <= set(snap[side]), side
@@ -196,3 +195,32 @@ def test_the_readme_documents_every_status_key_and_no_other() -> None:
     section = text[text.index("### `teleop status --json`") : text.index("### Control requests")]
     documented = re.findall(r"^\| `([a-z0-9_]+)` \|", section, flags=re.M)
     assert sorted(documented) == sorted(KEYS)
+
+
+def test_flags_that_name_their_unit_take_a_bare_number_or_any_duration() -> None:
+    """`sim --delay-ms 100ms` and `--duration 10s` were "invalid float value" though the metavar said
+    DURATION: a flag that names its unit takes a number in it, or any duration with its unit."""
+    import argparse
+
+    from services.units import duration_in
+
+    ms, s = duration_in("ms"), duration_in("s")
+    assert ms("100") == 100.0 and ms("100ms") == 100.0 and ms("0.1s") == pytest.approx(100.0)
+    assert s("10") == 10.0 and s("10s") == 10.0 and s("500ms") == pytest.approx(0.5)
+    with pytest.raises(argparse.ArgumentTypeError, match="not a duration"):
+        s("10x")
+    r = subprocess.run(
+        [sys.executable, "-m", "services.cli", "sim", "--scenario", "free-space", "--duration", "100ms",
+         "--delay-ms", "0.02s", "--json"],
+        cwd=ROOT, capture_output=True, text=True,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["duration_s"] == pytest.approx(0.1) and out["delay_s"]["m2s_s"] == pytest.approx(0.02)
+
+
+def test_a_loss_written_as_a_fraction_is_told_its_percentage() -> None:
+    from services.units import parse_percent
+
+    with pytest.raises(ConfigError, match=r"0\.01%; 1% if 0\.01 was a fraction"):
+        parse_percent("loss", "0.01")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from typing import Any
 
@@ -40,6 +41,35 @@ def status_snapshot(session: Any, rig: str, timeout_s: float = 1.5) -> dict[str,
     for side in out:
         out[side]["disagreements"] = differ
     return out
+
+
+def why_offline(session: Any, args: argparse.Namespace, missing: list[str]) -> str:
+    """One line on why ``missing`` stations are not seen: nothing answered at the endpoints, or the
+    rig's name is not one that answers (with the rigs that do)."""
+    from protocol import keys
+
+    endpoints = ", ".join(args.connect or []) or "the loopback defaults"
+    info = session.info
+    if not list(info.peers_zid()) and not list(info.routers_zid()):
+        return (
+            f"{' and '.join(missing)} offline: nothing answered at {endpoints} (no Zenoh peer or router "
+            "connected); is a station or a router running there, and is the port open?"
+        )
+    rigs: set[str] = set()
+    try:
+        for r in session.liveliness().get("teleop/*/alive/*", timeout=1.0):
+            if r.ok is not None:
+                parts = str(r.ok.key_expr).split("/")
+                if len(parts) == 4:
+                    rigs.add(parts[1])
+    except Exception:
+        pass
+    others = sorted(rigs - {args.rig})
+    if args.rig not in rigs:
+        return f"no station of rig {args.rig!r} is online (connected to {endpoints}); " + (
+            f"rigs that answer: {', '.join(others)} (--rig NAME)" if others else "no rig answers there"
+        )
+    return f"{' and '.join(missing)} of rig {args.rig!r} offline ({keys.alive(args.rig)} not seen)"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
                 for line in snap["master"]["disagreements"]:
                     print(f"warning: the stations disagree on the {line}")
             if not args.watch:
+                missing = [side for side, st in snap.items() if not st["online"]]
+                if missing:
+                    print(f"teleop status: {why_offline(session, args, missing)}", file=sys.stderr)
+                    return 1
                 return 0
             time.sleep(1.0)
             print()
