@@ -20,6 +20,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import gc
+import json
 import logging
 import math
 import os
@@ -317,7 +318,7 @@ class StationRuntime:
                 key = str(query.key_expr)
                 if isinstance(req, tuple):
                     self.request_drops[req[0]] += 1
-                    reply = Reply(False, error=f"rejected request ({req[1]}); nothing changed")
+                    reply = Reply(False, error=f"rejected request ({req[0]}: {req[1]}); nothing changed")
                 elif req.op not in READ_ONLY_OPS and key == keys.info(self.rig, self.side):
                     self.request_drops["read_only_key"] += 1
                     reply = Reply(
@@ -574,6 +575,7 @@ class StationRuntime:
             if st.machine.transitions:  # the link's transitions, each one event (no list built per tick)
                 for change in st.machine.take():
                     self.event("link", change.as_dict(), now)
+                    log.info("teleop %s: %s", self.side, link_line(self.side, change.dst, change.why, change.trips))
             if self.link.door.events:  # a clock re-learnt, a restarted peer: one line each
                 for line in self.link.door.events:
                     log.warning("teleop %s: %s", self.side, line)
@@ -638,6 +640,26 @@ def load_plant_factory(spec: str) -> PlantFactory:
     return factory  # type: ignore[no-any-return]
 
 
+#: Why a link changed, in words (:class:`bilateral.linkstate.Transition` ``why``).
+_WHY = {
+    "fresh": "its samples arrive fresh",
+    "stale": "its samples went stale",
+    "stalled": "this station's loop stalled",
+}
+
+
+def link_line(side: str, state: str, why: str, trips: int) -> str:
+    """What a station says when its link changes (one line on stderr)."""
+    peer = "slave" if side == "master" else "master"
+    reason = _WHY.get(why, why)
+    if state == "ok":
+        return f"linked to the {peer}: {reason}"
+    if state == "lost":
+        then = "the reflected force fades out" if side == "master" else "holding where the master last was"
+        return f"link to the {peer} lost: {reason} (trip {trips}); {then}"
+    return f"waiting for the {peer}: {reason}"
+
+
 def run_station(
     side: str,
     config: SimConfig,
@@ -659,8 +681,17 @@ def run_station(
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     log.info("teleop %s: rig %r, %g Hz, scenario %s", side, rig, rate_hz, scenario)
+    peer = "slave" if side == "master" else "master"
+    try:
+        listen = ", ".join(json.loads(zconf.get_json("listen/endpoints"))) or "nothing"
+        connect = ", ".join(json.loads(zconf.get_json("connect/endpoints"))) or "no endpoint (scouting)"
+    except Exception:
+        listen = connect = "the configuration file's endpoints"
+    log.info("teleop %s: listening on %s; waiting for the %s (connecting to %s)", side, listen, peer, connect)
     chosen = config.master if side == "master" else config.slave
     warning = observer_warning(chosen.controller, chosen.observer)
     if warning:
         log.warning("teleop %s: %s", side, warning)
-    return rt.run()
+    code = rt.run()
+    log.info("teleop %s: stopped", side)
+    return code
