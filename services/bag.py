@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -85,6 +86,11 @@ class BagRecorder:
             self.bad += 1
 
 
+#: How often `teleop record` says how far it is.
+PROGRESS_EVERY_S = 10.0
+#: Files split past this size unless told otherwise (one file of 21 minutes was 154 MB).
+DEFAULT_SPLIT_MB = 100.0
+
 #: What a recording of a live rig always holds; one that lacks any is said so (an access rule, a
 #: key, a station that never ran), never left silent.
 EXPECTED = ("master ticks", "slave ticks", "m2s samples", "s2m samples", "events")
@@ -98,8 +104,10 @@ def record(
     stop: threading.Event,
     duration_s: float = 0.0,
     got: collections.Counter[str] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> list[Path]:
-    """Record until ``stop`` (or ``duration_s``); the files written (``got``: what was recorded)."""
+    """Record until ``stop`` (or ``duration_s``); the files written (``got``: what was recorded;
+    ``progress``: a line per file started and every :data:`PROGRESS_EVERY_S`)."""
     from protocol.client import ask
 
     configs: dict[str, Any] = {}
@@ -125,9 +133,25 @@ def record(
         session.declare_subscriber(keys.events(rig), bag.on_event),
     ]
     t0 = time.monotonic()
+    shown, last_line = 0, t0
     try:
         while not stop.is_set() and (duration_s <= 0 or time.monotonic() - t0 < duration_s):
             stop.wait(0.2)
+            if progress is None:
+                continue
+            files = rec.files
+            for f in files[shown:]:  # one line per file as it starts
+                progress(f"writing {f}")
+            shown = max(shown, len(files))
+            now = time.monotonic()
+            if now - last_line >= PROGRESS_EVERY_S:
+                last_line = now
+                st = rec.status()
+                progress(
+                    f"{now - t0:.0f} s, {st['bytes'] / 1e6:.1f} MB in {max(1, len(files))} file(s); "
+                    + ", ".join(f"{bag.got[k]} {k}" for k in EXPECTED[:2])
+                    + (f"; {st['dropped']} dropped" if st["dropped"] else "")
+                )
     finally:
         for s in subs:
             try:
@@ -151,7 +175,12 @@ def run(args: Any) -> int:
     session = tool_session(args)
     got: collections.Counter[str] = collections.Counter()
     try:
-        files = record(session, args.rig, args.out, args.split_mb or 0.0, stop, args.duration or 0.0, got)
+        split = DEFAULT_SPLIT_MB if args.split_mb is None else args.split_mb
+
+        def say(line: str) -> None:
+            print(f"teleop record: {line}", file=sys.stderr, flush=True)
+
+        files = record(session, args.rig, args.out, split, stop, args.duration or 0.0, got, say)
     finally:
         session.close()
     for f in files:

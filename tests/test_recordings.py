@@ -153,6 +153,8 @@ def test_the_network_recorder_killed_with_sigkill_leaves_a_file_that_reads(tmp_p
             proc.wait(10)
     files = list(tmp_path.glob("*.mcap"))
     assert len(files) == 1
+    said = proc.stderr.read() if proc.stderr else ""
+    assert f"teleop record: writing {files[0]}" in said, said  # a line per file as it starts, not only at the end
     counts, msgs = plain_read(files[0], truncated_ok=True)
     print(f"after kill -9: {dict(counts)}")
     # flushed at least every 0.5 s: of ~5 s of telemetry at 200 Hz at most about a second is lost
