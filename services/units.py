@@ -1,8 +1,10 @@
 """What a user types for durations and fractions, and what they are told back, in their units.
 
-One rule for every command: a duration needs a unit (``80ms``, ``0.08s``), a fraction is written
-as a percentage (``1%``), and an error speaks the units the user typed. A bare ``0`` is accepted
-for both: zero is zero in any unit. Values that are valid but
+One rule for every command: a duration needs a unit (``80ms``, ``0.08s``) unless the flag names
+its own (``--delay-ms 100``, ``--hold-s 27``, ``--duration 10``: seconds, as its help says), where a
+unit is still welcome (``--delay-ms 0.1s``, ``--duration 500ms``); a fraction is written as a
+percentage (``1%``), and an error speaks the units the user typed. A bare ``0`` is accepted for
+both: zero is zero in any unit. Values that are valid but
 probably not meant (jitter larger than the delay, a delay of seconds, heavy loss) pass with a
 warning line. The bounds come from the configuration's own parameter sets, so the CLI and the
 station that validates again can never disagree.
@@ -10,7 +12,9 @@ station that validates again can never disagree.
 
 from __future__ import annotations
 
+import argparse
 import re
+from typing import Any
 
 from bilateral.config import LinkParams
 from bilateral.params import ConfigError, Params
@@ -50,6 +54,24 @@ def parse_duration_ms(name: str, text: str) -> float:
     return check_ms(name, float(m.group(1)) * (1e3 if m.group(2) == "s" else 1.0), text)
 
 
+def duration_in(unit: str) -> Any:
+    """An argparse ``type`` for a flag that names its unit (``ms`` or ``s``): a bare number is in
+    that unit, a number with a unit is converted to it; anything else is argparse's one line."""
+    factor = {"ms": {"ms": 1.0, "s": 1e3}, "s": {"ms": 1e-3, "s": 1.0}}[unit]
+
+    def parse(text: str) -> float:
+        t = text.strip().lower()
+        if re.fullmatch(_NUMBER, t):
+            return float(t)
+        m = _DURATION.match(t)
+        if m is None:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a duration (a number of {unit}, or e.g. 80ms, 0.08s)")
+        return float(m.group(1)) * factor[m.group(2)]
+
+    parse.__name__ = f"duration in {unit}"
+    return parse
+
+
 def check_ms(name: str, value: float, typed: str | None = None) -> float:
     """A delay in milliseconds checked against the link's bounds, the error in milliseconds.
 
@@ -73,7 +95,8 @@ def parse_percent(name: str, text: str) -> float:
     m = _PERCENT.match(t)
     if m is None:
         if re.fullmatch(_NUMBER, t):
-            raise ConfigError(name, f"{text!r} needs a % sign: {t}% (a fraction is written as a percentage)")
+            meant = f"; {float(t) * 100:g}% if {t} was a fraction" if 0 < float(t) < 1 else ""
+            raise ConfigError(name, f"{text!r} needs a % sign: {t}%{meant} (a fraction is written as a percentage)")
         raise ConfigError(name, f"{text!r} is not a percentage like 1%")
     pct = float(m.group(1))
     if pct < 0:

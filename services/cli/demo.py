@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from bilateral.scenarios import SCENARIOS
+from services.units import duration_in
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,6 +38,8 @@ def add_parser(sub: Any) -> None:
     dm.add_argument("--foxglove-port", type=int, default=8765, help="the Foxglove server's port (default 8765)")
     dm.add_argument("--master-port", type=int, default=7447, help="the master station's Zenoh port (default 7447)")
     dm.add_argument("--slave-port", type=int, default=7448, help="the slave station's Zenoh port (default 7448)")
-    dm.add_argument("--duration", type=float, help="stop by itself after this many seconds")
+    dm.add_argument(
+        "--duration", type=duration_in("s"), metavar="S", help="stop by itself after S seconds (or 90s, 2000ms)"
+    )
     dm.add_argument("--rig", default="default")
     dm.set_defaults(func=run)

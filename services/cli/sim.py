@@ -21,6 +21,7 @@ from services.cli.common import (
     print_json,
 )
 from services.cli.coupling import add_coupling_options, coupling_overrides
+from services.units import duration_in
 
 
 def run(args: argparse.Namespace) -> int:
@@ -185,7 +186,9 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--scenario", choices=SCENARIOS)
     s.add_argument("--controller", choices=CONTROLLERS, help="both sides (default fntsmc)")
     s.add_argument("--observer", choices=OBSERVERS, help="the one fed to the controllers (all three run)")
-    s.add_argument("--delay-ms", type=float, help="one-way delay each direction [ms]")
+    s.add_argument(
+        "--delay-ms", type=duration_in("ms"), metavar="MS", help="one-way delay each direction [ms; or 0.1s]"
+    )
     s.add_argument(
         "--jitter",
         metavar="DURATION",
@@ -195,11 +198,13 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--loss", metavar="PERCENT", help="sample loss each direction: 10%% (seeded)")
     s.add_argument(
         "--hold-s",
-        type=float,
+        type=duration_in("s"),
         metavar="S",
         help="contact: the operator keeps pushing S seconds before the ramp-down (the run lengthens)",
     )
-    s.add_argument("--duration", type=float, help="run length [s] (default: the scenario's)")
+    s.add_argument(
+        "--duration", type=duration_in("s"), metavar="S", help="run length [s; or 500ms] (default: the scenario's)"
+    )
     s.add_argument("--wall", help="wall preset: soft, stiff, soft-literal, stiff-literal")
     s.add_argument("--seed", type=int)
     add_coupling_options(s)
