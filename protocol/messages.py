@@ -50,6 +50,8 @@ OPS = (
     "coupling.set",
     "config.show",
 )
+#: The operator's intended angle a ``hand`` request may set [deg] (the page's slider spans it).
+HAND_RANGE_DEG = 45.0
 #: The requests that change nothing: served on ``info/<side>`` as well as ``ctl/<side>``.
 READ_ONLY_OPS = ("status", "gains.show", "delay.show", "coupling.show", "config.show")
 

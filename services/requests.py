@@ -23,12 +23,9 @@ from bilateral.params import ConfigError, Params, with_values
 from bilateral.scenarios import SCENARIOS
 from bilateral.station import ImpedanceParams, SideParams, side_problems
 from protocol.gains import GAINS, MASTER_ONLY, FieldSpec
-from protocol.messages import Reply, Request
+from protocol.messages import HAND_RANGE_DEG, Reply, Request
 
 Args = dict[str, Any]
-
-#: The operator's intended angle a ``hand`` request may set [deg] (the page's slider spans it).
-HAND_RANGE_DEG = 45.0
 
 
 @dataclasses.dataclass(frozen=True)

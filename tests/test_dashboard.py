@@ -81,12 +81,19 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         page.get_by_text("L2[e] (deg)").wait_for(timeout=PATIENCE * 20_000)  # the running-metrics table
 
         page.get_by_role("tab", name="Control").click()
-        # a delay through the page
+        # the network inputs show what the stations run, whoever set it (here: as `teleop delay set`)
+        for side in ("master", "slave"):
+            assert ask(s, rig.name, side, "delay.set", {"s2m_s": 0.1, "jitter_s": 0.002}).ok
+        s2m_box = page.get_by_label("s2m delay [ms]")
+        wait_until(lambda: float(s2m_box.input_value() or "nan") == 100.0, 10.0, 0.2, "the page to show s2m 100 ms")
+        # a delay through the page: one field changed, only it is sent (old code sent all four: changing
+        # the jitter alone set both delays to the inputs' stale 0 ms)
         page.get_by_label("m2s delay [ms]").fill("40")
         page.get_by_role("button", name="Apply delay").click()
         page.get_by_text("delay applied").first.wait_for(timeout=PATIENCE * 10_000)
-        assert ask(s, rig.name, "slave", "delay.show").data["m2s_s"] == 0.04
-        assert ask(s, rig.name, "master", "delay.show").data["m2s_s"] == 0.04
+        for side in ("master", "slave"):
+            d = ask(s, rig.name, side, "delay.show").data
+            assert (d["m2s_s"], d["s2m_s"], d["jitter_s"], d["loss"]) == (0.04, 0.1, 0.002, 0.0), (side, d)
 
         # the coupling through the page: both stations switch together
         page.get_by_label("coupling", exact=True).click()

@@ -61,10 +61,29 @@ def count(x: Any) -> int:
     return int(sum(v for v in x.values() if isinstance(v, int))) if isinstance(x, dict) else 0
 
 
+#: The network inputs: (the emulation's key, the page's input attribute, page units per SI unit).
+DELAY_INPUTS = (("m2s_s", "m2s", 1e3), ("s2m_s", "s2m", 1e3), ("jitter_s", "jitter", 1e3), ("loss", "loss", 100.0))
+
+
 def show_delay(page: Page, d: dict[str, Any]) -> None:
-    """The page's network inputs from a station's emulation (seconds, loss a fraction), in ms and %."""
-    page.m2s.value, page.s2m.value = num(d.get("m2s_s")) * 1e3, num(d.get("s2m_s")) * 1e3
-    page.jitter.value, page.loss.value = num(d.get("jitter_s")) * 1e3, num(d.get("loss")) * 100.0
+    """The page's network inputs from a station's emulation (seconds, loss a fraction), in ms and %;
+    remembered, so that Apply sends only what the user changed."""
+    shown = {key: num(d.get(key)) for key, _, _ in DELAY_INPUTS}
+    for key, attr, scale in DELAY_INPUTS:
+        if math.isfinite(shown[key]):
+            getattr(page, attr).value = shown[key] * scale
+    page.shown_delay = shown
+
+
+def delay_changes(page: Page) -> dict[str, float]:
+    """The inputs the user changed from what the stations run (SI), each one only."""
+    out: dict[str, float] = {}
+    for key, attr, scale in DELAY_INPUTS:
+        typed = float(getattr(page, attr).value) / scale
+        was = (page.shown_delay or {}).get(key, math.nan)
+        if not (math.isfinite(was) and abs(typed - was) <= 1e-9 * max(1.0, abs(was))):
+            out[key] = typed
+    return out
 
 
 class Dashboard:
@@ -181,12 +200,10 @@ class Dashboard:
             self.hand(page, angle)
 
     def apply_delay(self, page: Page) -> None:
-        link = {
-            "m2s_s": float(page.m2s.value) / 1e3,
-            "s2m_s": float(page.s2m.value) / 1e3,
-            "jitter_s": float(page.jitter.value) / 1e3,
-            "loss": float(page.loss.value) / 100.0,
-        }
+        link = delay_changes(page)  # only what the user changed: the rest stays as the stations run it
+        if not link:
+            page.reply_md.content = "delay: nothing changed (the inputs show what the stations run)"
+            return
 
         def job() -> None:
             notes: list[str] = []
@@ -384,6 +401,11 @@ class Dashboard:
         if isinstance(name, str) and name != page.shown_scenario and name in SCENARIOS:
             page.shown_scenario = name
             page.scn_dd.value = name
+        d = st_m.get("delay_s")
+        if isinstance(d, dict):  # the network the stations run, whoever set it (CLI, another page)
+            now = {key: num(d.get(key)) for key, _, _ in DELAY_INPUTS}
+            if now != page.shown_delay and all(math.isfinite(v) for v in now.values()):
+                show_delay(page, now)
         k = st_m.get("coupling")
         if isinstance(k, str) and k != page.shown_coupling and k in page.coupling_dd.options:
             page.shown_coupling = k

@@ -16,6 +16,7 @@ from bilateral.environment import WALL_PRESETS
 from bilateral.observers import OBSERVERS
 from bilateral.scenarios import SCENARIOS
 from protocol.keys import SIDES
+from protocol.messages import HAND_RANGE_DEG
 
 #: The wall choice that sends none: the scenario's own wall.
 OWN_WALL = "the scenario's own"
@@ -125,7 +126,9 @@ class Page:
                 self.stop_btn = gui.add_button("STOP: both stations to safe state", color="red")
                 self.stop_btn.on_click(lambda _: actions.both(self, "safe", {}))
             with gui.add_folder("Operator's hand (manual)"):
-                self.hand = gui.add_slider("intended angle [deg]", min=-20.0, max=20.0, step=0.5, initial_value=0.0)
+                self.hand = gui.add_slider(
+                    "intended angle [deg]", min=-HAND_RANGE_DEG, max=HAND_RANGE_DEG, step=0.5, initial_value=0.0
+                )
                 self.hand.on_update(lambda _: actions.hand(self, self.hand.value))
             with gui.add_folder("Network emulation"):
                 self.m2s = gui.add_number("m2s delay [ms]", 0.0, step=1.0, hint="master → slave one-way")
@@ -158,6 +161,8 @@ class Page:
             self.summary_md = gui.add_markdown("_running L2 and e_max over the current scenario_")
         self.shown_scenario: str | None = None
         self.shown_coupling: str | None = None
+        #: the network emulation the inputs last showed (the stations'), SI: Apply sends what differs
+        self.shown_delay: dict[str, float] | None = None
 
     def build_gains(self, side: str, specs: list[Any]) -> None:
         """The gain inputs of ``side``, once (values follow with every gains.show)."""
