@@ -135,3 +135,28 @@ def test_presence_is_pushed_as_stations_come_and_go() -> None:
         presence.close()
         s.close()
         rig.stop_all()
+
+
+@pytest.mark.network
+def test_a_station_says_whom_it_waits_for_when_it_links_and_when_it_stops() -> None:
+    """Old code: a slave without a master printed its start line only."""
+    from protocol.client import ask
+
+    rig = Rig()
+    s = rig.session()
+    try:
+        slave = rig.start("slave")
+        rig.start("master")
+        wait_until(
+            lambda: ask(s, rig.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "the slave linked"
+        )
+        slave.terminate()
+        _, err = slave.communicate(timeout=15)
+    finally:
+        s.close()
+        rig.stop_all()
+    lines = err.splitlines()
+    print("\n".join(lines))
+    assert any("waiting for the master (connecting to " + rig.endpoint("master") in x for x in lines), err
+    assert any("linked to the master: its samples arrive fresh" in x for x in lines), err
+    assert lines[-1].endswith("teleop slave: stopped"), err
