@@ -224,3 +224,29 @@ def test_a_loss_written_as_a_fraction_is_told_its_percentage() -> None:
 
     with pytest.raises(ConfigError, match=r"0\.01%; 1% if 0\.01 was a fraction"):
         parse_percent("loss", "0.01")
+
+
+def test_every_teleop_line_of_the_readme_parses_as_pasted() -> None:
+    """Old README: the two-host block put host A's and host B's commands side by side, and pasting
+    it gave `unrecognized arguments: teleop slave`. Every `teleop ...` line of a shell block parses."""
+    import re
+    import shlex
+
+    from services.cli import VALUE_OPTIONS, build_parser
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    parser = build_parser()
+    seen = 0
+    for block in re.findall(r"```sh\n(.*?)```", text, re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = re.split(r"\s#\s", line)[0].strip()
+            if not line.startswith("teleop "):
+                continue
+            argv = fix_negative_values(shlex.split(line)[1:], VALUE_OPTIONS)
+            try:
+                args, extra = parser.parse_known_args(argv)
+            except SystemExit:
+                raise AssertionError(f"the README's line does not parse: {line}") from None
+            assert not extra or args.command == "gains", f"{line}: unrecognized {extra}"
+            seen += 1
+    assert seen >= 10, seen
