@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import Any
 
 PR_SET_PDEATHSIG = 1
 
@@ -88,6 +89,14 @@ def busy_port_message(args: argparse.Namespace) -> str | None:
     return None
 
 
+def ended_by_itself(now_name: Any, left_seen_s: float, elapsed_s: float, duration_s: float) -> bool:
+    """Whether the tour's scenario ended by itself (the stations went to ``manual`` at its end)
+    rather than someone starting or stopping one: the last remaining time seen was about zero, or
+    the tour's own clock says the scenario's time is up (a loaded machine's polls may last see 2 s
+    left; the old test of the remaining time alone then ended the tour with "started by hand")."""
+    return now_name == "manual" and (left_seen_s <= 1.0 or elapsed_s >= duration_s - 1.0)
+
+
 def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -> None:
     """Start the tour's scenarios one after another on both stations, until the user takes over.
 
@@ -120,8 +129,9 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
             if not all(r.ok for r in replies):
                 print(f"teleop demo: tour could not start {name}: {replies}", file=sys.stderr, flush=True)
                 return
-            print(f"teleop demo: tour: {name} ({replies[0].data.get('duration_s', 0):g} s)", flush=True)
-            left = float("inf")
+            duration = float(replies[0].data.get("duration_s") or 0.0)
+            print(f"teleop demo: tour: {name} ({duration:g} s)", flush=True)
+            started, left = time.monotonic(), float("inf")
             while not stop.wait(0.25):
                 st = ask(session, args.rig, "master", "status", timeout_s=1.0)
                 if not st.ok:
@@ -130,11 +140,11 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
                 if now_name == name:
                     left = remaining if remaining is not None else left
                     continue
-                if now_name == "manual" and left <= 1.0:
-                    break  # ended by itself: next stop of the tour
+                if ended_by_itself(now_name, left, time.monotonic() - started, duration):
+                    break  # next stop of the tour
                 print(
-                    f"teleop demo: tour stopped: {now_name} was started by hand (restart the tour with "
-                    "`teleop demo`, or start any scenario with `teleop scenario start NAME`)",
+                    f"teleop demo: tour stopped: {now_name} was started by hand (the stations run on; Ctrl-C "
+                    "and `teleop demo` again to tour again, or start any scenario with `teleop scenario start NAME`)",
                     flush=True,
                 )
                 return

@@ -157,3 +157,14 @@ def test_demo_names_the_busy_port_and_what_to_do() -> None:
     (line,) = proc.stderr.strip().splitlines()
     assert f"port {port} (master station) is already in use" in line
     assert "teleop demo --master-port" in line  # what to do, with free ports filled in
+
+
+def test_the_tour_judges_a_scenario_that_ran_out_by_its_own_clock_too() -> None:
+    """Under load the tour stopped itself ~55 s in with "manual was started by hand": its last poll
+    had seen 1.6 s left, and only a last-seen remaining time under 1 s counted as the scenario's end."""
+    from services.demo import ended_by_itself
+
+    assert ended_by_itself("manual", 1.6, 30.3, 30.0)  # a poll missed at the end: still its own end
+    assert ended_by_itself("manual", 0.2, 29.0, 30.0)
+    assert not ended_by_itself("manual", 18.0, 12.0, 30.0)  # stopped by hand mid-run
+    assert not ended_by_itself("contact-stiff", 0.1, 30.5, 30.0)  # another scenario: started by hand
