@@ -41,6 +41,7 @@ class BagRecorder:
     def __init__(self, recorder: Sink) -> None:
         self.rec = recorder
         self.ticks = {"master": 0, "slave": 0}
+        self.last_ns = {"master": 0, "slave": 0}  # each station's newest state log time
         self.got: collections.Counter[str] = collections.Counter()  # messages recorded, by kind
         self.bad = 0
 
@@ -57,6 +58,7 @@ class BagRecorder:
                 # a batch arrives at once; each tick is logged at its own time before the arrival
                 back = float(t[-1] - t[i]) if t is not None else 0.0
                 at = ns - int(back * 1e9) if 0.0 <= back < 1.0 else ns
+                at = self.last_ns[tm.side] = max(at, self.last_ns[tm.side] + 1)  # in order, whatever the jitter
                 self.rec.put(f"/{tm.side}/state", at, msg)
             self.got[f"{tm.side} ticks"] += n
         except (DecodeError, KeyError, ValueError):

@@ -223,8 +223,15 @@ class Bridge:
         """Send each change to the stations; the stations' values afterwards (a refusal is logged)."""
         gains: dict[str, dict[str, float]] = {}
         link: dict[str, float] = {}
-        for name, value in changes.items():
+        for name, value in list(changes.items())[:64]:  # a client's list is hostile: bounded, typed, checked
+            name = str(name)[:100]
             side, _, gain = name.partition(".")
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                self._refuse(name, value, f"a {type(value).__name__} is not a value here")
+                continue
+            if name != "coupling" and (isinstance(value, str) or not math.isfinite(float(value))):
+                self._refuse(name, value, "not a finite number")
+                continue
             try:
                 if name in NETWORK:
                     key, factor = NETWORK[name]
@@ -270,8 +277,12 @@ class _Listener(ServerListener):
         return _as_parameters(self.bridge.parameters(), param_names)
 
     def on_set_parameters(self, client: Any, parameters: list[Any], request_id: str | None = None) -> list[Any]:
-        changes = {p.name: p.get_value() for p in parameters}
-        now = self.bridge.set_parameters(changes)
+        try:
+            changes = {p.name: p.get_value() for p in parameters}
+            now = self.bridge.set_parameters(changes)
+        except Exception as err:  # nothing a client sends may end the server: refused, said, unchanged
+            self.bridge._refuse("parameters", "…", f"{type(err).__name__}: {err}")
+            now = self.bridge.parameters()
         return _as_parameters(now, [])
 
 

@@ -150,6 +150,16 @@ def test_foxglove_sees_the_live_rig_and_sets_a_gain_the_station_reports() -> Non
             assert shown["lambda"] == 7.0 and after["slave.lambda"] == 7.0
             wait_until(lambda: (fg.pump(0.2), fg.status)[1], 10.0, 0.0, "a status message")
             assert "refused" in fg.status[-1]["message"] and "lambda" in fg.status[-1]["message"], fg.status
+            # a client's hostile values: each refused, the stations unchanged, the server up
+            for i, bad in enumerate(({"slave__lambda": "abc"}, {"slave__lambda": [1, 2]}, {"slave__lambda": True},
+                                     {"slave__lambda": 1e308}, {"nosuch__gain": 1.0}, {"coupling": "nope"},
+                                     {"network__loss": 5.0}, {"network__m2s_delay_ms": -1.0})):  # fmt: skip
+                after = fg.set_parameters(f"bad-{i}", **bad)
+                assert after["slave.lambda"] == 7.0 and after["coupling"] == "direct", (bad, after)
+                assert after["network.loss"] == 0.0 and after["network.m2s_delay_ms"] == 0.0, (bad, after)
+                assert "nosuch.gain" not in after
+            shown = {f["name"]: f["value"] for f in ask(s, rig.name, "slave", "gains.show").data["fields"]}
+            assert shown["lambda"] == 7.0
             # the network emulation in ms, as a person types it; SI at the stations
             after = fg.set_parameters("set-3", network__m2s_delay_ms=40.0)
             assert after["network.m2s_delay_ms"] == pytest.approx(40.0)
