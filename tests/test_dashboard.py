@@ -118,8 +118,16 @@ def test_dashboard_shows_data_and_steers_the_stations() -> None:
         # out of range: the page shows the rejection, the station keeps its value
         box.fill("-5")
         page.get_by_role("button", name="Apply slave gains").click()
-        page.get_by_text("REJECTED").wait_for(timeout=PATIENCE * 10_000)
+        rejected = page.get_by_text("REJECTED")
+        rejected.wait_for(timeout=PATIENCE * 10_000)
         assert "lambda" in page.inner_text("body").split("REJECTED", 1)[1][:200]
+        # the answer is next to the control that asked (old code: at the top of the panel, out of view
+        # with the gains folder open), just under the station's Apply button
+        button = page.get_by_role("button", name="Apply slave gains").bounding_box()
+        answer = rejected.bounding_box()
+        assert button is not None and answer is not None
+        print(f"the rejection {answer['y'] - button['y']:.0f} px under the Apply button")
+        assert 0 < answer["y"] - button["y"] < 150, (button, answer)
         assert slave_gain(s, rig, "lambda") == 7.0
         wait_until(lambda: box.input_value() == "7", 5.0, 0.1, "the input to show the station's value")
 
@@ -172,8 +180,9 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
     with dashboard_page(1600) as (rig, s, page):
         for side in ("master", "slave"):  # as `teleop scenario start contact-soft` does
             assert ask(s, rig.name, side, "scenario.start", {"name": "contact-soft"}).ok
-        page.get_by_text("scenario: contact-soft").wait_for(timeout=PATIENCE * 10_000)
-        assert "s left, then manual" in page.inner_text("body")
+        page.get_by_text("scenario: contact-soft").wait_for(timeout=PATIENCE * 30_000)
+        # (the first refresh after the start may not have the remaining time yet)
+        wait_until(lambda: "s left, then manual" in page.inner_text("body"), 30.0, 0.2, "the scenario's time left")
         boxes = {}
         for title in ("angles [deg]", "tracking errors [deg]", "torques [N m]"):
             plot = page.locator(".uplot", has=page.get_by_text(title, exact=True)).first

@@ -72,9 +72,11 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
         f"{ideal['l2_ms_deg']:.3f}/{ideal['l2_ds_deg']:.3f}, one tick {one_tick['l2_ms_deg']:.3f}/"
         f"{one_tick['l2_ds_deg']:.3f}"
     )
+    # Above, 15 %: at load 8 on 2 cores (Zenoh's threads at normal priority beside the FIFO loops) ms
+    # measured 0.405-0.411 against the one-tick 0.371 (+9-11 %); one more tick of latency (0.446) still fails.
     for k, floor in (("ms", 0.02), ("ds", 0.02)):
         lo, hi = ideal[f"l2_{k}_deg"], one_tick[f"l2_{k}_deg"]
-        assert lo - max(0.1 * lo, floor) <= net[k] <= hi + max(0.1 * hi, floor), (k, net, ideal, one_tick)
+        assert lo - max(0.1 * lo, floor) <= net[k] <= hi + max(0.15 * hi, floor), (k, net, ideal, one_tick)
     assert abs(net["dm"] - ideal["l2_dm_deg"]) <= 0.06, (net, ideal)
     assert np.isfinite(m["peer_theta_rad"][sel]).all() and np.isfinite(sl["peer_theta_rad"]).any()  # both ways
 

@@ -147,9 +147,7 @@ def test_a_station_says_whom_it_waits_for_when_it_links_and_when_it_stops() -> N
     try:
         slave = rig.start("slave")
         rig.start("master")
-        wait_until(
-            lambda: ask(s, rig.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "the slave linked"
-        )
+        wait_until(lambda: ask(s, rig.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "the slave linked")
         slave.terminate()
         _, err = slave.communicate(timeout=15)
     finally:

@@ -65,13 +65,22 @@ def count(x: Any) -> int:
 DELAY_INPUTS = (("m2s_s", "m2s", 1e3), ("s2m_s", "s2m", 1e3), ("jitter_s", "jitter", 1e3), ("loss", "loss", 100.0))
 
 
-def show_delay(page: Page, d: dict[str, Any]) -> None:
+def _same(a: float, b: float) -> bool:
+    return math.isfinite(a) and math.isfinite(b) and abs(a - b) <= 1e-9 * max(1.0, abs(b))
+
+
+def show_delay(page: Page, d: dict[str, Any], keep_edits: bool = False) -> None:
     """The page's network inputs from a station's emulation (seconds, loss a fraction), in ms and %;
-    remembered, so that Apply sends only what the user changed."""
+    remembered, so that Apply sends only what the user changed. With ``keep_edits`` an input the
+    user has typed into since it was last shown keeps what they typed (another page or the CLI
+    changing the network does not wipe an edit in progress)."""
+    was = page.shown_delay or {}
     shown = {key: num(d.get(key)) for key, _, _ in DELAY_INPUTS}
     for key, attr, scale in DELAY_INPUTS:
-        if math.isfinite(shown[key]):
-            getattr(page, attr).value = shown[key] * scale
+        box = getattr(page, attr)
+        edited = keep_edits and key in was and not _same(float(box.value) / scale, was[key])
+        if math.isfinite(shown[key]) and not edited:
+            box.value = shown[key] * scale
     page.shown_delay = shown
 
 
@@ -80,8 +89,7 @@ def delay_changes(page: Page) -> dict[str, float]:
     out: dict[str, float] = {}
     for key, attr, scale in DELAY_INPUTS:
         typed = float(getattr(page, attr).value) / scale
-        was = (page.shown_delay or {}).get(key, math.nan)
-        if not (math.isfinite(was) and abs(typed - was) <= 1e-9 * max(1.0, abs(was))):
+        if not _same(typed, (page.shown_delay or {}).get(key, math.nan)):
             out[key] = typed
     return out
 
@@ -163,17 +171,18 @@ class Dashboard:
         except queue.Full:
             page.reply_md.content = "too many requests in flight; try again"
 
-    def _show(self, page: Page, replies: dict[str, Any], what: str) -> None:
+    def _show(self, page: Page, replies: dict[str, Any], what: str, where: Any = None) -> None:
+        """The stations' answers, next to the control that asked (``where``; else the panel's top line)."""
         parts = []
         for side, r in replies.items():
             parts.append(f"**{side}**: {esc(what)} applied" if r.ok else f"**{side}**: REJECTED: {esc(r.error)}")
             if r.ok and isinstance(r.data, dict) and r.data.get("warning"):
                 parts.append(f"**{side}**: {esc(r.data['warning'])}")
-        page.reply_md.content = " · ".join(parts)
+        (where if where is not None else page.reply_md).content = " · ".join(parts)
 
     def both(self, page: Page, op: str, args: dict[str, Any]) -> None:
         def job() -> None:
-            self._show(page, {s: ask(self.session, self.rig, s, op, args) for s in SIDES}, op)
+            self._show(page, {s: ask(self.session, self.rig, s, op, args) for s in SIDES}, op, page.scenario_reply)
             if op in ("scenario.start", "scenario.stop", "safe"):
                 self.metrics.reset("")
 
@@ -183,7 +192,7 @@ class Dashboard:
         def job() -> None:
             r = ask(self.session, self.rig, "master", "hand", {"angle_deg": float(angle_deg)})
             if not r.ok:
-                self._show(page, {"master": r}, "hand")
+                self._show(page, {"master": r}, "hand", page.hand_reply)
 
         self._enqueue(page, job)
 
@@ -202,15 +211,15 @@ class Dashboard:
     def apply_delay(self, page: Page) -> None:
         link = delay_changes(page)  # only what the user changed: the rest stays as the stations run it
         if not link:
-            page.reply_md.content = "delay: nothing changed (the inputs show what the stations run)"
+            page.delay_reply.content = "nothing changed (the inputs show what the stations run)"
             return
 
         def job() -> None:
             notes: list[str] = []
             replies = set_delay(self.session, self.rig, link, notes=notes)  # the CLI's policy (direct -> mmt)
-            self._show(page, replies, "delay")
+            self._show(page, replies, "delay", page.delay_reply)
             if notes:
-                page.reply_md.content += " · " + " · ".join(esc(n) for n in notes)
+                page.delay_reply.content += " · " + " · ".join(esc(n) for n in notes)
             shown = next((r.data for r in replies.values() if r.ok), None)
             if shown is None:  # rejected: put the station's values back in the inputs
                 d = ask(self.session, self.rig, "master", "delay.show")
@@ -226,16 +235,20 @@ class Dashboard:
 
         def job() -> None:
             notes: list[str] = []
-            self._show(page, switch_coupling(self.session, self.rig, kind, params, notes), f"coupling {kind}")
+            replies = switch_coupling(self.session, self.rig, kind, params, notes)
+            self._show(page, replies, f"coupling {kind}", page.coupling_reply)
             if notes:
-                page.reply_md.content += " · " + " · ".join(esc(n) for n in notes)
+                page.coupling_reply.content += " · " + " · ".join(esc(n) for n in notes)
 
         self._enqueue(page, job)
 
     def select(self, page: Page, side: str) -> None:
         c = page.sides[side]
         args = {"controller": c.law.value, "observer": c.obs.value}
-        self._enqueue(page, lambda: self._show(page, {side: ask(self.session, self.rig, side, "select", args)}, "laws"))
+        self._enqueue(
+            page,
+            lambda: self._show(page, {side: ask(self.session, self.rig, side, "select", args)}, "laws", c.reply),
+        )
 
     def apply_gains(self, page: Page, side: str) -> None:
         c = page.sides[side]
@@ -243,10 +256,10 @@ class Dashboard:
 
         def job() -> None:
             if not values:
-                page.reply_md.content = f"**{side}**: no gain changed"
+                c.reply.content = f"**{side}**: no gain changed"
                 return
             r = ask(self.session, self.rig, side, "gains.set", {"values": values})
-            self._show(page, {side: r}, "gains " + ", ".join(f"{k}={v:g}" for k, v in values.items()))
+            self._show(page, {side: r}, "gains " + ", ".join(f"{k}={v:g}" for k, v in values.items()), c.reply)
             self._load_gains(side)  # show what the station has now (the old values if rejected)
 
         self._enqueue(page, job)
@@ -405,7 +418,7 @@ class Dashboard:
         if isinstance(d, dict):  # the network the stations run, whoever set it (CLI, another page)
             now = {key: num(d.get(key)) for key, _, _ in DELAY_INPUTS}
             if now != page.shown_delay and all(math.isfinite(v) for v in now.values()):
-                show_delay(page, now)
+                show_delay(page, now, keep_edits=True)
         k = st_m.get("coupling")
         if isinstance(k, str) and k != page.shown_coupling and k in page.coupling_dd.options:
             page.shown_coupling = k

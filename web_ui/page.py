@@ -41,10 +41,11 @@ PANEL_WIDTH_PX = 720.0
 class SideControls:
     """One station's law selectors and gain inputs (built once its gains.show arrives)."""
 
-    def __init__(self, law: Any, obs: Any, folder: Any) -> None:
+    def __init__(self, law: Any, obs: Any, folder: Any, reply: Any) -> None:
         self.law = law
         self.obs = obs
         self.folder = folder
+        self.reply = reply  # the answer to this station's law and gain requests, under its buttons
         self.fields: dict[str, Any] = {}  # gain name -> number input
         self.specs: dict[str, Any] = {}  # gain name -> its protocol.gains.FieldSpec
 
@@ -125,17 +126,20 @@ class Page:
                 gui.add_button("Stop scenario").on_click(lambda _: actions.both(self, "scenario.stop", {}))
                 self.stop_btn = gui.add_button("STOP: both stations to safe state", color="red")
                 self.stop_btn.on_click(lambda _: actions.both(self, "safe", {}))
+                self.scenario_reply = gui.add_markdown("")
             with gui.add_folder("Operator's hand (manual)"):
                 self.hand = gui.add_slider(
                     "intended angle [deg]", min=-HAND_RANGE_DEG, max=HAND_RANGE_DEG, step=0.5, initial_value=0.0
                 )
                 self.hand.on_update(lambda _: actions.hand(self, self.hand.value))
+                self.hand_reply = gui.add_markdown("")
             with gui.add_folder("Network emulation"):
                 self.m2s = gui.add_number("m2s delay [ms]", 0.0, step=1.0, hint="master → slave one-way")
                 self.s2m = gui.add_number("s2m delay [ms]", 0.0, step=1.0, hint="slave → master one-way")
                 self.jitter = gui.add_number("jitter [ms]", 0.0, step=0.5)
                 self.loss = gui.add_number("loss [%]", 0.0, step=0.5)
                 gui.add_button("Apply delay").on_click(lambda _: actions.apply_delay(self))
+                self.delay_reply = gui.add_markdown("")
             with gui.add_folder("Coupling (both stations switch together)"):
                 self.coupling_dd = gui.add_dropdown("coupling", COUPLINGS, initial_value="direct")
                 self.wave_b = gui.add_number(
@@ -147,6 +151,7 @@ class Page:
                     hint=f"wave only: {_WAVE_B['doc']}",
                 )
                 gui.add_button("Switch coupling").on_click(lambda _: actions.apply_coupling(self))
+                self.coupling_reply = gui.add_markdown("")
             self.sides: dict[str, SideControls] = {}
             for side in SIDES:
                 with gui.add_folder(f"{side.capitalize()} gains", expand_by_default=False):
@@ -156,7 +161,7 @@ class Page:
                     folder = gui.add_folder("gains")
                     apply = gui.add_button(f"Apply {side} gains")
                     apply.on_click(lambda _, s=side: actions.apply_gains(self, s))
-                    self.sides[side] = SideControls(law, obs, folder)
+                    self.sides[side] = SideControls(law, obs, folder, gui.add_markdown(""))
         with tabs.add_tab("Summary"):
             self.summary_md = gui.add_markdown("_running L2 and e_max over the current scenario_")
         self.shown_scenario: str | None = None
