@@ -24,6 +24,7 @@ from bilateral.sample import values
 from protocol import keys
 from protocol.messages import ControlSample, DecodeError, Event, Telemetry
 from services.recording import Recorder, header, unique
+from services.zenoh_setup import undeclare_all
 
 log = logging.getLogger("teleop.record")
 
@@ -45,7 +46,8 @@ class BagRecorder:
         self.got: collections.Counter[str] = collections.Counter()  # messages recorded, by kind
         self.bad = 0
 
-    def on_telemetry(self, zs: Any) -> None:
+    def on_telemetry(self, zs: Any) -> Telemetry | None:
+        """Record one telemetry sample; the decoded batch (None: malformed, counted)."""
         try:
             tm = Telemetry.decode(zs.payload.to_bytes())
             ns = time.monotonic_ns()
@@ -61,8 +63,10 @@ class BagRecorder:
                 at = self.last_ns[tm.side] = max(at, self.last_ns[tm.side] + 1)  # in order, whatever the jitter
                 self.rec.put(f"/{tm.side}/state", at, msg)
             self.got[f"{tm.side} ticks"] += n
+            return tm
         except (DecodeError, KeyError, ValueError):
             self.bad += 1
+            return None
 
     def on_sample(self, zs: Any) -> None:
         try:
@@ -155,11 +159,7 @@ def record(
                     + (f"; {st['dropped']} dropped" if st["dropped"] else "")
                 )
     finally:
-        for s in subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(subs)
         rec.close()
     if rec.error:
         log.warning("%s", rec.error)

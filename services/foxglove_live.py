@@ -32,6 +32,7 @@ from protocol.client import Presence, ask, set_delay, switch_coupling
 from protocol.status import StationStatus
 from services.bag import BagRecorder
 from services.recording import SCHEMAS, TOPICS, encode
+from services.zenoh_setup import undeclare_all
 
 log = logging.getLogger("teleop.foxglove")
 
@@ -96,13 +97,9 @@ class Bridge:
 
     # ----- from the rig -----
     def on_telemetry(self, zs: Any) -> None:
-        from protocol.messages import DecodeError, Telemetry
-
-        self.bag.on_telemetry(zs)
-        try:
-            tm = Telemetry.decode(zs.payload.to_bytes())
-        except DecodeError:
-            return  # counted by the bag
+        tm = self.bag.on_telemetry(zs)  # the recordings' /<side>/state, and the batch decoded once
+        if tm is None:
+            return  # malformed: counted by the bag
         last = {k: float(v[-1]) for k, v in tm.channels.items() if len(v)}
         with self._lock:
             self._latest[tm.side] = last
@@ -329,11 +326,7 @@ def serve(session: Any, rig: str, host: str, port: int, stop: threading.Event, r
             seen = alive
             stop.wait(1.0 / SCENE_HZ)
     finally:
-        for s in subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(subs)
         presence.close()
         server.stop()
     return int(server.port)

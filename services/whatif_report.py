@@ -42,11 +42,10 @@ def run(path: str, items: list[str], report: str | None = None) -> tuple[str, di
     from bilateral.simulator import SimResult
     from bilateral.whatif import counterfactual, side_by_side
     from services.export import Recording
-    from services.recording.reader import config_of, load
+    from services.recording.reader import config_of, read
 
     values = parse(items)
-    msgs = load(path)
-    recorded_cfg = config_of(msgs)
+    recorded_cfg = config_of({"/config": [m for _, _, m in read(path, {"/config"})]})  # the states: below
     rec = Recording(path)
     if rec.sides != ["master", "slave"]:
         raise ValueError("a what-if needs both stations' state (a one-station recording holds half a run)")

@@ -265,6 +265,16 @@ def load_config_file(path: str) -> zenoh.Config:
     return conf
 
 
+def undeclare_all(entities: Any) -> None:
+    """Undeclare subscribers, publishers, tokens: each one, whatever the others do (a session
+    already closing may refuse some)."""
+    for e in entities:
+        try:
+            e.undeclare()
+        except Exception:
+            pass
+
+
 def tool_session(args: argparse.Namespace) -> Any:
     """A tool's session (the CLI's commands, bag, replay --publish) from its Zenoh arguments."""
     return open_session(make_config(args, "tool"))
