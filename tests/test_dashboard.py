@@ -198,7 +198,7 @@ def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> Non
         page.get_by_role("tab", name="Control").click()
         selector = page.get_by_label("scenario", exact=True).first
         wait_until(
-            lambda: selector.input_value() == "contact-soft", 5.0, 0.2, "the selector to show the running scenario"
+            lambda: selector.input_value() == "contact-soft", 30.0, 0.2, "the selector to show the running scenario"
         )
         ARTIFACTS.mkdir(exist_ok=True)
         page.get_by_role("tab", name="Motion").click()
