@@ -45,13 +45,14 @@ def slave_gain(session, rig, name: str) -> float:  # type: ignore[no-untyped-def
 
 
 @contextlib.contextmanager
-def dashboard_page(width: int, height: int = 1000) -> Iterator[tuple[Any, Any, Any]]:
-    """A running rig, its dashboard, and a headless Chromium page on it once the master is seen.
+def dashboard_page(width: int, height: int = 1000, *station_args: str) -> Iterator[tuple[Any, Any, Any]]:
+    """A running rig (``station_args`` to both stations), its dashboard, and a headless Chromium
+    page on it once the master is seen.
 
     Yields (rig, session, page); afterwards the dashboard must have stopped cleanly.
     """
     port = free_port()
-    with running_rig() as (rig, s):
+    with running_rig(*station_args) as (rig, s):
         dash = start_dashboard(rig, port)
         try:
             with playwright.sync_playwright() as p:
@@ -174,10 +175,15 @@ def test_dashboard_binds_loopback_only_by_default() -> None:
             dash.communicate(timeout=15)
 
 
-def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario() -> None:
+def test_dashboard_layout_shows_the_main_plots_and_the_running_scenario(tmp_path: Path) -> None:
     """At 1600x1000 the angle, error and torque plots are all on the first screen, and a scenario
-    started from the CLI shows in the page with its remaining time (and in the selector)."""
-    with dashboard_page(1600) as (rig, s, page):
+    started from the CLI shows in the page with its remaining time (and in the selector).
+
+    The contact run lasts 10 minutes here: at load 8 one read of the page took 25 s, and the 25 s
+    scenario had ended before the page could be asked about it."""
+    long = tmp_path / "long.toml"
+    long.write_text("[scenarios]\ncontact_duration_s = 600\n", encoding="utf-8")
+    with dashboard_page(1600, 1000, "--config", str(long)) as (rig, s, page):
         for side in ("master", "slave"):  # as `teleop scenario start contact-soft` does
             assert ask(s, rig.name, side, "scenario.start", {"name": "contact-soft"}).ok
         page.get_by_text("scenario: contact-soft").wait_for(timeout=PATIENCE * 30_000)
