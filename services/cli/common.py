@@ -72,6 +72,20 @@ def tool_session(args: argparse.Namespace) -> Any:
     return open_tool_session(args)
 
 
+#: Addresses that keep a server on this machine.
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def warn_beyond_loopback(tool: str, host: str, what: str, consequence: str) -> None:
+    """One warning line when a server without authentication binds beyond loopback."""
+    if host not in LOOPBACK:
+        print(
+            f"teleop {tool}: warning: bound beyond loopback and {what} has no authentication; {consequence}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def sides(arg: str | None) -> list[str]:
     return ["master", "slave"] if arg in (None, "both") else [arg]
 

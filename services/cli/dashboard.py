@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from services.zenoh_setup import add_zenoh_arguments
@@ -12,6 +11,7 @@ from services.zenoh_setup import add_zenoh_arguments
 def run(args: argparse.Namespace) -> int:
     import signal
 
+    from services.cli.common import warn_beyond_loopback
     from services.zenoh_setup import make_config, open_session
     from web_ui.dashboard import Dashboard
 
@@ -23,13 +23,7 @@ def run(args: argparse.Namespace) -> int:
         shown = "127.0.0.1" if args.host in ("127.0.0.1", "localhost") else args.host
         moved = f" ({args.port} was busy)" if dash.port != args.port else ""
         print(f"teleop dashboard: http://{shown}:{dash.port}{moved} (rig {args.rig!r})", flush=True)
-        if args.host not in ("127.0.0.1", "localhost", "::1"):
-            print(
-                "teleop dashboard: warning: bound beyond loopback and the page has no authentication; "
-                "anyone who can reach it can steer the robot",
-                file=sys.stderr,
-                flush=True,
-            )
+        warn_beyond_loopback("dashboard", args.host, "the page", "anyone who can reach it can steer the robot")
         dash.run()
     finally:
         session.close()

@@ -22,6 +22,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    from services.cli.common import warn_beyond_loopback
     from services.zenoh_setup import tool_session
 
     stop = threading.Event()
@@ -35,13 +36,9 @@ def run(args: argparse.Namespace) -> int:
             f"Foxglove WebSocket → ws://{args.host}:{port}, then Import layout docs/foxglove-layout.json",
             flush=True,
         )
-        if args.host not in ("127.0.0.1", "localhost", "::1"):
-            print(
-                "teleop foxglove: warning: bound beyond loopback and the protocol has no authentication; "
-                "anyone who can reach it can change gains and delay",
-                file=sys.stderr,
-                flush=True,
-            )
+        warn_beyond_loopback(
+            "foxglove", args.host, "the protocol", "anyone who can reach it can change gains and delay"
+        )
 
     try:
         serve(session, args.rig, args.host, args.port, stop, ready)
