@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +25,10 @@ HOLD_S = 12.0
 WALL_RAD = math.radians(wall_preset("stiff").theta_w_deg)
 
 
-def contact_run(
-    tmp_path: Path, coupling: str | None
-) -> tuple[str, int, dict[str, np.ndarray], dict[str, np.ndarray], dict, str]:
+Run = tuple[str, int, dict[str, np.ndarray], dict[str, np.ndarray], dict, str]
+
+
+def contact_run(tmp_path: Path, coupling: str | None) -> Run:
     """One networked contact-stiff run; (verdict, episodes, slave series, master series, status, delay stderr)."""
     cfg = tmp_path / "hold.toml"
     cfg.write_text(f"[scenarios]\nhold_s = {HOLD_S}\n", encoding="utf-8")
@@ -81,8 +83,17 @@ def contact_run(
     return v, episodes, slave, master, st, d.stderr
 
 
-def test_mmt_over_zenoh_holds_a_stiff_contact_at_one_second_with_loss(tmp_path: Path) -> None:
-    v, episodes, slave, _, st, stderr = contact_run(tmp_path, None)
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str | None, Run]:
+    """Both networked runs at once, each on its own rig (own name, own ports): they are real time
+    and mostly wait, so side by side they take one run's 37 s instead of two."""
+    with ThreadPoolExecutor(2) as pool:
+        futures = {c: pool.submit(contact_run, tmp_path_factory.mktemp(str(c)), c) for c in (None, "tdpa")}
+        return {c: f.result() for c, f in futures.items()}
+
+
+def test_mmt_over_zenoh_holds_a_stiff_contact_at_one_second_with_loss(runs: dict[str | None, Run]) -> None:
+    v, episodes, slave, _, st, stderr = runs[None]
     assert "switched from the direct coupling to mmt" in stderr  # the default above 100 ms, said
     assert st["master"]["coupling"] == st["slave"]["coupling"] == "mmt"
     assert not st["master"]["coupling_mismatch"] and not st["slave"]["coupling_mismatch"]
@@ -90,11 +101,11 @@ def test_mmt_over_zenoh_holds_a_stiff_contact_at_one_second_with_loss(tmp_path: 
     assert np.nanmax(np.abs(slave["model_k_nm_rad"])) > 0  # the slave did fit and send a wall
 
 
-def test_tdpa_over_zenoh_stays_passive_and_is_reported_as_measured(tmp_path: Path) -> None:
+def test_tdpa_over_zenoh_stays_passive_and_is_reported_as_measured(runs: dict[str | None, Run]) -> None:
     """TDPA's energy accounts (each station's own passivity observer) must stay passive whatever
     happens; its verdict depends on timing noise: printed, not asserted. (Direct's networked run,
     printed only, was dropped: the delay map judges direct in the simulator, and the run cost 37 s.)"""
-    v, episodes, slave, master, st, _ = contact_run(tmp_path, "tdpa")
+    v, episodes, slave, master, st, _ = runs["tdpa"]
     print(f"tdpa over Zenoh, stiff wall, 1000 ms + 10 % loss: verdict {v}, {episodes} contact episode(s)")
     for side, series in (("master", master), ("slave", slave)):
         w = series["w_j"]
