@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from protocol import keys
-from protocol.client import ask
+from protocol.client import arm, ask
 from services.testbed.fault_probe import measure, partition
 from services.testbed.netns import why_not
 from services.testbed.rig import ROOT, Rig, TelemetryLog, free_port, running_rig, wait_until
@@ -132,6 +132,8 @@ def router_restart() -> dict[str, Any]:
                 0.2,
                 "both links ok via the router",
             )
+            armed, line = arm(s, rig.name)
+            assert armed, line
 
             def fault() -> None:
                 nonlocal router

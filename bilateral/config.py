@@ -21,6 +21,7 @@ import tomllib
 from collections.abc import Mapping
 from typing import Any
 
+from .arming import ArmingParams
 from .coupling import CouplingParams
 from .environment import WALL_PRESETS, OperatorParams, WallParams, wall_preset
 from .model import NominalParams
@@ -77,6 +78,7 @@ class SimConfig(Params):
     link: LinkParams = LinkParams()
     coupling: CouplingParams = CouplingParams()
     scenarios: ScenarioParams = ScenarioParams()
+    arming: ArmingParams = ArmingParams()
 
     def resolve_scenario(self) -> Scenario:
         """The scenario with this configuration's wall choice applied."""

@@ -21,7 +21,7 @@ from .station import ImpedanceParams, SideParams, Station
 #: One journal entry: (operation, JSON-able arguments).
 Entry = tuple[str, dict[str, Any]]
 
-OPS = ("start_task", "prepare", "on_stall", "apply_side", "set_impedance", "set_coupling")
+OPS = ("start_task", "prepare", "on_stall", "apply_side", "set_impedance", "set_coupling", "arm", "disarm")
 
 
 def perform(
@@ -34,7 +34,8 @@ def perform(
         op: One of :data:`OPS`.
         args: ``start_task``: ``name``, ``wall`` (a wall mapping or None), ``now_s``; ``prepare``:
             ``dt``; ``on_stall``: ``now_s``; ``apply_side``: ``side`` (mapping); ``set_impedance``:
-            ``params``, ``dt`` (or None); ``set_coupling``: ``params``, ``now_s``.
+            ``params``, ``dt`` (or None); ``set_coupling``: ``params``, ``now_s``; ``arm``:
+            ``now_s``; ``disarm``: ``why``, ``now_s``.
         scenarios: The configuration's scenario timing (``start_task`` builds the scenario from it).
         journal: Where the entry goes, None for none.
 
@@ -54,6 +55,10 @@ def perform(
         station.set_impedance(with_values(ImpedanceParams(), args["params"]), args.get("dt"))
     elif op == "set_coupling":
         station.set_coupling(with_values(CouplingParams(), args["params"]), args["now_s"])
+    elif op == "arm":
+        station.arm(args["now_s"])
+    elif op == "disarm":
+        station.disarm(str(args["why"]), args["now_s"])
     else:
         raise ValueError(f"{op!r} is not a station operation ({', '.join(OPS)})")
     if journal is not None:

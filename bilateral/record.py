@@ -48,10 +48,11 @@ FIELDS: dict[str, str] = {
     "model_k_nm_rad": "mmt wall stiffness (slave: fitted and sent; master: rendered), signed by side; 0 = none",
     "model_theta_rad": "mmt wall angle (slave: fitted and sent; master: rendered); meaningful where model_k is not 0",
     "delta_p_applied_bar": "pressure difference the plant says it applied (its own limit; NaN where it does not say)",
+    "armed": "the station's arming state (bilateral.arming.CODE: 0 disarmed, 1 aligning, 2 armed)",
 }
 
 #: Fields a recording made before they existed lacks (read as NaN).
-OPTIONAL_FIELDS = frozenset({"delta_p_applied_bar"})
+OPTIONAL_FIELDS = frozenset({"delta_p_applied_bar", "armed"})  # (older recordings lack them)
 
 
 _INDEX = {name: i for i, name in enumerate(FIELDS)}
@@ -117,6 +118,7 @@ class Record:
                 out.model_k_nm_rad,
                 out.model_theta_rad,
                 applied_bar,
+                out.armed,
             ]
         )
 

@@ -57,6 +57,7 @@ class Sample:
         1,
         "1 while the sender receives its peer's samples fresh: the other direction's state, as its receiver sees it",
     )
+    armed: int = _wire(2, 0, 2, "the sender's arming state (bilateral.arming.CODE: 0 disarmed, 1 aligning, 2 armed)")
 
 
 #: The fields in wire order.

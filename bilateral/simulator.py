@@ -52,10 +52,10 @@ def make_station(side: str, config: SimConfig, epoch: int = 0) -> MasterStation 
     q = config.encoder_quantum(side)
     if side == "master":
         return MasterStation(
-            config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling, epoch
+            config.master, config.nominal, config.impedance, config.watchdog, q, config.coupling, epoch, config.arming
         )
     return SlaveStation(
-        config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling, epoch
+        config.slave, config.nominal, config.reference_filter, config.watchdog, q, config.coupling, epoch, config.arming
     )
 
 

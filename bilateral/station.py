@@ -24,6 +24,8 @@ import math
 from typing import NamedTuple
 
 from . import coupling as couplings
+from .arming import ALIGNING, DISARMED, ArmingMachine, ArmingParams
+from .arming import CODE as ARMING_CODE
 from .controllers import CONTROLLERS, ControlInput, ControllerParams, make_controller
 from .filters import ImpedanceFilter, ReferenceFilter, VelocityEstimator
 from .link import Received
@@ -64,6 +66,7 @@ class StepOutput(NamedTuple):
     pc_j: float
     model_k_nm_rad: float
     model_theta_rad: float
+    armed: int  # the arming state's code (bilateral.arming.CODE)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,6 +192,7 @@ class Station:
         encoder_quantum_rad: float,
         coupling: couplings.CouplingParams,
         epoch: int = 0,
+        arming: ArmingParams = ArmingParams(),
     ) -> None:
         self.epoch = epoch  # this run's number in every sample (a restart draws another)
         self.nominal = nominal
@@ -205,6 +209,7 @@ class Station:
         self._sent_seq = [-1] * _RING
         self._sent_t = [0.0] * _RING
         self.machine = LinkMachine()  # the link's state: the one owner
+        self.arming = ArmingMachine(arming)  # whether the arms are coupled: the one owner
         self.reset_link()
         self.theta_rad = self.omega_rad_s = self.tau_meas_nm = self.tau_hat_nm = 0.0
         self.tau_cmd_nm = self.delta_p_bar = 0.0
@@ -253,6 +258,24 @@ class Station:
 
     def start_task(self, scenario: Scenario, now_s: float) -> None:
         """A scenario starts (the master follows its theta_d; the slave has no task of its own)."""
+
+    def arm(self, now_s: float) -> None:
+        """An arm request (:mod:`bilateral.arming`): ``disarmed`` -> ``aligning``."""
+        self.arming.arm(now_s)
+
+    def disarm(self, why: str, now_s: float) -> None:
+        """Uncouple the arms now, for ``why``."""
+        self.arming.disarm(why, now_s)
+
+    def _arming_tick(self, rx: Received[Sample] | None, fresh: bool, now_s: float) -> None:
+        """The peer's arming state, from its newest fresh sample."""
+        if fresh and rx is not None:
+            peer = "slave" if isinstance(self, MasterStation) else "master"
+            self.arming.peer(rx.sample.armed, now_s, peer, rx.budget_s)
+
+    def _watch(self, now_s: float, dt: float) -> None:
+        """The arming watchdog's signals of this tick (after the command)."""
+        self.arming.watch(now_s, dt, self.delta_p_bar, self.nominal.dp_max_bar, self.coupling.energy.w_j)
 
     def set_impedance(self, params: ImpedanceParams, dt: float | None = None) -> None:
         """New impedance-filter parameters (the master's; the slave has none)."""
@@ -403,6 +426,7 @@ class Station:
             e.pc_j,
             c.model_k,
             c.model_theta,
+            self.arming.code,
         )
 
     def _sample(self, now_s: float) -> Sample:
@@ -422,6 +446,7 @@ class Station:
             hold,
             epoch=self.epoch,
             rx_ok=1 if self.link == LINK_OK else 0,
+            armed=self.arming.code,
         )
         self.coupling.fill(s)
         return s
@@ -439,8 +464,9 @@ class MasterStation(Station):
         encoder_quantum_rad: float = 2 * math.pi / 4096,
         coupling: couplings.CouplingParams = couplings.CouplingParams(),
         epoch: int = 0,
+        arming: ArmingParams = ArmingParams(),
     ) -> None:
-        super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling, epoch)
+        super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling, epoch, arming)
         self.impedance_params = impedance
         self.coupling: couplings.MasterCoupling = self._make_coupling(coupling)
         self.filter = ImpedanceFilter(impedance.j_d, impedance.b_d, impedance.k_d)
@@ -521,8 +547,10 @@ class MasterStation(Station):
         self._sense(theta_rad, p1_bar, p2_bar, dt)
         new = rx is not None and rx.sample.seq != self.peer_seq
         fresh = self._link(rx, now_s)
+        self._arming_tick(rx, fresh, now_s)
         step = dt / self.watchdog.fade_s
-        self.fade = min(1.0, self.fade + step) if fresh else max(0.0, self.fade - step)
+        # the operator is shown the slave's force only while armed (it fades in and out)
+        self.fade = min(1.0, self.fade + step) if fresh and self.arming.armed else max(0.0, self.fade - step)
         # the channel's port: the impedance filter's output the arm tracks (its sensor's otherwise);
         # the reflected torque never exceeds what the slave's muscles can push, nor changes faster
         # than the watchdog's rate (every coupling bounds it: MasterCoupling.bound)
@@ -548,7 +576,9 @@ class MasterStation(Station):
             self.glide.start(self.ref[0] - th, now_s)
         g, dg = self.glide.value(now_s)
         th, dth = self._limit(th + g, dth + dg, self._max_rate * dt + self._quantum)
-        return self._output(self._actuate((th, dth, ddth), dt), now_s)
+        dp = self._actuate((th, dth, ddth), dt)
+        self._watch(now_s, dt)
+        return self._output(dp, now_s)
 
 
 class SlaveStation(Station):
@@ -563,8 +593,9 @@ class SlaveStation(Station):
         encoder_quantum_rad: float = 2 * math.pi / 4096,
         coupling: couplings.CouplingParams = couplings.CouplingParams(),
         epoch: int = 0,
+        arming: ArmingParams = ArmingParams(),
     ) -> None:
-        super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling, epoch)
+        super().__init__(side, nominal, watchdog, encoder_quantum_rad, coupling, epoch, arming)
         self.coupling: couplings.SlaveCoupling = self._make_coupling(coupling)
         self.svf = ReferenceFilter(reference_filter.omega_rad_s, reference_filter.velocity)
         self.held_rad: float | None = None
@@ -580,6 +611,12 @@ class SlaveStation(Station):
         super().set_coupling(params, now_s)
         self.machine.rejoin()  # the new coupling's reference is glided onto, never jumped to
 
+    def arm(self, now_s: float) -> None:
+        was = self.arming.state
+        super().arm(now_s)
+        if was == DISARMED and self.arming.state == ALIGNING:
+            self.machine.rejoin()  # glide from where the arm holds onto the master
+
     def prepare(self, dt: float) -> None:
         self.svf.prepare(dt)
 
@@ -593,10 +630,11 @@ class SlaveStation(Station):
             self.svf.reset(theta_rad)
         new = rx is not None and rx.sample.seq != self.peer_seq
         fresh = self._link(rx, now_s)
+        self._arming_tick(rx, fresh, now_s)
         self.peer_tau_nm = rx.sample.tau_hat_nm if rx is not None else math.nan
         rate = 0.0
         self._window = None
-        if fresh and rx is not None:
+        if fresh and rx is not None and self.arming.state != DISARMED:  # disarmed: hold where it is
             sample = rx.sample
             th_c, w_c = self.coupling.reference(sample, new, theta_rad, self.omega_rad_s, self.tau_hat_nm, dt)
             self._window = self.coupling.torque_window(theta_rad, self.omega_rad_s)
@@ -621,4 +659,8 @@ class SlaveStation(Station):
                 self.ref_limited += 1
             self.held_rad = target
             rate = w_c + dg
-        return self._output(self._actuate(self.svf.step(self.held_rad, rate, dt), dt), now_s)
+            if self.arming.state == ALIGNING and g == 0.0 and sample.armed != ARMING_CODE[DISARMED]:
+                self.arming.aligned(now_s, math.degrees(theta_rad - th_c))
+        dp = self._actuate(self.svf.step(self.held_rad, rate, dt), dt)
+        self._watch(now_s, dt)
+        return self._output(dp, now_s)

@@ -14,7 +14,7 @@ import time
 import msgpack
 import zenoh
 
-VERSION = 3
+VERSION = 4
 
 
 def main() -> None:

@@ -22,7 +22,7 @@ from protocol.messages import READ_ONLY_OPS, DecodeError, Reply, Request
 IDENTITY = f"{os.path.basename(sys.argv[0]) or 'python'} pid {os.getpid()} on {socket.gethostname()}"
 
 #: Requests that put a rig in its safe state: sent at real-time priority, served before anything else.
-SAFETY_OPS = ("safe", "scenario.stop")
+SAFETY_OPS = ("safe", "scenario.stop", "disarm")
 
 
 def ask(
@@ -130,6 +130,38 @@ def set_delay(
             "(--keep-coupling)."
         )
     return replies
+
+
+def arm(session: Any, rig: str, wait_s: float = 30.0, poll_s: float = 0.1) -> tuple[bool, str]:
+    """Arm both stations (:mod:`bilateral.arming`) and wait until both are armed.
+
+    Each goes to ``aligning`` (the slave glides onto the master's angle); the slave arms once
+    aligned, the master when the slave's samples say so. If one refuses, the other is disarmed
+    again. Returns (armed, one line saying how or why not).
+    """
+    replies = {side: ask(session, rig, side, "arm") for side in ("slave", "master")}
+    refused = [f"{side}: {r.error}" for side, r in replies.items() if not r.ok]
+    if refused:
+        for side, r in replies.items():
+            if r.ok:
+                ask(session, rig, side, "disarm", {"why": "the other station refused to arm"})
+        return False, "not armed: " + "; ".join(refused)
+    t0 = time.monotonic()
+    since = {side: r.data.get("arming_changes", 0) for side, r in replies.items()}
+    while True:
+        st = {side: ask(session, rig, side, "status").data or {} for side in keys.SIDES}
+        states = {side: d.get("arming") for side, d in st.items()}
+        if time.monotonic() - t0 > wait_s:
+            return False, f"not armed after {wait_s:g} s: master {states['master']}, slave {states['slave']}"
+        if any((d.get("arming_changes") or 0) < since[side] for side, d in st.items()):
+            time.sleep(poll_s)  # a status from before the arm request (it is refreshed at 10 Hz)
+            continue
+        if all(v == "armed" for v in states.values()):
+            return True, f"armed in {time.monotonic() - t0:.1f} s: {st['slave'].get('arming_why')}"
+        down = [f"{side}: {d.get('arming_why')}" for side, d in st.items() if d.get("arming") == "disarmed"]
+        if down:
+            return False, "not armed: " + "; ".join(down)
+        time.sleep(poll_s)
 
 
 def online(session: Any, rig: str, timeout_s: float = 1.0) -> set[str]:

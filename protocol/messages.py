@@ -29,7 +29,7 @@ from bilateral.sample import SEQ_MAX as _SEQ_MAX
 from bilateral.sample import WIRE_RANGE as SAMPLE_WIRE_RANGE
 from bilateral.sample import Sample
 
-SCHEMA_VERSION = 3  # 2: the coupling fields in control samples; 3: the sender's epoch
+SCHEMA_VERSION = 4  # 2: the coupling fields in control samples; 3: the sender's epoch; 4: its arming state
 MAX_SAMPLE_BYTES = 512
 MAX_REQUEST_BYTES = 64 * 1024
 MAX_TELEMETRY_BYTES = 4 * 1024 * 1024
@@ -49,6 +49,8 @@ OPS = (
     "coupling.show",
     "coupling.set",
     "config.show",
+    "arm",
+    "disarm",
 )
 #: The operator's intended angle a ``hand`` request may set [deg] (the page's slider spans it).
 HAND_RANGE_DEG = 45.0
@@ -122,8 +124,8 @@ class ControlSample:
 
     Encoded as a msgpack array ``["cs", version, <the sample's fields in order>]``: about 130
     bytes, one small datagram. Version 2 added the coupling fields (the energies, the wave, the
-    master's reflected torque and the slave's wall model), version 3 the sender's ``epoch``; a peer
-    of another version is refused with a message saying so.
+    master's reflected torque and the slave's wall model), version 3 the sender's ``epoch``,
+    version 4 its arming state; a peer of another version is refused with a message saying so.
     """
 
     TAG: ClassVar[str] = "cs"
@@ -271,7 +273,19 @@ class Reply:
 #: said something (a clock re-learnt, a restarted peer), the loop stalled, samples were dropped,
 #: gains / laws / delay / coupling were changed, a control request was handled (its op, args,
 #: sender, outcome).
-EVENT_KINDS = ("scenario", "link", "door", "watchdog", "drops", "gains", "laws", "delay", "coupling", "request")
+EVENT_KINDS = (
+    "scenario",
+    "link",
+    "arming",
+    "door",
+    "watchdog",
+    "drops",
+    "gains",
+    "laws",
+    "delay",
+    "coupling",
+    "request",
+)
 MAX_EVENT_BYTES = 64 * 1024
 
 

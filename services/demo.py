@@ -98,14 +98,15 @@ def ended_by_itself(now_name: Any, left_seen_s: float, elapsed_s: float, duratio
 
 
 def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -> None:
-    """Start the tour's scenarios one after another on both stations, until the user takes over.
+    """Arm the stations once they link (they start disarmed: bilateral/arming.py), then (``--scenario
+    tour``) start the tour's scenarios one after another on both stations, until the user takes over.
 
     A scenario that ends by itself (the stations go back to ``manual`` at its end) moves the tour
     on; one the user starts or stops from the CLI or the dashboard ends the tour, which says so.
     """
     import zenoh
 
-    from protocol.client import ask
+    from protocol.client import arm, ask
 
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("peer"))
@@ -122,6 +123,18 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
                 print("teleop demo: the stations did not answer within 30 s; no tour", file=sys.stderr, flush=True)
                 return
             stop.wait(0.2)
+        armed, line = False, "the stations did not link"
+        while not stop.is_set() and time.monotonic() < deadline + 30.0:
+            armed, line = arm(session, args.rig)
+            if armed:
+                break
+            stop.wait(1.0)  # (not linked yet: the arm is refused; ask again)
+        if stop.is_set():
+            return
+        out = sys.stdout if armed else sys.stderr
+        print(f"teleop demo: {line}" + ("" if armed else "; `teleop arm` to try again"), file=out, flush=True)
+        if not armed or args.scenario != "tour":
+            return
         step = 0
         while not stop.is_set():
             name = TOUR[step % len(TOUR)]
@@ -207,13 +220,12 @@ def run_demo(args: argparse.Namespace) -> int:
         print(
             f"  watch:     teleop status --watch{tools}\n"
             f"  change:    teleop scenario start contact-stiff{tools} | "
-            f"teleop delay set --m2s 80ms --s2m 80ms{tools}\n"
+            f"teleop delay set --m2s 80ms --s2m 80ms{tools} | teleop disarm{tools} | teleop arm{tools}\n"
             "  stop:      Ctrl-C",
             flush=True,
         )
-        if args.scenario == "tour":
-            tour = threading.Thread(target=_tour, args=(args, [mp, sp], stop), daemon=True)
-            tour.start()
+        tour = threading.Thread(target=_tour, args=(args, [mp, sp], stop), daemon=True)
+        tour.start()
         end = time.monotonic() + args.duration if args.duration else None
         while not stop.is_set():
             if any(p.poll() is not None for p in children):

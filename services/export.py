@@ -265,7 +265,7 @@ def write_lerobot(rec: Recording, root: Path, fps: float, robot_type: str = "apa
         },
     }
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=2) + "\n")
-    stats = {}
+    stats: dict[str, Any] = {}
     for k in ("observation.state", "action", *(f"observation.effort.{w}" for w in ("mean", "min", "max"))):
         a = np.array(frames[k], dtype=np.float64).reshape(len(frames[k]), -1)
         if a.size:

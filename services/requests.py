@@ -67,7 +67,19 @@ class MoveHand:
     angle_rad: float
 
 
-Change = SetSide | SetLink | StartScenario | SetCoupling | MoveHand
+@dataclasses.dataclass(frozen=True)
+class Arm:
+    """Couple the arms once aligned (``arm``; :mod:`bilateral.arming`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Disarm:
+    """Uncouple the arms now (``disarm``, and ``safe``), for ``why``."""
+
+    why: str
+
+
+Change = SetSide | SetLink | StartScenario | SetCoupling | MoveHand | Arm | Disarm | tuple["Change", ...]
 
 
 class StationView(Protocol):
@@ -173,11 +185,13 @@ class RequestHandler:
             "delay.set": self.delay_set,
             "scenario.start": self.scenario_start,
             "scenario.stop": self.scenario_stop,
-            "safe": self.scenario_stop,  # the safe state: scenario stopped, holding home
+            "safe": self.safe,  # the safe state: disarmed, scenario stopped, holding home
             "hand": self.hand,
             "coupling.show": self.coupling_show,
             "config.show": self.config_show,
             "coupling.set": self.coupling_set,
+            "arm": self.arm,
+            "disarm": self.disarm,
         }
 
     def handle(self, req: Request) -> Reply | Change:
@@ -303,6 +317,24 @@ class RequestHandler:
 
     def scenario_stop(self, a: Args) -> Change:
         return StartScenario("manual", self.view.wall_name or None)
+
+    def safe(self, a: Args) -> Change:
+        return (Disarm("the safe state was asked for"), self.scenario_stop(a))
+
+    def arm(self, a: Args) -> Reply | Change:
+        v = self.view
+        if a:
+            return Reply(False, error="arm takes no arguments")
+        if v.config.arming.mode == "auto":
+            return Reply(False, error="arming is auto on this station (--arming auto): it is armed from the start")
+        peer = "slave" if v.side == "master" else "master"
+        if v.snapshot().get("link_state") != "ok":
+            return Reply(False, error=f"no fresh samples from the {peer}: nothing to align to; nothing changed")
+        return Arm()
+
+    def disarm(self, a: Args) -> Change:
+        why = a.get("why")
+        return Disarm(f"disarm requested ({why[:80]})" if isinstance(why, str) and why else "disarm requested")
 
     def hand(self, a: Args) -> Reply | Change:
         v = self.view

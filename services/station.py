@@ -54,7 +54,9 @@ from services.link import ZenohLink
 from services.loop import LoopTimer, MonotonicClock
 from services.recording import Recorder, header
 from services.requests import (
+    Arm,
     Change,
+    Disarm,
     MoveHand,
     RequestHandler,
     SetCoupling,
@@ -209,6 +211,18 @@ class StationRuntime:
     def apply(self, change: Change, now: float) -> dict[str, Any]:
         """(Loop) apply one validated change at this tick boundary: the journaled operations, the
         next running configuration, an event. What it returns is the request's reply data."""
+        if isinstance(change, tuple):  # several at one tick boundary (``safe``: disarm, then stop)
+            out: dict[str, Any] = {}
+            for part in change:
+                out.update(self.apply(part, now))
+            return out
+        if isinstance(change, (Arm, Disarm)):
+            if isinstance(change, Arm):
+                self.perform("arm", {"now_s": now})
+            else:
+                self.perform("disarm", {"why": change.why, "now_s": now})
+            a = self.station.arming
+            return {"arming": a.state, "arming_why": a.why, "arming_changes": a.changes}
         if isinstance(change, SetSide):
             self.perform("apply_side", {"side": as_dict(change.side)})
             config = (
@@ -407,6 +421,9 @@ class StationRuntime:
             estimates_nm=dict(st.bank.estimates),
             delta_p_bar=st.delta_p_bar,
             fade=st.fade,
+            arming=st.arming.state,
+            arming_why=st.arming.why,
+            arming_changes=st.arming.changes,
             controller=st.side.controller,
             observer=st.side.observer,
             scenario=self.scenario_name,
@@ -576,6 +593,12 @@ class StationRuntime:
                 for change in st.machine.take():
                     self.event("link", change.as_dict(), now)
                     log.info("teleop %s: %s", self.side, link_line(self.side, change.dst, change.why, change.trips))
+            if st.arming.transitions:
+                for step in st.arming.take():
+                    self.event("arming", step.as_dict(), now)
+                    (log.warning if step.dst == "disarmed" else log.info)(
+                        "teleop %s: %s", self.side, arming_line(self.side, step.dst, step.why)
+                    )
             if self.link.door.events:  # a clock re-learnt, a restarted peer: one line each
                 for line in self.link.door.events:
                     log.warning("teleop %s: %s", self.side, line)
@@ -658,6 +681,17 @@ def link_line(side: str, state: str, why: str, trips: int) -> str:
         then = "the reflected force fades out" if side == "master" else "holding where the master last was"
         return f"link to the {peer} lost: {reason} (trip {trips}); {then}"
     return f"waiting for the {peer}: {reason}"
+
+
+def arming_line(side: str, state: str, why: str) -> str:
+    """What a station says when its arming state changes (one line on stderr)."""
+    if state == "armed":
+        return f"armed: the arms are coupled ({why})"
+    if state == "aligning":
+        how = "the slave glides onto the master's angle" if side == "slave" else "waiting for the slave to align"
+        return f"aligning ({why}): {how}; the operator is shown no force"
+    then = "holding where it is" if side == "slave" else "the reflected force fades out"
+    return f"disarmed: {why}; {then} (teleop arm couples them again)"
 
 
 def run_station(

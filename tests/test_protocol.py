@@ -64,7 +64,7 @@ def test_control_sample_round_trips_exactly(seq, t, theta, omega, tau, echo, hol
     assert ControlSample.decode(payload) == c  # floats travel as doubles: bit for bit
 
 
-GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, 1, 0.01, 0.002, 0.3, -0.2, 0.087, 28.0, 0.2, 77, 1]
+GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, 1, 0.01, 0.002, 0.3, -0.2, 0.087, 28.0, 0.2, 77, 1, 2]
 
 
 @pytest.mark.parametrize(
@@ -95,6 +95,9 @@ GOOD = ["cs", SCHEMA_VERSION, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0, 1, 0.01, 0.002, 0.
         (17, 1.5, "bad_type"),
         (18, 2, "out_of_range"),
         (18, True, "bad_type"),
+        (19, 3, "out_of_range"),
+        (19, -1, "out_of_range"),
+        (19, 1.0, "bad_type"),
     ],
 )
 def test_control_sample_rejections(index: int, value: object, reason: str) -> None:

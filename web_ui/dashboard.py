@@ -39,7 +39,7 @@ from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from bilateral.scenarios import SCENARIOS
 from protocol import keys
-from protocol.client import Presence, ask, disagreements, set_delay, switch_coupling
+from protocol.client import Presence, arm, ask, disagreements, set_delay, switch_coupling
 from protocol.gains import FieldSpec
 from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
@@ -92,6 +92,18 @@ def delay_changes(page: Page) -> dict[str, float]:
         if not _same(typed, (page.shown_delay or {}).get(key, math.nan)):
             out[key] = typed
     return out
+
+
+def arming_text(st_m: dict[str, Any], st_s: dict[str, Any]) -> str:
+    """The arming line under the stations' line: each side's state, and why one is not armed."""
+    states = {side: st.get("arming") for side, st in (("master", st_m), ("slave", st_s))}
+    if not any(isinstance(v, str) for v in states.values()):
+        return ""
+    shown = " · ".join(f"{side} **{esc(v).upper()}**" for side, v in states.items() if isinstance(v, str))
+    why = next(
+        (st.get("arming_why") for st in (st_s, st_m) if st.get("arming") != "armed" and st.get("arming_why")), None
+    )
+    return "\n\n**arming:** " + shown + (f" — {esc(why)}" if isinstance(why, str) else "")
 
 
 class Dashboard:
@@ -185,6 +197,21 @@ class Dashboard:
             self._show(page, {s: ask(self.session, self.rig, s, op, args) for s in SIDES}, op, page.scenario_reply)
             if op in ("scenario.start", "scenario.stop", "safe"):
                 self.metrics.reset("")
+
+        self._enqueue(page, job)
+
+    def arm(self, page: Page) -> None:
+        def job() -> None:
+            page.arming_reply.content = "arming: the slave glides onto the master…"
+            ok, line = arm(self.session, self.rig)
+            page.arming_reply.content = esc(line) if ok else f"**NOT ARMED**: {esc(line)}"
+
+        self._enqueue(page, job)
+
+    def disarm(self, page: Page) -> None:
+        def job() -> None:
+            replies = {s: ask(self.session, self.rig, s, "disarm", {"why": "the dashboard's Disarm"}) for s in SIDES}
+            self._show(page, replies, "disarm", page.arming_reply)
 
         self._enqueue(page, job)
 
@@ -370,6 +397,7 @@ class Dashboard:
         online_text = (
             "**stations:** "
             + " · ".join(lines)
+            + arming_text(st_m, st_s)
             + "".join(f"\n\n⚠ **the stations disagree** on the {esc(d)}" for d in differ)
         )
         d = st_m.get("delay_s")

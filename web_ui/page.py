@@ -27,6 +27,8 @@ class Actions(Protocol):
     """What the page's controls ask the dashboard to do (never blocking the GUI thread)."""
 
     def both(self, page: Page, op: str, args: dict[str, Any]) -> None: ...
+    def arm(self, page: Page) -> None: ...
+    def disarm(self, page: Page) -> None: ...
     def hand(self, page: Page, angle_deg: float) -> None: ...
     def apply_delay(self, page: Page) -> None: ...
     def select(self, page: Page, side: str) -> None: ...
@@ -110,6 +112,17 @@ class Page:
             self.coupling_md = gui.add_markdown("**coupling:** –")
             self.loop_md = gui.add_markdown("")
         with tabs.add_tab("Control"):
+            with gui.add_folder("Arming (the stations start uncoupled)"):
+                gui.add_markdown(
+                    "Disarmed, the slave holds and the operator feels no force. **Arm** glides the slave "
+                    "onto the master's angle, then couples them; a fault (valves at their limit, energy "
+                    "generated) disarms them, saying why."
+                )
+                self.arm_btn = gui.add_button("Arm", color="green")
+                self.arm_btn.on_click(lambda _: actions.arm(self))
+                self.disarm_btn = gui.add_button("Disarm")
+                self.disarm_btn.on_click(lambda _: actions.disarm(self))
+                self.arming_reply = gui.add_markdown("")
             with gui.add_folder("Scenario"):
                 self.scn_dd = gui.add_dropdown("scenario", SCENARIOS, initial_value="manual")
                 self.wall_dd = gui.add_dropdown("wall", (OWN_WALL, *WALL_PRESETS), initial_value=OWN_WALL)

@@ -8,6 +8,7 @@
     teleop foxglove    the live rig in Foxglove (WebSocket server; gains, delay, coupling as parameters)
     teleop status      both stations at a glance (or --json)
     teleop scenario    start or stop a scenario on both stations
+    teleop arm         couple the arms once aligned (stations start disarmed); teleop disarm uncouples them
     teleop delay       show or set the emulated network delay, jitter and loss
     teleop coupling    show the coupling, or switch both stations to another one
     teleop gains       show or set controller, observer and impedance gains
@@ -33,6 +34,7 @@ from collections.abc import Sequence
 from bilateral.params import ConfigError
 from services import version
 from services.cli import (
+    arming,
     bench,
     coupling,
     dashboard,
@@ -66,6 +68,7 @@ GROUPS = (
     report,
     export,
     scenario,
+    arming,
     status,
     dashboard,
     foxglove,

@@ -48,21 +48,21 @@ class Progress:
             print(f"[{i + 1}/{n}] {label} done", file=sys.stderr, flush=True)
 
 
-def load_config_file(path: str | None) -> SimConfig:
-    """The reference configuration, overridden by a TOML file if one is given."""
+def load_config_file(path: str | None, base: SimConfig = SimConfig()) -> SimConfig:
+    """``base`` (the reference configuration), overridden by a TOML file if one is given."""
     if not path:
-        return SimConfig()
+        return base
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError(path, f"cannot read the configuration file: {err.strerror}") from None
     except UnicodeDecodeError:
         raise ConfigError(path, "the configuration file is not UTF-8 text") from None
-    return parse_toml(text, path)
+    return parse_toml(text, path, base)
 
 
-def base_config(args: argparse.Namespace) -> SimConfig:
-    return load_config_file(getattr(args, "config", None))
+def base_config(args: argparse.Namespace, base: SimConfig = SimConfig()) -> SimConfig:
+    return load_config_file(getattr(args, "config", None), base)
 
 
 def tool_session(args: argparse.Namespace) -> Any:

@@ -20,10 +20,16 @@ from services.cli.coupling import add_coupling_options, coupling_overrides
 from services.units import within_ms
 from services.zenoh_setup import add_zenoh_arguments
 
+#: A networked station starts disarmed and couples on ``teleop arm`` (bilateral/arming.py); a
+#: configuration file's ``arming.mode`` and ``--arming`` override it.
+STATION_BASE = apply(SimConfig(), {"arming": {"mode": "explicit"}})
+
 
 def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
-    cfg = base_config(args)
+    cfg = base_config(args, STATION_BASE)
     over: dict[str, Any] = {}
+    if args.arming:
+        over["arming"] = {"mode": args.arming}
     sel = {k: v for k, v in (("controller", args.controller), ("observer", args.observer)) if v}
     if sel:
         over[side] = sel
@@ -68,6 +74,12 @@ def add_parser(sub: Any) -> None:
         st.add_argument("--config", help="TOML file with any parameters")
         st.add_argument(
             "--scenario", default="manual", choices=SCENARIOS, help="scenario to start in (default manual: hold home)"
+        )
+        st.add_argument(
+            "--arming",
+            choices=("explicit", "auto"),
+            help="explicit (default): start disarmed, couple on `teleop arm` once aligned; "
+            "auto: coupled as soon as the peer is seen (as the simulator)",
         )
         st.add_argument("--controller", choices=CONTROLLERS)
         st.add_argument("--observer", choices=OBSERVERS)

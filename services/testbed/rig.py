@@ -164,8 +164,9 @@ class TelemetryLog:
 
 
 @contextlib.contextmanager
-def running_rig(*extra: str, slave_args: tuple[str, ...] = ()) -> Iterator[tuple[Rig, Any]]:
-    """Master and slave running on fresh ports; yields the rig and an open tool session.
+def running_rig(*extra: str, slave_args: tuple[str, ...] = (), arm: bool = True) -> Iterator[tuple[Rig, Any]]:
+    """Master and slave running on fresh ports, linked and armed (``arm``); yields the rig and an
+    open tool session.
 
     ``extra`` goes to both stations, ``slave_args`` to the slave only.
     """
@@ -188,6 +189,11 @@ def running_rig(*extra: str, slave_args: tuple[str, ...] = ()) -> Iterator[tuple
             0.1,
             "both links ok",
         )
+        if arm:  # as a user does: the stations start disarmed (bilateral/arming.py)
+            from protocol.client import arm as arm_both
+
+            ok, line = arm_both(session, rig.name)
+            assert ok, f"{line}; {rig.describe()}"
         yield rig, session
     finally:
         session.close()
