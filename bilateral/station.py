@@ -233,6 +233,10 @@ class Station:
         self.seq = 0
         self.machine.reset()
         self.rtt_s = math.nan
+        # the peer's clock minus this one (NTP's estimate from the echo with the shortest round trip
+        # in the last 2 s: the path taken as symmetric), and that round trip
+        self.clock_offset_s = math.nan
+        self._offset_rtt_s, self._offset_at_s = math.inf, -math.inf
         self.peer_seq = -1
         self.peer_rx_ok = False  # the peer says it receives this station's samples fresh
         self._peer_released_s = 0.0
@@ -355,9 +359,15 @@ class Station:
             self.peer_rx_ok = s.rx_ok == 1
             e = s.echo_seq
             if e >= 0 and self._sent_seq[e % _RING] == e:
-                rtt = now_s - self._sent_t[e % _RING] - s.echo_hold_s
+                sent = self._sent_t[e % _RING]
+                rtt = now_s - sent - s.echo_hold_s
                 if rtt >= 0.0:  # (a clock that stepped back gives none)
                     self.rtt_s = rtt
+                    if rtt <= self._offset_rtt_s or now_s - self._offset_at_s > 2.0:
+                        # the peer took this station's sample in at s.t_s - hold on its clock, and
+                        # this station's clock read sent + rtt/2 then (a symmetric path)
+                        self.clock_offset_s = (s.t_s - s.echo_hold_s) - (sent + 0.5 * rtt)
+                        self._offset_rtt_s, self._offset_at_s = rtt, now_s
         # resuming after a loss takes a live sample (not the tail of a backlog): a tighter margin
         margin = self.watchdog.timeout_margin_s if self.link == LINK_OK else self.watchdog.resume_margin_s
         fresh = -margin <= now_s - rx.arrived_s <= rx.budget_s + margin  # (arrived "later": a clock stepped)

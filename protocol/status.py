@@ -36,6 +36,10 @@ class StationStatus:
     compute_max_s: Any = _f("the largest, last 2 s")
     scheduling: Any = _f("normal, or fifo:PRIORITY under SCHED_FIFO")
     rtt_s: Any = _f("measured round-trip time (null before the first echo)")
+    clock_offset_s: Any = _f(
+        "the peer's clock minus this station's, estimated from the echoes (shortest round trip of the last 2 s)"
+    )
+    sample_age_s: Any = _f("how old the peer's newest sample is, on this station's clock (emulated delay included)")
     link: Any = _f("ok or lost: the direction this station receives (watchdog state)")
     link_state: Any = _f("the same, with waiting before the first sample")
     link_out: Any = _f(

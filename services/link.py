@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import time
 from typing import Any
 
 from bilateral.config import LinkParams
@@ -42,6 +41,7 @@ class ZenohLink:
 
     def __init__(self, clock: MonotonicClock, link: LinkParams, direction: str, door: Door, seed: int = 0) -> None:
         self.direction = direction  # the inbound direction this link emulates ("m2s" at the slave)
+        self._now = clock.now  # arrivals are stamped on the station's own clock
         self.line: DelayLine[Sample] = DelayLine(clock, seed=seed)
         self.receiver = Receiver(self.line, door)
         self.door = door
@@ -70,7 +70,7 @@ class ZenohLink:
         try:
             if len(self._inbox) >= self.INBOX:
                 self._overflow += 1
-            self._inbox.append((zsample.payload.to_bytes(), time.monotonic()))
+            self._inbox.append((zsample.payload.to_bytes(), self._now()))
         except Exception:
             self._overflow += 1
 

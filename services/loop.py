@@ -9,19 +9,28 @@ the schedule skips to the next deadline in the future and the skipped ticks coun
 
 from __future__ import annotations
 
+import os
 import time
+
+#: Seconds added to a station's clock: emulates another host's clock (stations on one machine share
+#: CLOCK_MONOTONIC; two PCs never do). Tests set it; a user never needs to.
+CLOCK_OFFSET_ENV = "TELEOP_EMULATE_CLOCK_OFFSET_S"
 
 
 class MonotonicClock:
     """The real clock: ``time.monotonic`` seconds, sleeping to absolute deadlines."""
 
-    def __init__(self, spin_s: float = 2e-4) -> None:
+    def __init__(self, spin_s: float = 2e-4, offset_s: float | None = None) -> None:
         self.spin_s = spin_s
+        # another host's clock, emulated: TELEOP_EMULATE_CLOCK_OFFSET_S seconds added to every reading
+        # (stations on one machine share CLOCK_MONOTONIC; two PCs never do)
+        self.offset_s = float(os.environ.get(CLOCK_OFFSET_ENV, "0") or 0) if offset_s is None else offset_s
 
     def now(self) -> float:
-        return time.monotonic()
+        return time.monotonic() + self.offset_s
 
     def sleep_until(self, t_s: float) -> None:
+        t_s -= self.offset_s
         remaining = t_s - time.monotonic()
         if remaining > self.spin_s:
             time.sleep(remaining - self.spin_s)

@@ -409,6 +409,8 @@ class StationRuntime:
             rate_target_hz=1.0 / self.period_s,
             scheduling=self.scheduling,
             rtt_s=st.rtt_s,
+            clock_offset_s=st.clock_offset_s,
+            sample_age_s=(now - (peer.t_s - st.clock_offset_s)) if peer is not None else math.nan,
             link=st.link if st.link != "waiting" else "lost",
             link_state=st.link,
             link_out=st.link_out,
@@ -453,9 +455,36 @@ class StationRuntime:
         sys.setswitchinterval(2e-4)  # keep GIL hand-offs to the network threads short
         session = open_session(self.zconf)
         try:
+            if self._side_is_live(session):
+                log.error(
+                    "teleop %s: a %s of rig %r is already running and reachable (`teleop status --rig %s` shows "
+                    "it); two would both drive the %s. Stop that one first, or give this one its own rig "
+                    "(--rig NAME, and its own --listen port)",
+                    self.side,
+                    self.side,
+                    self.rig,
+                    self.rig,
+                    "slave" if self.side == "master" else "master",
+                )
+                return 3
             return self._run(session)
         finally:
             session.close()
+
+    def _side_is_live(self, session: Any) -> bool:
+        """Whether another station of this side of this rig already shows its liveliness token
+        (asked twice, 2 s apart: a station killed a moment ago may still be seen once)."""
+        key = keys.alive(self.rig, self.side)
+        for attempt in range(2):
+            try:
+                found = any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0))
+            except Exception:
+                return False
+            if not found:
+                return False
+            if attempt == 0 and not self.stop_event.wait(2.0):
+                continue
+        return True
 
     def _run(self, session: Any) -> int:
         rig, side = self.rig, self.side

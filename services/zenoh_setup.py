@@ -175,7 +175,9 @@ def diagnose(conf: zenoh.Config, timeout_s: float = 3.0) -> str:
     if busy:
         return (
             f"cannot listen on {busy}: the port is already in use (another station, or `teleop demo`, "
-            "running?); stop it, or give this process another --listen endpoint"
+            "running? `teleop status` shows the stations of a rig); stop it, or give this process another "
+            "--listen endpoint: for a station that is a second rig (its own --rig), since a second master or "
+            "slave of the same rig is refused"
         )
     endpoints = _cfg(conf, "connect/endpoints") or []
     if isinstance(endpoints, dict):  # per-mode form

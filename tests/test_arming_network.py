@@ -10,7 +10,7 @@ import time
 import pytest
 
 from protocol.client import ask
-from services.testbed.rig import Rig, running_rig, teleop, wait_until
+from services.testbed.rig import Rig, free_port, running_rig, teleop, wait_until
 
 pytestmark = [pytest.mark.network]
 
@@ -88,3 +88,24 @@ def test_arming_auto_couples_from_the_start() -> None:
         assert st["master"][0] == st["slave"][0] == "armed", st
         rep = ask(s, r.name, "master", "arm")
         assert not rep.ok and "arming is auto" in rep.error
+
+
+def test_a_second_master_of_a_live_rig_is_refused_with_one_line() -> None:
+    """Old code: `teleop master` beside a running one, given another --listen port, made two masters on
+    one rig (status showed one of them, with no warning)."""
+    with running_rig(arm=False) as (r, s):
+        p = teleop(
+            "master",
+            "--rig",
+            r.name,
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--connect",
+            r.endpoint("slave"),
+            timeout=60,
+        )
+        print(p.stderr.strip())
+        assert p.returncode == 3, p.stderr
+        assert f"a master of rig {r.name!r} is already running and reachable" in p.stderr
+        assert "Traceback" not in p.stderr
+        assert ask(s, r.name, "slave", "status").data["link"] == "ok"  # the first pair runs on

@@ -60,6 +60,32 @@ def test_peer_to_peer_across_two_namespaces() -> None:
         check(out)
 
 
+def test_each_station_estimates_the_others_clock_and_the_age_of_its_samples() -> None:
+    """Old code: the first status across two namespaces showed `rtt -26.5 ms` and nothing about the
+    clocks. Namespaces share this machine's clock, so host b's is moved 5 s ahead (the clock of
+    another PC, emulated); each station estimates the other's offset from the echoes."""
+    from services.loop import CLOCK_OFFSET_ENV
+
+    with Hosts("a", "b") as h:
+        h.link("a", "10.233.0.1", "b", "10.233.0.2")
+        h.spawn("a", ["master", "--rig", "mh", "--listen", "tcp/10.233.0.1:7447", "--connect", "tcp/10.233.0.2:7448"])
+        h.spawn(
+            "b",
+            ["slave", "--rig", "mh", "--listen", "tcp/10.233.0.2:7448", "--connect", "tcp/10.233.0.1:7447"],
+            env={CLOCK_OFFSET_ENV: "5.0"},
+        )
+        out = probe(h, "a", "--rig", "mh", "--connect", "tcp/10.233.0.1:7447", "--connect", "tcp/10.233.0.2:7448")
+    m, s = out["status"]["master"], out["status"]["slave"]
+    print(
+        f"offset: master sees {m['clock_offset_s']:+.4f} s, slave {s['clock_offset_s']:+.4f} s; "
+        f"sample age {m['sample_age_s'] * 1e3:.2f} / {s['sample_age_s'] * 1e3:.2f} ms; rtt {m['rtt_s'] * 1e3:.2f} ms"
+    )
+    assert abs(m["clock_offset_s"] - 5.0) < 0.005 and abs(s["clock_offset_s"] + 5.0) < 0.005
+    for st in (m, s):
+        assert 0.0 <= st["rtt_s"] < 0.02 and -0.005 < st["sample_age_s"] < 0.02
+    check(out)  # and the 5 s cost nothing: no drops, the same tracking
+
+
 def test_through_a_router_in_a_third_namespace() -> None:
     with Hosts("a", "b", "r") as h:
         h.link("r", "10.232.1.1", "a", "10.232.1.2")

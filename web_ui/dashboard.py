@@ -392,7 +392,12 @@ class Dashboard:
         # each direction as its receiver reports it (the other station's view, when it is silent)
         for name, rx, tx in (("m2s", st_s, st_m), ("s2m", st_m, st_s)):
             state = rx.get("link") if rx else tx.get("link_out")
-            lines.append(f"{name} {esc(state) if isinstance(state, str) else '–'}")
+            age = rx.get("sample_age_s") if rx else None
+            shown = f" (age {age * 1e3:.1f} ms)" if isinstance(age, float) and math.isfinite(age) else ""
+            lines.append(f"{name} {esc(state) if isinstance(state, str) else '–'}{shown}")
+        offset = st_m.get("clock_offset_s")
+        if isinstance(offset, float) and math.isfinite(offset):
+            lines.append(f"clocks: slave − master {offset * 1e3:+.1f} ms")
         differ = disagreements({**st_m, "online": "master" in self.alive}, {**st_s, "online": "slave" in self.alive})
         online_text = (
             "**stations:** "

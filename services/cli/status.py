@@ -102,6 +102,14 @@ def run(args: argparse.Namespace) -> int:
                         f"{math.degrees(st['tracking_error_rad']):+.3f} deg, τ̂ {st['tau_hat_nm']:+.3f} N m, "
                         f"drops {sum(st['sample_drops'].values())}"
                     )
+                    age, off = st.get("sample_age_s"), st.get("clock_offset_s")
+                    print(
+                        f"        arming {st.get('arming')} ({st.get('arming_why')}); peer sample age "
+                        + ("-" if age is None else f"{age * 1e3:.1f} ms")
+                        + ", peer clock "
+                        + ("-" if off is None else f"{off * 1e3:+.1f} ms")
+                        + " from this one"
+                    )
                     e = st.get("energy") or {}
                     print(
                         f"        coupling {st.get('coupling')}"

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.client import ask, online
+from protocol.client import arm, ask, online
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
 
@@ -69,6 +69,9 @@ def main() -> int:
             0.1,
             "both links ok",
         )
+        armed, line = arm(session, args.rig)  # the stations start disarmed
+        if not armed:
+            raise SystemExit(f"fault probe: {line}")
         log = TelemetryLog(session, args.rig)
         try:
             for side in ("slave", "master"):

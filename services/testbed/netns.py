@@ -90,8 +90,11 @@ class Hosts:
     def command(self, host: str, argv: list[str]) -> list[str]:
         return ["ip", "netns", "exec", self.ns[host], *argv]
 
-    def spawn(self, host: str, teleop_args: list[str], cwd: Path = ROOT) -> subprocess.Popen[str]:
-        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in services.testbed.rig)."""
+    def spawn(
+        self, host: str, teleop_args: list[str], cwd: Path = ROOT, env: dict[str, str] | None = None
+    ) -> subprocess.Popen[str]:
+        """Start ``teleop <args>`` inside ``host`` (stations under SCHED_FIFO, as in services.testbed.rig),
+        with ``env`` added to this process's environment."""
         from .rig import REALTIME
 
         if REALTIME and teleop_args[:1] in (["master"], ["slave"]) and "--rt-priority" not in teleop_args:
@@ -102,6 +105,7 @@ class Hosts:
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
+            env={**os.environ, **env} if env else None,
         )
         self.procs.append(p)
         return p

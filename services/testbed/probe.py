@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from bilateral import metrics
-from protocol.client import ask, online
+from protocol.client import arm, ask, online
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
 RAD2DEG = 180.0 / math.pi
@@ -35,6 +35,9 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
         0.1,
         "both links ok",
     )
+    armed, line = arm(session, rig)  # the stations start disarmed
+    if not armed:
+        raise SystemExit(f"probe: {line}")
     trips0 = {side: ask(session, rig, side, "status").data.get("link_trips", 0) for side in ("master", "slave")}
     log = TelemetryLog(session, rig)
     try:
@@ -50,7 +53,9 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
     for side in ("master", "slave"):
         ask(session, rig, side, "scenario.stop")
     sel = m["mono"] > m["mono"][-1] - seconds + 0.5
-    th_s = metrics.on_grid(m["mono"][sel], s["mono"], s["theta_rad"])
+    # the slave's times on the master's clock: two hosts' clocks differ by the master's estimate
+    offset = status["master"].get("clock_offset_s")
+    th_s = metrics.on_grid(m["mono"][sel], s["mono"] - (offset if isinstance(offset, float) else 0.0), s["theta_rad"])
     err = metrics.tracking(m["theta_d_rad"][sel], m["theta_rad"][sel], th_s)
     rtt = m["rtt_s"][sel]
     return {
