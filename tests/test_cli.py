@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -114,7 +115,10 @@ def test_experiment_paper_json_and_tables(
     fnt = out["table3"]["fntsmc"]
     assert fnt["simulated"]["l2_ms_deg"] < 0.4  # the slave tracks theta_m itself (0.29 deg measured)
     assert set(fnt["simulated_received_velocity"]) == set(fnt["simulated"])
-    assert "done" in cap.err  # progress went to stderr
+    assert "done" in cap.err  # progress went to stderr, with the time so far and an estimate of the rest
+    lines = [x for x in cap.err.splitlines() if x.startswith("[")]
+    assert re.search(r"^\[1/8\] .* done · \d+ s, about \d+ s left$", lines[0]), lines
+    assert re.search(r"^\[8/8\] .* done · \d+ s in all$", lines[-1]), lines
     assert len(list(tmp_path.glob("*.csv"))) == 8
     assert services.cli.main(["experiment", "paper", "--quiet"]) == 0
     md = capsys.readouterr().out

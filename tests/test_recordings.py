@@ -166,6 +166,12 @@ def test_the_network_recorder_killed_with_sigkill_leaves_a_file_that_reads(tmp_p
         "free-space"
     } or msgs["/config"][0]["config"]
     assert any(r["op"] == "scenario.start" for r in msgs.get("/requests", [])), msgs.get("/requests")
+    # old code: `master.side: unknown key (known: controller, gains, ...)` from both
+    rep = teleop("report", str(files[0]), "--out", str(tmp_path / "net.html"))
+    assert rep.returncode == 0 and (tmp_path / "net.html").stat().st_size > 10_000, rep.stderr
+    v = teleop("replay", str(files[0]), "--verify")
+    print(rep.stderr.strip(), "|", v.stdout.strip(), v.stderr.strip())
+    assert "unknown key" not in v.stderr + v.stdout and "Traceback" not in v.stderr
 
 
 @pytest.mark.network

@@ -215,6 +215,8 @@ class Page:
             title=title,
             aspect=3.4,
             padding=(14, 8, 0, 0),
+            # the y-axis wide enough for "−1,000" (uPlot's default 50 px cut its sign off)
+            axes=(uplot.Axis(), uplot.Axis(size=64)),
             scales={"x": uplot.Scale(time=False, auto=True)},
             legend=uplot.Legend(show=True),
         )

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -28,24 +29,36 @@ def print_json(obj: Any) -> None:
 
 
 class Progress:
-    """Progress on stderr: a rewritten line on a terminal, a few plain lines otherwise."""
+    """Progress on stderr with the time so far and an estimate of the time left: a rewritten line on a
+    terminal, a line per finished run otherwise (``[3/8] fntsmc-soft done · 4 s, about 7 s left``)."""
 
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
         self.tty = sys.stderr.isatty()
         self._last = ""
+        self._t0 = time.monotonic()
+
+    def timing(self, i: int, n: int, frac: float) -> str:
+        """``12 s, about 30 s left`` (the share done so far projected; nothing left: the total)."""
+        elapsed = time.monotonic() - self._t0
+        done = min(1.0, (i + min(max(frac, 0.0), 1.0)) / max(n, 1))
+        if done >= 1.0:
+            return f"{elapsed:.0f} s in all"
+        if done <= 0.0:
+            return f"{elapsed:.0f} s"
+        return f"{elapsed:.0f} s, about {elapsed * (1.0 - done) / done:.0f} s left"
 
     def __call__(self, label: str, i: int, n: int, frac: float) -> None:
         if not self.enabled:
             return
         if self.tty:
-            sys.stderr.write(f"\r[{i + 1}/{n}] {label:<24} {frac * 100:5.1f}%")
+            sys.stderr.write(f"\r[{i + 1}/{n}] {label:<24} {frac * 100:5.1f}% · {self.timing(i, n, frac):<28}")
             if frac >= 1.0 and i + 1 == n:
                 sys.stderr.write("\n")
             sys.stderr.flush()
         elif frac >= 1.0 and label != self._last:
             self._last = label
-            print(f"[{i + 1}/{n}] {label} done", file=sys.stderr, flush=True)
+            print(f"[{i + 1}/{n}] {label} done · {self.timing(i, n, frac)}", file=sys.stderr, flush=True)
 
 
 def load_config_file(path: str | None, base: SimConfig = SimConfig()) -> SimConfig:
