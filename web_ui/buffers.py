@@ -55,6 +55,12 @@ class SideBuffer:
         self.last_arrival = arrival
         return True
 
+    def latest(self, name: str) -> float:
+        """The newest value of one channel (NaN before any)."""
+        if self.n == 0 or name not in getattr(self, "data", {}):
+            return math.nan
+        return float(self.data[name][(self.n - 1) % self.cap])
+
     def window(self, t0: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Rows newer than ``t0``, oldest first."""
         m = min(self.n, self.cap)

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from bilateral.controllers import CONTROLLERS
+from bilateral.model import NominalParams
 from bilateral.observers import OBSERVERS
 from bilateral.scenarios import SCENARIOS
 from protocol import keys
@@ -43,6 +44,7 @@ from protocol.client import Presence, arm, ask, disagreements, set_delay, switch
 from protocol.gains import FieldSpec
 from protocol.keys import SIDES
 from protocol.messages import DecodeError, Telemetry
+from web_ui import gamepad
 from web_ui.buffers import RunningMetrics, SideBuffer, decimate, esc, plottable
 from web_ui.guard import make_server
 from web_ui.page import Page
@@ -125,7 +127,16 @@ class Dashboard:
         self._lock = threading.Lock()
         self.bad_telemetry = 0  # telemetry batches dropped (undecodable, or not placeable in time)
         self.bad_replies = 0  # station replies that did not validate
-        self.server, self.guard = make_server(host, port, allow_origins, label="bilateral teleoperation", verbose=False)
+        self._gamepad_angle: float | None = None  # the newest angle from /gamepad, not yet sent
+        self._gamepad_lock = threading.Lock()
+        self.server, self.guard = make_server(
+            host,
+            port,
+            allow_origins,
+            lambda path, headers, origins: gamepad.handle(path, headers, origins, self._gamepad_move, self._feel),
+            label="bilateral teleoperation",
+            verbose=False,
+        )
         self.host, self.port = host, int(self.server.get_port())
         self.metrics = RunningMetrics()
         self.requests: queue.Queue[Callable[[], None] | None] = queue.Queue(maxsize=32)
@@ -222,6 +233,35 @@ class Dashboard:
                 self._show(page, {"master": r}, "hand", page.hand_reply)
 
         self._enqueue(page, job)
+
+    def _gamepad_move(self, angle_deg: float) -> bool:
+        """(Websocket server's thread) a gamepad's hand angle: the newest waits for the request
+        worker; one job at a time, so a fast pad never fills the queue."""
+        with self._gamepad_lock:
+            pending = self._gamepad_angle is not None
+            self._gamepad_angle = angle_deg
+        if pending:
+            return True
+
+        def job() -> None:
+            with self._gamepad_lock:
+                angle, self._gamepad_angle = self._gamepad_angle, None
+            if angle is not None:
+                ask(self.session, self.rig, "master", "hand", {"angle_deg": angle})
+
+        try:
+            self.requests.put_nowait(job)
+        except queue.Full:
+            with self._gamepad_lock:
+                self._gamepad_angle = None
+            return False
+        return True
+
+    def _feel(self) -> dict[str, float]:
+        """What the operator is shown now: the torque the channel reflects to the master."""
+        with self._lock:
+            tau = self.buffers["master"].latest("peer_tau_nm")
+        return {"reflected_nm": tau if math.isfinite(tau) else 0.0, "tau_max_nm": NominalParams().tau_max_nm}
 
     def _on_hand_drag(self, event: Any) -> None:
         with self._pages_lock:

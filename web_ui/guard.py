@@ -81,10 +81,18 @@ def default_origins(host: str, port: int, extra: Iterable[str] = ()) -> set[str]
     return {f"http://{h}:{port}" for h in hosts} | {o for o in extra}
 
 
+#: A plain HTTP route beside viser's: (path with query, headers, the dashboard's origins) ->
+#: (status, content type, body), or None for a path it does not serve.
+HttpRoute = Callable[[str, Any, set[str]], "tuple[int, str, bytes] | None"]
+
+
 @contextlib.contextmanager
-def origin_check(guard: Guard, origins_for_port: Callable[[int], set[str]]) -> Iterator[None]:
+def origin_check(
+    guard: Guard, origins_for_port: Callable[[int], set[str]], route: HttpRoute | None = None
+) -> Iterator[None]:
     """While the block runs (viser's constructor binds its server), every websocket server started
-    refuses an upgrade from another origin. The allowed set is made for the port actually tried."""
+    refuses an upgrade from another origin. The allowed set is made for the port actually tried.
+    ``route`` answers the plain HTTP paths it serves (the gamepad page) before viser's own."""
     import websockets.asyncio.server as ws_server
     from websockets.datastructures import Headers
     from websockets.http11 import Response
@@ -104,6 +112,12 @@ def origin_check(guard: Guard, origins_for_port: Callable[[int], set[str]]) -> I
                         Headers(),
                         b"this dashboard accepts its own pages only (see --allow-origin)\n",
                     )
+            elif route is not None:
+                answer = route(request.path, request.headers, {o.lower() for o in origins_for_port(int(port))})
+                if answer is not None:
+                    status, ctype, body = answer
+                    headers = Headers([("Content-Type", ctype), ("Cache-Control", "no-store")])
+                    return Response(status, http.HTTPStatus(status).phrase, headers, body)
             return inner(connection, request) if inner is not None else None
 
         kw["process_request"] = process_request
@@ -132,12 +146,14 @@ def message_filter(guard: Guard) -> None:
     cls._handle_incoming_message = guarded  # type: ignore[method-assign]
 
 
-def make_server(host: str, port: int, extra_origins: Iterable[str] = (), **kw: Any) -> tuple[Any, Guard]:
-    """A ``viser.ViserServer`` on ``host:port`` behind both wrappers, and its :class:`Guard`."""
+def make_server(
+    host: str, port: int, extra_origins: Iterable[str] = (), route: HttpRoute | None = None, **kw: Any
+) -> tuple[Any, Guard]:
+    """A ``viser.ViserServer`` on ``host:port`` behind both wrappers (and ``route``), and its :class:`Guard`."""
     import viser
 
     guard = Guard(default_origins(host, port, extra_origins))
     message_filter(guard)
-    with origin_check(guard, lambda p: default_origins(host, p, extra_origins)):
+    with origin_check(guard, lambda p: default_origins(host, p, extra_origins), route):
         server = viser.ViserServer(host=host, port=port, **kw)
     return server, guard
