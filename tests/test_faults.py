@@ -18,7 +18,7 @@ import uuid
 import numpy as np
 import pytest
 
-from protocol.client import ask
+from protocol.client import arm, ask
 from services.testbed.rig import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
 
 pytestmark = [pytest.mark.network]
@@ -49,6 +49,15 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
             r.start("slave")
             wait_until(lambda: ask(s, r.name, "slave", "status").data.get("link") == "ok", 30.0, 0.1, "restarted slave")
             wait_until(lambda: ask(s, r.name, "master", "status").data.get("link") == "ok", 5.0, 0.05, "master link")
+            # a restarted slave starts disarmed, and its samples disarm the master: re-arming is explicit
+            wait_until(
+                lambda: ask(s, r.name, "master", "status").data.get("arming_why") == "the slave is disarmed",
+                5.0,
+                0.05,
+                "the master disarmed by the new slave",
+            )
+            armed, line = arm(s, r.name)
+            assert armed, line
             time.sleep(2.5)
             m, sl = log.series("master"), log.series("slave")
         finally:

@@ -8,7 +8,8 @@
     teleop foxglove    the live rig in Foxglove (WebSocket server; gains, delay, coupling as parameters)
     teleop status      both stations at a glance (or --json)
     teleop scenario    start or stop a scenario on both stations
-    teleop arm         couple the arms once aligned (stations start disarmed); teleop disarm uncouples them
+    teleop arm         couple the arms once aligned (the stations start disarmed)
+    teleop disarm      uncouple the arms now
     teleop delay       show or set the emulated network delay, jitter and loss
     teleop coupling    show the coupling, or switch both stations to another one
     teleop gains       show or set controller, observer and impedance gains
