@@ -43,8 +43,7 @@ def test_stations_start_disarmed_and_teleop_arm_aligns_then_couples_them() -> No
         d = teleop("disarm", *r.tool_args())
         assert d.returncode == 0, d.stderr
         assert "master: disarmed (disarm requested (teleop disarm))" in d.stdout, d.stdout
-        st = arming(s, r.name)
-        assert {v[0] for v in st.values()} == {"disarmed"}, st
+        wait_until(lambda: {v[0] for v in arming(s, r.name).values()} == {"disarmed"}, 5.0, 0.1, "both disarmed")
 
 
 def test_arm_is_refused_without_a_peer_and_a_restarted_peer_must_be_armed_again() -> None:

@@ -45,14 +45,16 @@ def slave_gain(session, rig, name: str) -> float:  # type: ignore[no-untyped-def
 
 
 @contextlib.contextmanager
-def dashboard_page(width: int, height: int = 1000, *station_args: str) -> Iterator[tuple[Any, Any, Any]]:
-    """A running rig (``station_args`` to both stations), its dashboard, and a headless Chromium
-    page on it once the master is seen.
+def dashboard_page(
+    width: int, height: int = 1000, *station_args: str, arm: bool = True
+) -> Iterator[tuple[Any, Any, Any]]:
+    """A running rig (``station_args`` to both stations; armed unless ``arm`` is false), its
+    dashboard, and a headless Chromium page on it once the master is seen.
 
     Yields (rig, session, page); afterwards the dashboard must have stopped cleanly.
     """
     port = free_port()
-    with running_rig(*station_args) as (rig, s):
+    with running_rig(*station_args, arm=arm) as (rig, s):
         dash = start_dashboard(rig, port)
         try:
             with playwright.sync_playwright() as p:

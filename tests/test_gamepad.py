@@ -41,10 +41,16 @@ def get(url: str, headers: dict[str, str]) -> tuple[int, str]:
         return err.code, err.read().decode()
 
 
-def test_a_gamepad_moves_the_hand_only_while_its_dead_man_is_held_and_rumbles_with_the_force() -> None:
-    with dashboard_page(1000) as (rig, s, page):
+def test_the_page_arms_a_gamepad_moves_the_hand_while_its_dead_man_is_held_and_the_page_disarms() -> None:
+    with dashboard_page(1000, arm=False) as (rig, s, page):
         base = page.url.rstrip("/")
         angle = lambda: math.degrees(ask(s, rig.name, "master", "status").data["theta_rad"])  # noqa: E731
+        page.get_by_text("arming: DISARMED (started disarmed)").wait_for(timeout=PATIENCE * 20_000)
+        page.get_by_role("tab", name="Control").click()
+        page.get_by_role("button", name="Arm", exact=True).click()
+        page.get_by_text("armed in ").wait_for(timeout=PATIENCE * 30_000)  # the reply, under the button
+        page.get_by_text("arming: ARMED").wait_for(timeout=PATIENCE * 20_000)
+        assert {ask(s, rig.name, x, "status").data["arming"] for x in ("master", "slave")} == {"armed"}
         # hostile requests first: each refused, nothing moves
         for headers, query, code in (
             ({}, "angle_deg=20", 403),  # not the gamepad page (another page's no-cors fetch)
@@ -76,3 +82,8 @@ def test_a_gamepad_moves_the_hand_only_while_its_dead_man_is_held_and_rumbles_wi
         time.sleep(2.0)
         print(f"released and the stick at -1: master {angle():.1f} deg (was {held:.1f})")
         assert abs(angle() - held) < 2.0  # released: the stick moves nothing
+        page.get_by_role("button", name="Disarm", exact=True).click()
+        wait_until(lambda: "arming: DISARMED (" in page.inner_text("body"), 20.0, 0.3, "the page to show both disarmed")
+        whys = {ask(s, rig.name, x, "status").data["arming_why"] for x in ("master", "slave")}
+        assert "disarm requested (the dashboard's Disarm)" in whys, whys  # (the other may have followed its peer)
+        assert {ask(s, rig.name, x, "status").data["arming"] for x in ("master", "slave")} == {"disarmed"}

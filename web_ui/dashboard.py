@@ -97,15 +97,20 @@ def delay_changes(page: Page) -> dict[str, float]:
 
 
 def arming_text(st_m: dict[str, Any], st_s: dict[str, Any]) -> str:
-    """The arming line under the stations' line: each side's state, and why one is not armed."""
+    """The arming state at the end of the stations' line: one word when both agree, each side's
+    otherwise, and why when not armed."""
     states = {side: st.get("arming") for side, st in (("master", st_m), ("slave", st_s))}
-    if not any(isinstance(v, str) for v in states.values()):
+    known = {side: v for side, v in states.items() if isinstance(v, str)}
+    if not known:
         return ""
-    shown = " · ".join(f"{side} **{esc(v).upper()}**" for side, v in states.items() if isinstance(v, str))
+    if len(set(known.values())) == 1 and len(known) == 2:
+        shown = f"**{esc(next(iter(known.values()))).upper()}**"
+    else:
+        shown = ", ".join(f"{side} **{esc(v).upper()}**" for side, v in known.items())
     why = next(
         (st.get("arming_why") for st in (st_s, st_m) if st.get("arming") != "armed" and st.get("arming_why")), None
     )
-    return "\n\n**arming:** " + shown + (f" — {esc(why)}" if isinstance(why, str) else "")
+    return " · arming: " + shown + (f" ({esc(why)})" if isinstance(why, str) else "")
 
 
 class Dashboard:
@@ -432,12 +437,7 @@ class Dashboard:
         # each direction as its receiver reports it (the other station's view, when it is silent)
         for name, rx, tx in (("m2s", st_s, st_m), ("s2m", st_m, st_s)):
             state = rx.get("link") if rx else tx.get("link_out")
-            age = rx.get("sample_age_s") if rx else None
-            shown = f" (age {age * 1e3:.1f} ms)" if isinstance(age, float) and math.isfinite(age) else ""
-            lines.append(f"{name} {esc(state) if isinstance(state, str) else '–'}{shown}")
-        offset = st_m.get("clock_offset_s")
-        if isinstance(offset, float) and math.isfinite(offset):
-            lines.append(f"clocks: slave − master {offset * 1e3:+.1f} ms")
+            lines.append(f"{name} {esc(state) if isinstance(state, str) else '–'}")
         differ = disagreements({**st_m, "online": "master" in self.alive}, {**st_s, "online": "slave" in self.alive})
         online_text = (
             "**stations:** "
@@ -549,9 +549,12 @@ class Dashboard:
             return f"{v:.0f}" if math.isfinite(v) else "–"
 
         rtt = num(st_m.get("rtt_s")) * 1e3
+        ages = [num(st.get("sample_age_s")) * 1e3 for st in (st_s, st_m)]  # m2s (at the slave), s2m
+        offset = num(st_m.get("clock_offset_s")) * 1e3
         return (
             f"deadline misses: master {field(st_m, 'deadline_misses')}, slave {field(st_s, 'deadline_misses')} · "
-            f"RTT {rtt:.1f} ms · sample drops: master {count(st_m.get('sample_drops'))}, slave "
+            f"RTT {rtt:.1f} ms · sample age m2s {ages[0]:.1f} ms, s2m {ages[1]:.1f} ms · "
+            f"clocks: slave − master {offset:+.1f} ms · sample drops: master {count(st_m.get('sample_drops'))}, slave "
             f"{count(st_s.get('sample_drops'))} · link trips: master {field(st_m, 'link_trips')}, slave "
             f"{field(st_s, 'link_trips')}"
             + (f" · bad telemetry batches: {self.bad_telemetry}" if self.bad_telemetry else "")
