@@ -125,7 +125,7 @@ def test_stations_record_a_live_run_that_replays_bit_for_bit(tmp_path: Path) -> 
         ops = [o["op"] for o in msgs[f"/{side}/op"]]
         assert ops[:2] == ["start_task", "prepare"] and "set_coupling" in ops, ops
         kinds = {e["kind"] for e in msgs.get("/events", [])}
-        assert {"scenario", "coupling", "link"} <= kinds, kinds
+        assert {"scenario", "coupling", "link", "arming"} <= kinds, kinds
         req = [r for r in msgs["/requests"] if r["op"] == "coupling.set"]
         assert req and req[0]["ok"] and "pid" in req[0]["from"], msgs["/requests"]
         assert msgs["/recorder"][-1]["final"] and msgs["/recorder"][-1]["dropped"] == 0
