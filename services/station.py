@@ -475,6 +475,16 @@ class StationRuntime:
         """Whether another station of this side of this rig already shows its liveliness token
         (asked twice, 2 s apart: a station killed a moment ago may still be seen once)."""
         key = keys.alive(self.rig, self.side)
+        # first the session's own connections (up to 3 s): asked before, an answer only says that
+        # nothing is reachable yet (a loaded machine connects late)
+        end = self.clock.now() + 3.0
+        while self.clock.now() < end and not self.stop_event.is_set():
+            try:
+                if list(session.info.peers_zid()) or list(session.info.routers_zid()):
+                    break
+            except Exception:
+                break
+            self.stop_event.wait(0.05)
         for attempt in range(2):
             try:
                 found = any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0))

@@ -367,8 +367,12 @@ def test_the_recorder_identity_records_everything_it_needs(secure, tmp_path: Pat
     )
     rec.start()
     time.sleep(2.5)
-    assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.5}}).ok
-    assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.0}}).ok
+    # requests (and their events) until the recording ends: at load 8 the recorder subscribed after
+    # one pair sent 2.5 s in had passed, and recorded no events
+    while rec.is_alive():
+        assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.5}}).ok
+        assert ask(cli, RIG, "slave", "gains.set", {"values": {"rho1": 10.0}}).ok
+        rec.join(0.5)
     rec.join(90)
     proc = done["p"]
     assert proc.returncode == 0, proc.stderr
