@@ -472,11 +472,21 @@ class StationRuntime:
             session.close()
 
     def _side_is_live(self, session: Any) -> bool:
-        """Whether another station of this side of this rig already shows its liveliness token
-        (asked twice, 2 s apart: a station killed a moment ago may still be seen once)."""
+        """Whether another station of this side of this rig already shows its liveliness token.
+
+        Only a live rig is asked about (the peer's token is seen once the session has connected, up
+        to 3 s): then for up to 3 s while the peers' routes form (a token two hops away appears once
+        gossip has joined them); a token seen is asked about again 2 s later (a station killed a
+        moment ago may still be seen once)."""
         key = keys.alive(self.rig, self.side)
-        # first the session's own connections (up to 3 s): asked before, an answer only says that
-        # nothing is reachable yet (a loaded machine connects late)
+        peer = keys.alive(self.rig, "slave" if self.side == "master" else "master")
+
+        def seen(timeout_s: float, which: str = key) -> bool:
+            try:
+                return any(r.ok is not None for r in session.liveliness().get(which, timeout=timeout_s))
+            except Exception:
+                return False
+
         end = self.clock.now() + 3.0
         while self.clock.now() < end and not self.stop_event.is_set():
             try:
@@ -485,16 +495,13 @@ class StationRuntime:
             except Exception:
                 break
             self.stop_event.wait(0.05)
-        for attempt in range(2):
-            try:
-                found = any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0))
-            except Exception:
+        if not seen(0.5, peer):  # no live peer yet (the two are starting together): nothing to fight over
+            return False
+        end = self.clock.now() + 3.0
+        while not seen(0.5):
+            if self.clock.now() >= end or self.stop_event.wait(0.25):
                 return False
-            if not found:
-                return False
-            if attempt == 0 and not self.stop_event.wait(2.0):
-                continue
-        return True
+        return not self.stop_event.wait(2.0) and seen(1.0)
 
     def _run(self, session: Any) -> int:
         rig, side = self.rig, self.side
