@@ -67,7 +67,12 @@ def test_a_station_process_runs_on_the_driver_with_plant_option() -> None:
             "3 s of free space",
         )
         assert st["link"] == "ok" and abs(math.degrees(st["pair_error_rad"])) < 3.0  # tracking the 12.6 deg chirp
-        assert abs(ask(s, rig.name, "master", "status").data["theta_rad"]) > math.radians(0.5)  # the master moves
+        wait_until(  # the master moves (one reading may fall on a zero crossing of the chirp: 0.0 seen)
+            lambda: abs(ask(s, rig.name, "master", "status").data["theta_rad"]) > math.radians(0.5),
+            5.0,
+            0.1,
+            "the master to move",
+        )
         rep = ask(s, rig.name, "slave", "hand", {"angle_deg": 5.0})
         assert not rep.ok  # the slave has no hand; and a real rig's hand would be the operator's own
 
