@@ -183,6 +183,7 @@ class Station:
     """What master and slave share: sensing, observers, controller, coupling, link bookkeeping."""
 
     coupling: couplings.MasterCoupling | couplings.SlaveCoupling
+    PEER = ""  # the other side's name (each side's class says)
 
     def __init__(
         self,
@@ -274,8 +275,7 @@ class Station:
     def _arming_tick(self, rx: Received[Sample] | None, fresh: bool, now_s: float) -> None:
         """The peer's arming state, from its newest fresh sample."""
         if fresh and rx is not None:
-            peer = "slave" if isinstance(self, MasterStation) else "master"
-            self.arming.peer(rx.sample.armed, now_s, peer, rx.budget_s)
+            self.arming.peer(rx.sample.armed, now_s, self.PEER, rx.budget_s)
 
     def _watch(self, now_s: float, dt: float) -> None:
         """The arming watchdog's signals of this tick (after the command)."""
@@ -465,6 +465,8 @@ class Station:
 class MasterStation(Station):
     """The operator's side: tracks theta_d, or the impedance filter's theta_mf in contact work."""
 
+    PEER = "slave"
+
     def __init__(
         self,
         side: SideParams = SideParams(),
@@ -593,6 +595,8 @@ class MasterStation(Station):
 
 class SlaveStation(Station):
     """The remote side: tracks the received theta_m; rate and acceleration from a filter on it."""
+
+    PEER = "master"
 
     def __init__(
         self,
