@@ -5,7 +5,8 @@ DAQ card would give (encoder angle, two pressures). :class:`SimulatedAPAM` is th
 ships; a real driver for the paper's PCI-1711 and PCI-QUAD04 cards would be another implementation.
 
 The simulated rig is deliberately *not* the nominal model of ``model.py``. It has what the control
-laws do not know (docs/design.md, simulated rig): muscle coefficients from the actual pressures, a first-order
+laws do not know (docs/design.md, simulated rig): muscle coefficients from the actual pressures (scaled off
+the nominal by ``muscle_*_factor`` in a study of plant uncertainty; 1 by default), a first-order
 pressure-regulator lag per muscle (faster filling than exhausting), smoothed Coulomb friction, an
 inertia mismatch, valve limits, encoder and pressure quantisation, and the pressure command held
 over the control period. Pressures follow their exact exponential (the command is held), and the
@@ -17,8 +18,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
+
+from . import kernels
 from .environment import HeldIntent, Intent, Load, NoLoad, Operator, OperatorParams, Wall
 from .link import Clock
 from .model import NominalParams
@@ -35,6 +39,9 @@ class RigParams(Params):
     )
     t_fill_s: float = param(0.027, 0, 1, lo_open=True, unit="s", doc="regulator lag while filling, VPPM step response")
     t_exhaust_s: float = param(0.033, 0, 1, lo_open=True, unit="s", doc="regulator lag while exhausting")
+    muscle_k_factor: float = param(1.0, 0.1, 10, unit="", doc="actual / nominal muscle spring coefficients k1, k0")
+    muscle_b_factor: float = param(1.0, 0.1, 10, unit="", doc="actual / nominal muscle damping coefficients b1, b0")
+    muscle_f_factor: float = param(1.0, 0.1, 10, unit="", doc="actual / nominal muscle contraction force f1")
     coulomb_nm: float = param(0.05, 0, 10, unit="N m", doc="Coulomb friction the model leaves out")
     coulomb_v_rad_s: float = param(0.02, 0, 10, lo_open=True, unit="rad/s", doc="tanh smoothing speed of the friction")
     encoder_counts: int = param(
@@ -204,6 +211,7 @@ class SimulatedAPAM:
         clock: Clock | None = None,
         max_advance_s: float = math.inf,
         operator: OperatorParams = OperatorParams(),
+        compiled: bool | None = None,
     ) -> None:
         self.nominal = nominal
         self.rig = rig
@@ -214,16 +222,23 @@ class SimulatedAPAM:
         self._last_read_s = 0.0
         m, r = nominal.muscle, nominal.r_m
         self._j = nominal.j_kgm2 * rig.inertia_factor
-        self._rf1 = r * m.f1
-        self._c0 = nominal.zeta_nms + 2 * r * r * m.b0
-        self._c1 = r * r * m.b1
-        self._k0 = 2 * r * r * m.k0
-        self._k1 = r * r * m.k1
+        fk, fb, ff = rig.muscle_k_factor, rig.muscle_b_factor, rig.muscle_f_factor  # 1.0: the nominal, exactly
+        self._rf1 = r * m.f1 * ff
+        self._c0 = nominal.zeta_nms + 2 * r * r * m.b0 * fb
+        self._c1 = r * r * m.b1 * fb
+        self._k0 = 2 * r * r * m.k0 * fk
+        self._k1 = r * r * m.k1 * fk
         self._q_theta = quantiser(2 * math.pi / rig.encoder_counts if rig.encoder_counts else 0.0)
         span = rig.pressure_span_bar
         levels = (1 << rig.pressure_bits) - 1 if rig.pressure_bits else 0
         q_p = quantiser(span / levels if levels else 0.0)
         self._q_p: Callable[[float], float] = lambda p: q_p(0.0 if p < 0.0 else span if p > span else p)
+        self._kernel = kernels.rig_advance(compiled)
+        self._compiled_kernel = self._kernel is not kernels.advance
+        # the kernel's hand argument when the load is not a hand
+        self._no_hand: Any = np.zeros((1, 8)) if self._compiled_kernel else [(0.0,) * 8]
+        self._consts_load: Load | None = None
+        self._consts: tuple[int, tuple[float, ...]] = (kernels.FREE, ())
         self.reset()
         self.world: SimWorld | None = SimWorld(self, operator)
 
@@ -294,70 +309,6 @@ class SimulatedAPAM:
         )
         return tau / self._j
 
-    def substeps(self, dt_s: float) -> int:
-        """Number of RK4 substeps for the next period: finer while a contact may be engaged."""
-        h = self.rig.h_max_s
-        load = self.load
-        engaged = getattr(load, "in_contact", None)
-        if engaged is not None and engaged(self.theta + abs(self.omega) * dt_s):
-            h = min(h, self.rig.h_contact_s)
-            rate = max(math.sqrt(load.stiffness() / self._j), load.damping() / self._j)
-            if rate > 0.0:
-                h = min(h, self.rig.contact_steps_per_period / rate)
-        return max(1, math.ceil(dt_s / h - 1e-9))
-
-    def _rk4(self, ti: float, h: float, th: float, om: float) -> tuple[float, float]:
-        """One RK4 step of length ``h`` from offset ``ti`` into the current period."""
-        pc1, d1, a1, pc2, d2, a2, t0, tau_c = self._period
-        exp = math.exp
-        tm, te = ti + 0.5 * h, ti + h
-        # Pressures are exact: the command is held, so each muscle relaxes exponentially.
-        p1a, p2a = pc1 + d1 * exp(-a1 * ti), pc2 + d2 * exp(-a2 * ti)
-        p1m, p2m = pc1 + d1 * exp(-a1 * tm), pc2 + d2 * exp(-a2 * tm)
-        p1e, p2e = pc1 + d1 * exp(-a1 * te), pc2 + d2 * exp(-a2 * te)
-        acc = self.accel
-        k1v = acc(t0 + ti, th, om, p1a, p2a, tau_c)
-        k2x = om + 0.5 * h * k1v
-        k2v = acc(t0 + tm, th + 0.5 * h * om, k2x, p1m, p2m, tau_c)
-        k3x = om + 0.5 * h * k2v
-        k3v = acc(t0 + tm, th + 0.5 * h * k2x, k3x, p1m, p2m, tau_c)
-        k4x = om + h * k3v
-        k4v = acc(t0 + te, th + h * k3x, k4x, p1e, p2e, tau_c)
-        return (th + h / 6.0 * (om + 2.0 * k2x + 2.0 * k3x + k4x), om + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
-
-    def _across(
-        self, switch: Callable[[float, float], float], ti: float, h: float, th: float, om: float, s0: float, s1: float
-    ) -> tuple[float, float]:
-        """Integrate a substep in which the load switches branch (e.g. touches the wall).
-
-        RK4 loses its order across a kink, so the switching instant is located (regula falsi
-        with the Illinois correction, which keeps one end of the bracket from sticking) and the
-        substep is split there.
-        """
-        lo, hi, slo, shi = 0.0, h, s0, s1
-        side0 = s0 > 0.0
-        last = 0
-        for _ in range(30):
-            root = lo + (hi - lo) * slo / (slo - shi) if slo != shi else 0.5 * (lo + hi)
-            thf, omf = self._rk4(ti, root, th, om)
-            sf = switch(thf, omf)
-            if (sf > 0.0) == side0:
-                lo, slo = root, sf
-                if last == 1:
-                    shi *= 0.5
-                last = 1
-            else:
-                hi, shi = root, sf
-                if last == -1:
-                    slo *= 0.5
-                last = -1
-            if hi - lo < 1e-9 * h or sf == 0.0:
-                break
-        # Split at the first point found on the new branch, so the second piece's first stage
-        # already sees the switched load (at the boundary itself it would see the old one).
-        thc, omc = self._rk4(ti, hi, th, om)
-        return self._rk4(ti + hi, h - hi, thc, omc)
-
     def step(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> Measurement:
         """Integrate ``dt_s`` under the command ``delta_p_bar`` (and a constant extra torque), then
         read the sensors."""
@@ -365,36 +316,64 @@ class SimulatedAPAM:
         return self.sample()
 
     def _advance(self, delta_p_bar: float, tau_external_nm: float, dt_s: float) -> None:
-        """The integrator behind :meth:`step` and :meth:`read`: one period, RK4 substeps, the
-        pressures exact, a switching load (the wall) located within its substep."""
-        pc1, pc2 = self.valve_commands(delta_p_bar)
-        rig = self.rig
+        """The integrator behind :meth:`step` and :meth:`read`: one period of
+        :func:`bilateral.kernels.advance` (RK4 substeps, the pressures exact, a wall's switching
+        instant located within its substep), compiled or plain."""
+        kind, c = self._constants()
         tau_c = tau_external_nm if tau_external_nm == tau_external_nm else 0.0
-        p1i, p2i = self.p1, self.p2
-        a1 = 1.0 / (rig.t_fill_s if pc1 > p1i else rig.t_exhaust_s)
-        a2 = 1.0 / (rig.t_fill_s if pc2 > p2i else rig.t_exhaust_s)
-        d1, d2 = p1i - pc1, p2i - pc2
-        self._period = (pc1, d1, a1, pc2, d2, a2, self.t_s, tau_c)
-        n = self.substeps(dt_s)
+        hand = self._hand_intents(c, dt_s) if kind == kernels.HAND else self._no_hand
+        th, om, p1, p2 = self._kernel(
+            kind, c, hand, self.theta, self.omega, self.p1, self.p2, float(delta_p_bar), float(tau_c), dt_s
+        )
+        self.t_s += dt_s
+        self.theta, self.omega, self.p1, self.p2 = th, om, p1, p2
+        self.tau_ext = tau_c + self.load.torque(self.t_s, th, om)
+
+    def _constants(self) -> tuple[int, tuple[float, ...]]:
+        """The kernel's load kind and constants (:data:`bilateral.kernels.N_CONST` floats) for the
+        load now in place (rebuilt when the load changes).
+
+        Raises:
+            TypeError: A load the rig's kernel does not integrate.
+        """
+        load = self.load
+        if load is not self._consts_load:
+            n, rig = self.nominal, self.rig
+            theta_w = ke = be = k_h = b_h = 0.0
+            if isinstance(load, Wall):
+                kind, theta_w, ke, be = kernels.WALL, load.theta_w, load.ke, load.be
+            elif isinstance(load, Operator):
+                kind, k_h, b_h = kernels.HAND, load.k_h, load.b_h
+            elif isinstance(load, NoLoad):
+                kind = kernels.FREE
+            else:
+                raise TypeError(
+                    f"the simulated rig integrates a Wall, an Operator or NoLoad, not {type(load).__name__}"
+                )
+            values = (
+                n.p0_bar, n.dp_max_bar, n.p_min_bar, n.p_max_bar, rig.t_fill_s, rig.t_exhaust_s,
+                self._rf1, self._c0, self._c1, self._k0, self._k1, rig.coulomb_nm, rig.coulomb_v_rad_s, self._j,
+                rig.h_max_s, rig.h_contact_s, rig.contact_steps_per_period, theta_w, ke, be, k_h, b_h,
+            )  # fmt: skip
+            self._consts = (kind, tuple(float(v) for v in values))
+            self._consts_load = load
+        return self._consts
+
+    def _hand_intents(self, c: tuple[float, ...], dt_s: float) -> Any:
+        """The hand's intended angle and rate at every RK4 stage of the next period, asked in the
+        order the stages run (a held intent's slew advances as it is asked): one row of 8 per
+        substep, an array for the compiled kernel, lists for the plain one (faster in Python)."""
+        assert isinstance(self.load, Operator)
+        intent = self.load.intent
+        n = kernels.substeps(kernels.HAND, c, self.theta, self.omega, dt_s)
         h = dt_s / n
-        th, om = self.theta, self.omega
-        switch = getattr(self.load, "switch", None)
-        rk4 = self._rk4
-        s0 = switch(th, om) if switch is not None else 0.0
+        t0 = self.t_s
+        rows = []
         for i in range(n):
             ti = i * h
-            th1, om1 = rk4(ti, h, th, om)
-            if switch is not None:
-                s1 = switch(th1, om1)
-                if (s0 > 0.0) != (s1 > 0.0):
-                    th1, om1 = self._across(switch, ti, h, th, om, s0, s1)
-                    s1 = switch(th1, om1)
-                s0 = s1
-            th, om = th1, om1
-        self.t_s += dt_s
-        self.theta, self.omega = th, om
-        self.p1, self.p2 = pc1 + d1 * math.exp(-a1 * dt_s), pc2 + d2 * math.exp(-a2 * dt_s)
-        self.tau_ext = tau_c + self.load.torque(self.t_s, th, om)
+            tm, te = ti + 0.5 * h, ti + h
+            rows.append((*intent(t0 + ti), *intent(t0 + tm), *intent(t0 + tm), *intent(t0 + te)))
+        return np.array(rows) if self._compiled_kernel else rows
 
     def rhs(self, t_s: float, x: list[float], pc1: float, pc2: float, tau_const: float) -> list[float]:
         """Full continuous state derivative [theta, omega, p1, p2] for reference integrators."""

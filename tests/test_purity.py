@@ -22,6 +22,10 @@ ALLOWED = {
     "bisect",
     "heapq",
     "operator",
+    "contextlib",
+    "hashlib",  # a study's identity
+    "json",  # (pure text, no I/O)
+    "numba",  # the optional compiler of bilateral.kernels (no I/O; absent, the kernels run as Python)
 }
 ROOT = Path(__file__).resolve().parents[1] / "bilateral"
 
