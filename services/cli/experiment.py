@@ -69,6 +69,7 @@ def run_delay(args: argparse.Namespace) -> int:
     import os
 
     from bilateral import delaymap
+    from services import kernels_env
 
     base = base_config(args)
     todo = delaymap.cells(args.quick, *map_corner(args))
@@ -76,7 +77,7 @@ def run_delay(args: argparse.Namespace) -> int:
     prog = Progress(not args.quiet)
     t0 = time.perf_counter()
     rows: dict[int, dict[str, Any]] = {}
-    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=kernels_env.study_worker) as pool:
         out_dir = str(Path(args.out)) if args.out else ""
         # the literal walls' runs take several times longer (the rig sub-steps the stiff contact):
         # started first, they do not leave one core idle at the end
@@ -131,6 +132,7 @@ def run_zwidth(args: argparse.Namespace) -> int:
     import os
 
     from bilateral import zwidth
+    from services import kernels_env
 
     base = base_config(args)
     hold = zwidth.QUICK_HOLD_S if args.quick else zwidth.HOLD_S
@@ -139,7 +141,7 @@ def run_zwidth(args: argparse.Namespace) -> int:
     prog = Progress(not args.quiet)
     t0 = time.perf_counter()
     rows: dict[int, dict[str, Any]] = {}
-    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=kernels_env.study_worker) as pool:
         futures = {pool.submit(zwidth.cell, a): i for i, a in enumerate(todo)}
         for n, fut in enumerate(cf.as_completed(futures)):
             i = futures[fut]
@@ -165,15 +167,112 @@ def run_zwidth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _literal(text: str) -> Any:
+    """A value typed on the command line: a TOML literal (number, true/false, quoted string), else the text."""
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def vary_flags(given: list[str]) -> dict[str, Any]:
+    """``--vary`` flags to a study's ``vary`` table: ``KEY=pm:0.1``, ``KEY=uniform:LO:HI``,
+    ``KEY=normal:MEAN:SD``, ``KEY=choice:A:B`` (random); ``KEY=A,B,C`` (a grid axis); ``KEY=V``.
+
+    Raises:
+        ConfigError: A flag without ``=``.
+    """
+    from bilateral.sweep import DISTRIBUTIONS
+
+    out: dict[str, Any] = {}
+    for flag in given:
+        key, eq, spec = flag.partition("=")
+        if not eq or not key.strip():
+            raise ConfigError("vary", f"{flag!r}: KEY=SPEC (e.g. slave_rig.inertia_factor=pm:0.1)")
+        head, colon, rest = spec.partition(":")
+        if colon and head in DISTRIBUTIONS:
+            vals = [_literal(x) for x in rest.split(":")]
+            out[key.strip()] = {head: vals[0] if head == "pm" and len(vals) == 1 else vals}
+        elif "," in spec:
+            out[key.strip()] = [_literal(x.strip()) for x in spec.split(",") if x.strip()]
+        else:
+            out[key.strip()] = _literal(spec)
+    return out
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """A Monte-Carlo or grid study: Parquet rows, a summary with confidence intervals, resumable."""
+    from bilateral import sweep
+    from services import sweep as runner
+
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        print(
+            "teleop experiment sweep writes its rows as Parquet: pip install 'bilateral-teleop[sweep]' (pyarrow)",
+            file=sys.stderr,
+        )
+        return 2
+    base = base_config(args)
+    if args.study:
+        if args.vary:
+            raise ConfigError("vary", "give the study file or --vary flags, not both")
+        path = Path(args.study)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as e:
+            raise ConfigError("study", f"cannot read {path}: {e.strerror or e}") from None
+        s = sweep.parse_study(text, str(path), base)
+    elif args.vary:
+        s = sweep.study(vary_flags(args.vary), base, args.name or "study", args.seed, args.draws)
+    else:
+        raise ConfigError("study", "give a study file (--study FILE) or what to vary (--vary KEY=SPEC)")
+    out = Path(args.out) if args.out else Path("out") / "sweep" / s.name
+    prog = Progress(not args.quiet)
+    print(
+        f"study {s.name!r}: {s.runs} runs ({len(s.points)} grid points x {s.draws} draws), seed {s.seed}, "
+        f"backend {args.backend}, results in {out}",
+        file=sys.stderr,
+    )
+    try:
+        res = runner.run(s, out, args.backend, args.jobs or 0, args.address, prog)
+    except runner.StudyMismatch as e:
+        print(f"teleop experiment sweep: {e}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:
+        print(f"teleop experiment sweep: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        from services.sweep import done_runs
+
+        n = len(done_runs(out)) if (out / "parts").exists() else 0
+        print(f"\ninterrupted: {n} of {s.runs} runs are in {out}; the same command resumes", file=sys.stderr)
+        return 130
+    if res["resumed"]:
+        print(f"resumed: {res['resumed']} runs were done already, {res['ran']} run now", file=sys.stderr)
+    if args.json:
+        print_json({k: v for k, v in res.items() if k != "rows"} | {"out": str(out)})
+    else:
+        print(f"# Study {s.name} ({s.runs} runs, seed {s.seed}; rows in {out / 'runs.parquet'})\n")
+        print(sweep.render_markdown(s, res["summary"]))
+        rate = res["ran"] / res["wall_s"] if res["wall_s"] > 0 else 0.0
+        print(f"\n({res['ran']} runs in {res['wall_s']:.1f} s: {rate:.2f} runs/s)")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from bilateral import experiment
 
+    if args.which == "sweep":
+        return run_sweep(args)
     if args.which == "delay":
         return run_delay(args)
     if args.which == "zwidth":
         return run_zwidth(args)
     if args.which != "paper":
-        raise ConfigError("experiment", f"{args.which!r} is not one of: paper, delay, zwidth")
+        raise ConfigError("experiment", f"{args.which!r} is not one of: paper, delay, zwidth, sweep")
     base = base_config(args)
     t0 = time.perf_counter()
     runs = experiment.run_paper(base, progress=Progress(not args.quiet), keep_log=bool(args.out))
@@ -206,9 +305,9 @@ def add_parser(sub: Any) -> None:
     e = sub.add_parser(
         "experiment",
         help="the paper's comparisons (paper), the delay couplings' map of verdict and "
-        "transparency (delay), or the master's Z-width (zwidth)",
+        "transparency (delay), the master's Z-width (zwidth), or a Monte-Carlo/grid study (sweep)",
     )
-    e.add_argument("which", choices=["paper", "delay", "zwidth"])
+    e.add_argument("which", choices=["paper", "delay", "zwidth", "sweep"])
     e.add_argument(
         "--quick", action="store_true", help="delay, zwidth: 3 s holds instead of 27 s / 8 s (a faster, weaker map)"
     )
@@ -223,10 +322,29 @@ def add_parser(sub: Any) -> None:
         help="delay: only these one-way delays, each with its unit: 0,1000ms,2s (0 always runs)",
     )
     e.add_argument("--config", help="TOML file over the reference configuration")
+    e.add_argument("--study", metavar="FILE", help="sweep: the study (TOML: name, seed, draws, [base], [vary])")
+    e.add_argument(
+        "--vary",
+        action="append",
+        metavar="KEY=SPEC",
+        help="sweep, without --study: a configuration key to vary: pm:0.1 (+-10 %%), uniform:LO:HI, "
+        "normal:MEAN:SD, choice:A:B (random); A,B,C (a grid axis); V (a constant). Repeatable",
+    )
+    e.add_argument("--draws", type=int, default=1, help="sweep, without --study: random draws per grid point")
+    e.add_argument("--seed", type=int, default=0, help="sweep, without --study: the study's seed")
+    e.add_argument("--name", help="sweep, without --study: the study's name (its folder under out/sweep)")
+    e.add_argument(
+        "--backend",
+        choices=["local", "ray"],
+        default="local",
+        help="sweep: local (this machine's cores) or ray (a Ray cluster: --address, or a local head)",
+    )
+    e.add_argument("--address", help="sweep --backend ray: the cluster (ray://HOST:10001 or HOST:6379)")
     e.add_argument(
         "--out",
         help="paper: each run's CSV, PNG and MCAP recording; delay: the map's JSON and PNG "
-        "and each run's MCAP recording; zwidth: its JSON and PNG",
+        "and each run's MCAP recording; zwidth: its JSON and PNG; sweep: its folder (default "
+        "out/sweep/NAME; started again on it, a study runs only what is missing)",
     )
     e.add_argument("--json", action="store_true")
     e.add_argument("--quiet", action="store_true")
