@@ -151,14 +151,26 @@ class ControlSample:
             raise DecodeError("bad_length", f"{len(obj)} fields")
         if obj[0] != cls.TAG:
             raise DecodeError("wrong_tag", repr(obj[0])[:20])
+        vals = obj[2:]
+        # the one range check on the flat record: every field of its kind (a float field a float, an
+        # integer field an int, never a bool) and within its range; NaN fails every comparison
+        for (_, kind, lo, hi), x in zip(_SAMPLE_FAST, vals, strict=True):
+            if type(x) is not kind or not lo <= x <= hi:
+                break
+        else:
+            return Sample(*vals)
+        # something is wrong (or an integer where a float belongs, which is accepted): the slow path
+        # says which field and why
         out: list[Any] = []
-        for (name, is_int, lo, hi), x in zip(_SAMPLE_CHECKS, obj[2:], strict=True):
+        for (name, is_int, lo, hi), x in zip(_SAMPLE_CHECKS, vals, strict=True):
             out.append(_int(name, x, int(lo), int(hi)) if is_int else _finite(name, x, lo, hi))
         return Sample(*out)
 
 
 #: (name, integer?, lo, hi) per sample field, in wire order.
 _SAMPLE_CHECKS = tuple((k, k in SAMPLE_INT_FIELDS, *SAMPLE_WIRE_RANGE[k]) for k in SAMPLE_FIELDS)
+#: (name, the Python type msgpack gives it, lo, hi) per field: the fast path's check.
+_SAMPLE_FAST = tuple((k, int if is_int else float, lo, hi) for k, is_int, lo, hi in _SAMPLE_CHECKS)
 
 
 @dataclasses.dataclass(frozen=True)
