@@ -93,8 +93,12 @@ def write_part(out: Path, rows: list[dict[str, Any]]) -> Path:
     d.mkdir(exist_ok=True)
     path = d / f"part-{min(runs):07d}-{max(runs):07d}.parquet"
     tmp = path.with_suffix(".tmp")
-    pq.write_table(_table(rows), tmp)
-    os.replace(tmp, path)
+    try:
+        pq.write_table(_table(rows), tmp)
+        os.replace(tmp, path)
+    except BaseException:  # interrupted mid-write (Ctrl-C): no half part is left
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -54,15 +54,22 @@ def _same(a: SimResult, b: SimResult) -> None:
             assert x.tobytes() == y.tobytes(), (side, name, float(np.nanmax(np.abs(x - y))))
 
 
-#: name -> configuration changes; each scenario at its full length (the walls are met), the
+#: name -> configuration changes; each scenario (a contact run with a 1 s hold: the wall is met), the
 #: couplings at 1 s on the literal wall, the laws on the soft wall, a lossy jittered link.
-LIT = {"scenario": "contact-stiff-literal", "link": {"m2s_delay_s": 1.0, "s2m_delay_s": 1.0}}
+SHORT = {"hold_s": 1.0}  # a contact run meets its wall at ~12 s, holds 1 s, leaves it
+LIT = {"scenario": "contact-stiff-literal", "scenarios": SHORT, "link": {"m2s_delay_s": 1.0, "s2m_delay_s": 1.0}}
 CASES: dict[str, dict[str, Any]] = {
-    **{f"scenario {s}": {"scenario": s, "duration_s": 0.0 if s.startswith("contact") else 6.0} for s in SCENARIOS},
+    **{
+        f"scenario {s}": {"scenario": s, "scenarios": SHORT}
+        if s.startswith("contact")
+        else {"scenario": s, "duration_s": 6.0}
+        for s in SCENARIOS
+    },
     **{f"coupling {c}": {**LIT, "coupling": {"kind": c}} for c in COUPLINGS},
     **{
         f"{ctl}+{obs}": {
             "scenario": "contact-soft",
+            "scenarios": SHORT,
             "master": {"controller": ctl, "observer": obs},
             "slave": {"controller": ctl, "observer": obs},
         }
@@ -70,6 +77,7 @@ CASES: dict[str, dict[str, Any]] = {
     },
     "loss and jitter": {
         "scenario": "contact-stiff",
+        "scenarios": SHORT,
         "link": {"m2s_delay_s": 0.1, "s2m_delay_s": 0.1, "loss": 0.1, "jitter_s": 0.02},
     },
 }

@@ -189,7 +189,7 @@ def test_an_interrupted_study_resumes_without_redoing_its_finished_runs(
         cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
     )
     deadline = time.monotonic() + 300
-    while not sweep_done(out):
+    while not list(out.glob("parts/part-*.parquet")):  # the first whole part (a glob: no time lost reading it)
         assert p.poll() is None, p.communicate()
         assert time.monotonic() < deadline
         time.sleep(0.05)
