@@ -185,8 +185,16 @@ def test_an_interrupted_study_resumes_without_redoing_its_finished_runs(
     out = d / "interrupted"
     cmd = [sys.executable, "-m", "services.cli", "experiment", "sweep", "--study", str(d / "study.toml")]
     cmd += ["--out", str(out), "--jobs", "1"]
+    # Ctrl-C's default action in the command, even where this suite runs with SIGINT ignored (a
+    # background job of a non-interactive shell: the ignored disposition is inherited through exec)
     p = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+        cmd,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 300
     while not list(out.glob("parts/part-*.parquet")):  # the first whole part (a glob: no time lost reading it)
