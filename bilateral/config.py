@@ -102,6 +102,26 @@ class SimConfig(Params):
         return 2 * math.pi / rig.encoder_counts if rig.encoder_counts else 0.0
 
 
+def nested(values: Mapping[str, Any], aliases: Mapping[str, tuple[str, ...]] | None = None) -> dict[str, Any]:
+    """The nested overrides :func:`apply` takes, from dotted keys (``link.m2s_delay_s``); a key of
+    ``aliases`` sets each of the keys it names.
+
+    Raises:
+        ConfigError: A key that sets both a value and a section under it.
+    """
+    out: dict[str, Any] = {}
+    for name, value in values.items():
+        for key in (aliases or {}).get(name, (name,)):
+            *path, leaf = key.split(".")
+            node = out
+            for p in path:
+                node = node.setdefault(p, {})
+                if not isinstance(node, dict):
+                    raise ConfigError(name, f"{key!r} sets both a value and a section")
+            node[leaf] = value
+    return out
+
+
 def apply(config: SimConfig, values: Mapping[str, Any]) -> SimConfig:
     """``config`` with a nested mapping of overrides applied (validated, dotted-key errors)."""
     values = dict(values)

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels
-from .config import SimConfig, apply
+from .config import SimConfig, apply, nested
 from .params import ConfigError, Params
 from .simulator import simulate
 
@@ -164,16 +164,8 @@ class Study:
 
 
 def _nested(flat: Mapping[str, Any]) -> dict[str, Any]:
-    """Dotted keys (and their aliases) to the nested mapping :func:`bilateral.config.apply` takes."""
-    out: dict[str, Any] = {}
-    for key, value in flat.items():
-        for k in ALIASES.get(key, (key,)):
-            node = out
-            *path, leaf = k.split(".")
-            for p in path:
-                node = node.setdefault(p, {})
-            node[leaf] = value
-    return out
+    """Dotted keys (and :data:`ALIASES`) to the nested mapping :func:`bilateral.config.apply` takes."""
+    return nested(flat, ALIASES)
 
 
 def _field(base: SimConfig, key: str) -> tuple[Any, dict[str, Any]]:

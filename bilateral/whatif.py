@@ -17,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import SimConfig, apply
-from .params import ConfigError
+from .config import SimConfig, apply, nested
 from .plant import simulated
 from .simulator import SimResult, Simulation
 
@@ -73,17 +72,7 @@ SHORT = {
 def changes(values: dict[str, Any]) -> dict[str, Any]:
     """Nested configuration overrides from ``{name: value}``: a short name of :data:`SHORT` or a
     dotted configuration key (``slave.gains.fntsmc.lambda``, ``coupling.mmt.k_max_nm_rad``)."""
-    out: dict[str, Any] = {}
-    for name, value in values.items():
-        for key in SHORT.get(name, (name,)):
-            *path, leaf = key.split(".")
-            node = out
-            for p in path:
-                node = node.setdefault(p, {})
-                if not isinstance(node, dict):
-                    raise ConfigError(name, f"{key!r} sets both a value and a section")
-            node[leaf] = value
-    return out
+    return nested(values, SHORT)
 
 
 def counterfactual(
