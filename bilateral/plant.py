@@ -286,7 +286,8 @@ class SimulatedAPAM:
         return Truth(self.theta, self.omega, self.tau_ext, self.p1, self.p2)
 
     def valve_commands(self, delta_p_bar: float) -> tuple[float, float]:
-        """Clamped muscle pressure commands P0 +- dP [bar]."""
+        """Clamped muscle pressure commands P0 +- dP [bar] (for the reference integrators; the
+        kernel clamps the same way inside :func:`bilateral.kernels.advance`)."""
         n = self.nominal
         lim = n.dp_max_bar
         dp = lim if delta_p_bar > lim else -lim if delta_p_bar < -lim else delta_p_bar
@@ -297,7 +298,9 @@ class SimulatedAPAM:
         return min(max(pc1, lo), hi), min(max(pc2, lo), hi)
 
     def accel(self, t_s: float, theta: float, omega: float, p1: float, p2: float, tau_const: float) -> float:
-        """Joint acceleration of the rig [rad/s^2] (shared with the reference integrators)."""
+        """Joint acceleration of the rig [rad/s^2], written out for the reference integrators
+        (``bilateral/reference.py``): the same dynamics as the kernel's, stated independently, so the
+        test of the RK4 kernel against Radau compares two statements of them."""
         ps = p1 + p2
         tau = (
             self._rf1 * (p1 - p2)
