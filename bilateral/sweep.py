@@ -32,6 +32,7 @@ when the study is read (a draw outside it is clipped into it and the row says th
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -116,7 +117,7 @@ class Study:
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     random: tuple[tuple[str, Random], ...]
 
-    @property
+    @functools.cached_property
     def points(self) -> list[dict[str, Any]]:
         """The grid's points, in run order."""
         keys = [k for k, _ in self.grid]

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ import pytest
 from bilateral import sweep
 from bilateral.config import SimConfig
 from bilateral.params import ConfigError
+from services.testbed.rig import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -196,11 +196,9 @@ def test_an_interrupted_study_resumes_without_redoing_its_finished_runs(
         start_new_session=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    deadline = time.monotonic() + 300
-    while not list(out.glob("parts/part-*.parquet")):  # the first whole part (a glob: no time lost reading it)
-        assert p.poll() is None, p.communicate()
-        assert time.monotonic() < deadline
-        time.sleep(0.05)
+    # the first whole part (a glob: no time lost reading it), or the command's end
+    wait_until(lambda: p.poll() is not None or list(out.glob("parts/part-*.parquet")), 100.0, 0.05, "a first part")
+    assert p.poll() is None, p.communicate()
     os.killpg(p.pid, signal.SIGINT)  # Ctrl-C (to the command and its workers) after the first part
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err[-2000:]

@@ -238,10 +238,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     )
     try:
         res = runner.run(s, out, args.backend, args.jobs or 0, args.address, prog)
-    except runner.StudyMismatch as e:
-        print(f"teleop experiment sweep: {e}", file=sys.stderr)
-        return 2
-    except RuntimeError as e:
+    except (runner.StudyMismatch, RuntimeError) as e:  # another study in the folder; ray missing
         print(f"teleop experiment sweep: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
