@@ -47,7 +47,7 @@ from bilateral.simulator import PlantFactory, make_door, make_station, simulated
 from bilateral.station import Station
 from bilateral.tick import Driver
 from protocol import keys
-from protocol.client import SAFETY_OPS
+from protocol.client import SAFETY_OPS, ask
 from protocol.messages import READ_ONLY_OPS, DecodeError, Event, Reply, Request
 from protocol.status import StationStatus
 from services.link import ZenohLink
@@ -472,20 +472,29 @@ class StationRuntime:
             session.close()
 
     def _side_is_live(self, session: Any) -> bool:
-        """Whether another station of this side of this rig already shows its liveliness token.
+        """Whether another station of this side of this rig is already running and reachable.
 
         Only a live rig is asked about (the peer's token is seen once the session has connected, up
-        to 3 s): then for up to 3 s while the peers' routes form (a token two hops away appears once
-        gossip has joined them); a token seen is asked about again 2 s later (a station killed a
+        to 3 s). The peer is asked, one hop away, whether it hears this side now: its count of
+        samples let in grows while another station of this side publishes (this one has published
+        nothing yet; the emulated delay is applied after that count, so a station stopped a moment
+        ago stops it at once). A station of this side that is reachable but does not publish (its
+        loop stalled) shows its token: seen, it is asked about again 2 s later (a station killed a
         moment ago may still be seen once)."""
         key = keys.alive(self.rig, self.side)
-        peer = keys.alive(self.rig, "slave" if self.side == "master" else "master")
+        peer_side = "slave" if self.side == "master" else "master"
+        peer = keys.alive(self.rig, peer_side)
 
         def seen(timeout_s: float, which: str = key) -> bool:
             try:
                 return any(r.ok is not None for r in session.liveliness().get(which, timeout=timeout_s))
             except Exception:
                 return False
+
+        def heard() -> int | None:
+            reply = ask(session, self.rig, peer_side, "status", timeout_s=1.0)
+            n = reply.data.get("samples_received") if reply.ok else None
+            return n if isinstance(n, int) and not isinstance(n, bool) else None
 
         end = self.clock.now() + 3.0
         while self.clock.now() < end and not self.stop_event.is_set():
@@ -497,10 +506,13 @@ class StationRuntime:
             self.stop_event.wait(0.05)
         if not seen(0.5, peer):  # no live peer yet (the two are starting together): nothing to fight over
             return False
-        end = self.clock.now() + 3.0
-        while not seen(0.5):
-            if self.clock.now() >= end or self.stop_event.wait(0.25):
-                return False
+        before = heard()
+        if before is not None and not self.stop_event.wait(0.3):  # three refreshes of its status
+            after = heard()
+            if after is not None and after > before:
+                return True
+        if not seen(0.5):
+            return False
         return not self.stop_event.wait(2.0) and seen(1.0)
 
     def _run(self, session: Any) -> int:

@@ -462,11 +462,15 @@ class Dashboard:
         scenario_text = self._scenario_text(st_m)
         coupling_text = self._coupling_text(st_m, st_s)
         for page in pages:
-            page.online_md.content = online_text
-            page.scenario_md.content = scenario_text
-            page.coupling_md.content = coupling_text
-            page.loop_md.content = loop_text
-            page.summary_md.content = summary
+            for md, text in (
+                (page.online_md, online_text),
+                (page.scenario_md, scenario_text),
+                (page.coupling_md, coupling_text),
+                (page.loop_md, loop_text),
+                (page.summary_md, summary),
+            ):
+                if md.content != text:  # an unchanged text is not sent: each one re-renders the page's markdown
+                    md.content = text
             self._follow(page, st_m)
             series = by_window.get(page.window_s)
             if series is not None:
