@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from protocol.client import ask
-from services.testbed.rig import TelemetryLog, running_rig
+from services.testbed.rig import TelemetryLog, cpu_s, running_rig
 
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:
@@ -29,10 +29,12 @@ def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None)
     """Both stations' loop figures over the next ``seconds`` (``during()`` runs meanwhile)."""
     before = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
     log = TelemetryLog(s, rig.name)
+    cpu0, t0 = {side: cpu_s(rig.procs[side].pid) for side in rig.procs}, time.monotonic()
     if during is not None:
         during(seconds)
     else:
         time.sleep(seconds)
+    cpu = {side: (cpu_s(rig.procs[side].pid) - cpu0[side]) / (time.monotonic() - t0) * 100 for side in cpu0}
     log.close()
     after = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
     out = []
@@ -54,6 +56,7 @@ def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None)
                 "comp_p50": float(np.percentile(comp, 50)),
                 "comp_p99": float(np.percentile(comp, 99)),
                 "achieved": after[side]["rate_hz"],
+                "cpu": cpu.get(side, float("nan")),
             }
         )
     return out
@@ -63,13 +66,13 @@ def print_table(rows: list[dict[str, float]], title: str) -> None:
     print(f"## {title}\n")
     print(
         "| station | rate (Hz) | achieved | ticks | period error p50 (ms) | p99 (ms) | max (ms) | "
-        "misses / 10k ticks | compute p50 (ms) | compute p99 (ms) |"
+        "misses / 10k ticks | compute p50 (ms) | compute p99 (ms) | process CPU (% of a core) |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
             f"| {r['side']} | {r['rate']:g} | {r['achieved']:.1f} | {r['ticks']} | {r['p50']:.3f} | {r['p99']:.3f} | "
-            f"{r['max']:.3f} | {r['misses_per_10k']:.1f} | {r['comp_p50']:.3f} | {r['comp_p99']:.3f} |"
+            f"{r['max']:.3f} | {r['misses_per_10k']:.1f} | {r['comp_p50']:.3f} | {r['comp_p99']:.3f} | {r['cpu']:.1f} |"
         )
     print()
 
@@ -81,11 +84,13 @@ if sys.argv[2] == "fifo":
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
 timer = LoopTimer(MonotonicClock(), 1.0 / float(sys.argv[1]))
 late = []
+c0, t0 = time.process_time(), time.monotonic()
 for _ in range(int(sys.argv[3])):
     late.append(timer.wait() - timer.deadline)
     x = sum(range(300))  # ~10 us of work
     timer.done()
-print(timer.stats.misses, " ".join(f"{v:.7f}" for v in late))
+cpu = (time.process_time() - c0) / (time.monotonic() - t0) * 100
+print(timer.stats.misses, cpu, " ".join(f"{v:.7f}" for v in late))
 """
 
 
@@ -102,7 +107,7 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
     rows = []
     for i, p in enumerate(procs):
         out, _ = p.communicate(timeout=ticks / rate_hz + 60)
-        misses, *vals = out.split()
+        misses, cpu, *vals = out.split()
         late = np.array([float(v) for v in vals]) * 1e3
         rows.append(
             {
@@ -116,6 +121,7 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
                 "comp_p50": float("nan"),
                 "comp_p99": float("nan"),
                 "achieved": rate_hz,
+                "cpu": float(cpu),
             }
         )
     return rows

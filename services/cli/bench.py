@@ -7,7 +7,7 @@ from typing import Any
 
 from bilateral.params import ConfigError
 
-BENCHMARKS = ("sim", "sweep", "loop", "link", "dashboard", "multihost", "faults", "couplings", "recording")
+BENCHMARKS = ("sim", "sweep", "loop", "scale", "link", "dashboard", "multihost", "faults", "couplings", "recording")
 
 
 def run(args: argparse.Namespace) -> int:

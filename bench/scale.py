@@ -1,0 +1,137 @@
+"""Rig pairs sharing one router on this machine (``teleop bench scale``).
+
+Starts one ``teleop router`` on loopback and then 1, 2, 4 and 8 master/slave pairs (each its own
+rig name, Zenoh clients of that router, 200 Hz, the loop under SCHED_FIFO 50 when run as root, as
+the tests run them), arms every pair and runs free space on all of them at once. Over the window it
+prints, per number of pairs: the achieved loop rate, deadline misses per 10,000 ticks (each
+station's, from its own counters), the stations' process CPU and the router's. The single pair
+is the baseline of the same run. Prints, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import uuid
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from protocol.client import arm, ask, online
+from services.demo import stop_all
+from services.testbed.rig import REALTIME, ROOT, cpu_s, free_port, wait_until
+
+SIDES = ("master", "slave")
+
+
+def _spawn(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "services.cli", *args],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
+    """``pairs`` rigs through one router; the window's figures."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    procs: list[subprocess.Popen[str]] = []
+    router = _spawn("router", "--listen", endpoint)
+    procs.append(router)
+    rigs = [f"s{uuid.uuid4().hex[:7]}" for _ in range(pairs)]
+    stations: dict[tuple[str, str], subprocess.Popen[str]] = {}
+    prio = ("--rt-priority", "50") if REALTIME else ()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    session = None
+    try:
+        time.sleep(0.5)  # the router's listener (a client that finds none retries for a while)
+        for rig in rigs:
+            for side in SIDES:
+                stations[(rig, side)] = _spawn(
+                    side, "--rig", rig, "--mode", "client", "--connect", endpoint, "--rate-hz", f"{rate_hz:g}", *prio
+                )
+        procs += list(stations.values())
+        session = zenoh.open(conf)
+        for rig in rigs:
+            wait_until(lambda rig=rig: online(session, rig) == set(SIDES), 60.0, 0.2, f"rig {rig} online")
+            ok, line = arm(session, rig)
+            if not ok:
+                raise RuntimeError(f"rig {rig}: {line}")
+            for side in SIDES:
+                assert ask(session, rig, side, "scenario.start", {"name": "free-space"}).ok
+        time.sleep(1.0)  # settle
+        before = {k: ask(session, k[0], k[1], "status").data for k in stations}
+        cpu0 = {k: cpu_s(p.pid) for k, p in stations.items()}
+        router0, t0 = cpu_s(router.pid), time.monotonic()
+        time.sleep(seconds)
+        wall = time.monotonic() - t0
+        cpu = {k: (cpu_s(p.pid) - cpu0[k]) / wall * 100 for k, p in stations.items()}
+        router_cpu = (cpu_s(router.pid) - router0) / wall * 100
+        after = {k: ask(session, k[0], k[1], "status").data for k in stations}
+    finally:
+        if session is not None:
+            session.close()
+        stop_all(procs)  # type: ignore[arg-type]
+    misses = np.array(
+        [
+            (after[k]["deadline_misses"] - before[k]["deadline_misses"])
+            / max(after[k]["ticks"] - before[k]["ticks"], 1)
+            * 1e4
+            for k in stations
+        ]
+    )
+    rates = np.array([after[k]["rate_hz"] for k in stations], dtype=float)
+    links = sum(after[k]["link_trips"] - before[k]["link_trips"] for k in stations)
+    return {
+        "pairs": pairs,
+        "rate_min": float(rates.min()),
+        "rate_median": float(np.median(rates)),
+        "misses_median": float(np.median(misses)),
+        "misses_max": float(misses.max()),
+        "cpu_station": float(np.mean(list(cpu.values()))),
+        "cpu_total": float(sum(cpu.values()) + router_cpu),
+        "router_cpu": router_cpu,
+        "link_trips": int(links),
+    }
+
+
+def main(quick: bool = False) -> int:
+    rate, seconds = 200.0, (8.0 if quick else 30.0)
+    counts = (1, 4, 8) if quick else (1, 2, 4, 8)
+    sched = "loop under SCHED_FIFO 50" if REALTIME else "normal scheduling (not root)"
+    print(f"# teleop bench scale: rig pairs through one router, {rate:g} Hz, {sched}, {os.cpu_count()} cores\n")
+    rows = []
+    for n in counts:
+        print(f"{n} pair(s) for {seconds:g} s ...", file=sys.stderr, flush=True)
+        rows.append(run_pairs(n, rate, seconds))
+    print(
+        "| pairs | stations | rate min / median [Hz] | misses / 10k ticks, median / worst station | "
+        "CPU per station [% of a core] | router [%] | all [% of the machine] | link trips |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    cores = os.cpu_count() or 1
+    for r in rows:
+        print(
+            f"| {r['pairs']} | {2 * r['pairs']} | {r['rate_min']:.1f} / {r['rate_median']:.1f} | "
+            f"{r['misses_median']:.1f} / {r['misses_max']:.1f} | {r['cpu_station']:.1f} | {r['router_cpu']:.1f} | "
+            f"{r['cpu_total'] / cores:.0f} | {r['link_trips']} |"
+        )
+    base = rows[0]
+    print(
+        f"\n(the baseline is the single pair of the same run: {base['misses_max']:.1f} misses / 10k at worst, "
+        f"{base['cpu_station']:.1f} % of a core per station)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main("--quick" in sys.argv))
