@@ -17,6 +17,23 @@ import time
 CLOCK_OFFSET_ENV = "TELEOP_EMULATE_CLOCK_OFFSET_S"
 
 
+#: prctl(2) option: the slack the kernel may add to this thread's timer expiries.
+PR_SET_TIMERSLACK = 29
+
+
+def tighten_timer_slack(slack_ns: int = 1) -> bool:
+    """Let the kernel wake the calling thread within ``slack_ns`` of its sleeps' ends (Linux; per
+    thread). A normal thread's default slack is 50 µs, which the deadline spin otherwise burns CPU
+    to cover. Returns whether it was applied (False off Linux: nothing changes)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return bool(libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0)
+    except (OSError, AttributeError):
+        return False
+
+
 class MonotonicClock:
     """The real clock: ``time.monotonic`` seconds, sleeping to absolute deadlines."""
 
@@ -67,6 +84,7 @@ class LoopTimer:
     """
 
     def __init__(self, clock: MonotonicClock, period_s: float) -> None:
+        tighten_timer_slack()  # the thread that makes the timer is the one that waits on it
         self.clock = clock
         self.period_s = period_s
         self.stats = LoopStats(period_s)
