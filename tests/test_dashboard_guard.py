@@ -119,7 +119,7 @@ def test_another_origin_cannot_open_it_and_no_client_message_disables_stop() -> 
                 for side in ("master", "slave"):
                     assert ask(s, rig.name, side, "scenario.start", {"name": "free-space"}).ok
                 with viser_client.client(port, own) as ws:
-                    msgs = viser_client.gui_state(ws, 3.0)
+                    msgs = viser_client.gui_state(ws, 10.0, until="STOP")
                     stop = viser_client.find_button(msgs, "STOP")
                     for updates in (
                         {"update_cb": []},

@@ -32,6 +32,7 @@ def client(port: int, origin: str | None) -> Iterator[ClientConnection]:
         subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
         additional_headers=headers,
         open_timeout=10,
+        close_timeout=1,  # the server streams at 10 Hz to a client that stopped reading: do not wait 10 s
         max_size=None,
     ) as ws:
         send(
@@ -52,8 +53,8 @@ def client(port: int, origin: str | None) -> Iterator[ClientConnection]:
         yield ws
 
 
-def gui_state(ws: ClientConnection, seconds: float = 3.0) -> list[dict[str, Any]]:
-    """Every message received within ``seconds``."""
+def gui_state(ws: ClientConnection, seconds: float = 3.0, until: str | None = None) -> list[dict[str, Any]]:
+    """Every message received within ``seconds`` (or until a button labelled ``until`` came)."""
     out: list[dict[str, Any]] = []
     end = time.monotonic() + seconds
     while time.monotonic() < end:
@@ -63,6 +64,10 @@ def gui_state(ws: ClientConnection, seconds: float = 3.0) -> list[dict[str, Any]
             break
         if isinstance(frame, bytes):
             out.extend(decode_frame(frame))
+            if until is not None and any(
+                m.get("type") == "GuiButtonMessage" and until in str(m.get("props", {}).get("label", "")) for m in out
+            ):
+                break
     return out
 
 
