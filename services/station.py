@@ -492,7 +492,7 @@ class StationRuntime:
                 return False
 
         def heard() -> int | None:
-            reply = ask(session, self.rig, peer_side, "status", timeout_s=1.0)
+            reply = ask(session, self.rig, peer_side, "status")
             n = reply.data.get("samples_received") if reply.ok else None
             return n if isinstance(n, int) and not isinstance(n, bool) else None
 
