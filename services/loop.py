@@ -2,13 +2,15 @@
 
 One :class:`LoopTimer` owns the pacing of a station: it sleeps to the next absolute deadline
 (sleep, then a short spin for the last fraction of a millisecond, because ``time.sleep`` alone
-overshoots by tens of microseconds), measures how late each tick started and how long its work
+overshoots by tens of microseconds; the spin is as long as this machine's wake-ups need, learnt
+from the last few hundred), measures how late each tick started and how long its work
 took, and counts deadline misses. A tick that overruns does not cause a burst of catch-up ticks:
 the schedule skips to the next deadline in the future and the skipped ticks count as misses.
 """
 
 from __future__ import annotations
 
+import collections
 import os
 import time
 
@@ -37,8 +39,19 @@ def tighten_timer_slack(slack_ns: int = 1) -> bool:
 class MonotonicClock:
     """The real clock: ``time.monotonic`` seconds, sleeping to absolute deadlines."""
 
-    def __init__(self, spin_s: float = 2e-4, offset_s: float | None = None) -> None:
-        self.spin_s = spin_s
+    #: The spin's bounds [s] when it is learnt (``spin_s=None``): at most what it always was.
+    SPIN_MAX_S = 2e-4
+    SPIN_MIN_S = 2e-5
+    #: Added to the learnt overshoot: the spin covers the 99th percentile and this much more.
+    SPIN_MARGIN_S = 2e-5
+
+    def __init__(self, spin_s: float | None = None, offset_s: float | None = None) -> None:
+        # None: learn the spin from this machine's own wake-ups (the 99th percentile of how late the
+        # last 256 sleeps woke, plus a margin, within the bounds); a number: spin exactly that
+        self.spin_s = self.SPIN_MAX_S if spin_s is None else spin_s
+        self.learning = spin_s is None
+        self.overshoot_s: collections.deque[float] = collections.deque(maxlen=256)
+        self._sleeps = 0
         # another host's clock, emulated: TELEOP_EMULATE_CLOCK_OFFSET_S seconds added to every reading
         # (stations on one machine share CLOCK_MONOTONIC; two PCs never do)
         self.offset_s = float(os.environ.get(CLOCK_OFFSET_ENV, "0") or 0) if offset_s is None else offset_s
@@ -50,9 +63,20 @@ class MonotonicClock:
         t_s -= self.offset_s
         remaining = t_s - time.monotonic()
         if remaining > self.spin_s:
+            wake = t_s - self.spin_s
             time.sleep(remaining - self.spin_s)
+            if self.learning:
+                self._learn(time.monotonic() - wake)
         while time.monotonic() < t_s:
             time.sleep(0)  # yield the GIL to the network threads while spinning
+
+    def _learn(self, overshoot_s: float) -> None:
+        self.overshoot_s.append(overshoot_s)
+        self._sleeps += 1
+        if self._sleeps % 64 == 0 and len(self.overshoot_s) >= 128:
+            late = sorted(self.overshoot_s)
+            p99 = late[int(0.99 * (len(late) - 1))]
+            self.spin_s = min(self.SPIN_MAX_S, max(self.SPIN_MIN_S, p99 + self.SPIN_MARGIN_S))
 
 
 class LoopStats:

@@ -24,7 +24,7 @@ from protocol.messages import (
     Request,
     Telemetry,
 )
-from services.loop import LoopTimer
+from services.loop import LoopTimer, MonotonicClock
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -230,6 +230,38 @@ def test_loop_timer_paces_absolute_deadlines_and_skips_after_an_overrun() -> Non
     assert periods[4] == pytest.approx(0.015)
     assert timer.stats.ticks == 10 and timer.stats.misses == 2  # the overrunning tick and one skipped
     assert timer.last_compute_s == pytest.approx(0.001)
+
+
+def test_the_deadline_spin_is_learnt_from_this_machines_wake_ups_within_its_bounds() -> None:
+    """The real clock spins, after its sleep, as long as the 99th percentile of its last 256
+    wake-ups' lateness plus a margin, never more than the fixed 0.2 ms it used to spin (so no more
+    CPU than before) nor less than its floor; a clock given a spin keeps it. (A rule, not a timing:
+    the figures it gives are in `teleop bench loop`.)"""
+    clock = MonotonicClock()
+    assert clock.learning and clock.spin_s == clock.SPIN_MAX_S
+    for k in range(256):  # lateness 0..255 us; updated every 64 wake-ups once 128 are known
+        clock._learn(k * 1e-6)
+        if k == 126:
+            assert clock.spin_s == clock.SPIN_MAX_S  # too few yet
+    assert clock.spin_s == clock.SPIN_MAX_S  # the 99th percentile, 252 us, and the margin: above the cap
+    for _ in range(256):  # a quiet machine: the floor
+        clock._learn(0.0)
+    assert clock.spin_s == clock.SPIN_MIN_S
+    for _ in range(64):  # a few late wake-ups among quiet ones: the 99th percentile follows them
+        clock._learn(90e-6)
+    assert clock.spin_s == pytest.approx(90e-6 + clock.SPIN_MARGIN_S)
+    t = clock.now()  # and on real sleeps every deadline is met or passed, never returned early
+    for _ in range(100):
+        t += 1e-3
+        clock.sleep_until(t)
+        assert clock.now() >= t
+    assert clock.SPIN_MIN_S <= clock.spin_s <= clock.SPIN_MAX_S
+    fixed = MonotonicClock(spin_s=5e-4)
+    t = fixed.now()
+    for _ in range(130):
+        t += 1e-3
+        fixed.sleep_until(t)
+    assert fixed.spin_s == 5e-4 and not fixed.overshoot_s
 
 
 def test_events_round_trip_and_a_hostile_event_is_refused() -> None:
