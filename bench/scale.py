@@ -63,6 +63,12 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
         session = zenoh.open(conf)
         for rig in rigs:
             wait_until(lambda rig=rig: online(session, rig) == set(SIDES), 60.0, 0.2, f"rig {rig} online")
+            wait_until(
+                lambda rig=rig: all(ask(session, rig, x, "status").data.get("link") == "ok" for x in SIDES),
+                30.0,
+                0.1,
+                f"rig {rig} linked",
+            )
             ok, line = arm(session, rig)
             if not ok:
                 raise RuntimeError(f"rig {rig}: {line}")
