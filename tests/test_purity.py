@@ -5,6 +5,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 ALLOWED = {
     "numpy",
     "scipy",
@@ -148,3 +150,18 @@ def test_the_cli_starts_without_the_heavy_science() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=PROJECT)
     assert out.stdout.strip() == "", out.stdout
+
+
+def test_the_real_process_tests_run_in_one_lane_one_at_a_time(request: pytest.FixtureRequest) -> None:
+    """The suite's choice (README, Layout): under pytest-xdist the tests that start real processes
+    share one lane, so they run one at a time (two rigs at once broke their timing bands), and the
+    in-process tests take the other. A `--dist` other than loadgroup, or a network test outside the
+    lane, would put two rigs on the machine at once."""
+    import tomllib
+
+    pyproject = tomllib.loads((ROOT.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    addopts = pyproject["tool"]["pytest"]["ini_options"]["addopts"].split()
+    assert addopts[addopts.index("--dist") + 1] == "loadgroup" and addopts[addopts.index("-n") + 1] == "2"
+    for item in request.session.items:
+        lanes = [m.args[0] for m in item.iter_markers("xdist_group")]
+        assert lanes == ["realtime" if item.get_closest_marker("network") else "inprocess"], item.nodeid
