@@ -21,8 +21,7 @@ def run(scenario: str, controller: str = "fntsmc", observer: str = "afob", durat
 #: The suite runs in two lanes (pyproject: ``-n 2 --dist loadgroup``): the tests that start real
 #: processes over Zenoh, one at a time (their figures assume one rig on the machine), and the
 #: in-process tests beside them, in the time the first lane spends waiting on real time. (Both at the
-#: same priority: at nice 10, under load 8 the in-process lane got a
-#: hundredth of the machine and would have taken hours.)
+#: same priority: at nice 10, under load 8 the in-process lane got a hundredth of the machine.)
 REALTIME_LANE, INPROCESS_LANE = "realtime", "inprocess"
 
 

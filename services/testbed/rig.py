@@ -101,23 +101,9 @@ class Rig:
 
 def cpu_s(pid: int) -> float:
     """CPU seconds (user + system) a process has used so far, all its threads (Linux)."""
-    return sum(thread_cpu_s(pid).values())
-
-
-def thread_cpu_s(pid: int) -> dict[str, float]:
-    """CPU seconds used so far by each thread of a process, summed by thread name (Linux)."""
-    tick = os.sysconf("SC_CLK_TCK")
-    out: dict[str, float] = {}
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/stat", encoding="ascii", errors="replace") as f:
-                stat = f.read()
-        except OSError:  # the thread ended meanwhile
-            continue
-        name = stat[stat.index("(") + 1 : stat.rindex(")")]
-        fields = stat[stat.rindex(")") + 2 :].split()
-        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
-    return out
+    with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def http_ok(port: int, host: str = "127.0.0.1") -> bool:

@@ -64,19 +64,24 @@ def gui_state(ws: ClientConnection, seconds: float = 3.0, until: str | None = No
             break
         if isinstance(frame, bytes):
             out.extend(decode_frame(frame))
-            if until is not None and any(
-                m.get("type") == "GuiButtonMessage" and until in str(m.get("props", {}).get("label", "")) for m in out
-            ):
+            if until is not None and _button(out, until) is not None:
                 break
     return out
 
 
-def find_button(messages: list[dict[str, Any]], text: str) -> str:
-    """The uuid of the first button whose label contains ``text``."""
+def _button(messages: list[dict[str, Any]], text: str) -> str | None:
     for m in messages:
         if m.get("type") == "GuiButtonMessage" and text in str(m.get("props", {}).get("label", "")):
             return str(m["uuid"])
-    raise AssertionError(f"no button labelled {text!r} among {len(messages)} messages")
+    return None
+
+
+def find_button(messages: list[dict[str, Any]], text: str) -> str:
+    """The uuid of the first button whose label contains ``text``."""
+    uuid = _button(messages, text)
+    if uuid is None:
+        raise AssertionError(f"no button labelled {text!r} among {len(messages)} messages")
+    return uuid
 
 
 def send(ws: ClientConnection, message: dict[str, Any]) -> None:
