@@ -190,16 +190,21 @@ def running_rig(*extra: str, slave_args: tuple[str, ...] = (), arm: bool = True)
             raise AssertionError(f"{err}; {rig.describe()}") from None
         from protocol.client import ask
 
-        wait_until(
-            lambda: all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
-            15.0,
-            0.1,
-            "both links ok",
-        )
+        def links_ok() -> bool:
+            return all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave"))
+
+        wait_until(links_ok, 15.0, 0.1, "both links ok")
         if arm:  # as a user does: the stations start disarmed (bilateral/arming.py)
             from protocol.client import arm as arm_both
 
             ok, line = arm_both(session, rig.name)
+            for _ in range(2):  # as a user does again when the link blinked in between (a loaded machine)
+                if ok or "no fresh samples" not in line:
+                    break
+                trips = {s: ask(session, rig.name, s, "status").data.get("link_trips") for s in ("master", "slave")}
+                print(f"running_rig: {line}; link trips {trips}; arming again once both links are ok")
+                wait_until(links_ok, 15.0, 0.1, "both links ok again")
+                ok, line = arm_both(session, rig.name)
             assert ok, f"{line}; {rig.describe()}"
         yield rig, session
     finally:
