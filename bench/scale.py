@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from protocol.client import arm, ask, online
+from protocol.client import ask
 from services.demo import stop_all
-from services.testbed.rig import REALTIME, ROOT, cpu_s, free_port, wait_until
+from services.testbed.rig import REALTIME, ROOT, arm_linked, cpu_s, free_port, wait_linked
 
 SIDES = ("master", "slave")
 
@@ -62,14 +62,8 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
         procs += list(stations.values())
         session = zenoh.open(conf)
         for rig in rigs:
-            wait_until(lambda rig=rig: online(session, rig) == set(SIDES), 60.0, 0.2, f"rig {rig} online")
-            wait_until(
-                lambda rig=rig: all(ask(session, rig, x, "status").data.get("link") == "ok" for x in SIDES),
-                30.0,
-                0.1,
-                f"rig {rig} linked",
-            )
-            ok, line = arm(session, rig)
+            wait_linked(session, rig, online_s=60.0, link_s=30.0)
+            ok, line = arm_linked(session, rig)
             if not ok:
                 raise RuntimeError(f"rig {rig}: {line}")
             for side in SIDES:

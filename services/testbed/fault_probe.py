@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.client import arm, ask, online
+from protocol.client import ask
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
 
@@ -53,7 +53,7 @@ def measure(
 
 
 def main() -> int:
-    from services.testbed.rig import TelemetryLog, wait_until
+    from services.testbed.rig import TelemetryLog, arm_linked, wait_linked
 
     p = argparse.ArgumentParser(prog="services.testbed.fault_probe")
     p.add_argument("--side", default="slave", help="the station whose figures are reported")
@@ -62,14 +62,8 @@ def main() -> int:
     args = p.parse_args()
     session = open_session(make_config(args, "tool"))
     try:
-        wait_until(lambda: online(session, args.rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
-        wait_until(
-            lambda: all(ask(session, args.rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
-            20.0,
-            0.1,
-            "both links ok",
-        )
-        armed, line = arm(session, args.rig)  # the stations start disarmed
+        wait_linked(session, args.rig, link_s=20.0)
+        armed, line = arm_linked(session, args.rig)  # the stations start disarmed
         if not armed:
             raise SystemExit(f"fault probe: {line}")
         log = TelemetryLog(session, args.rig)

@@ -19,23 +19,17 @@ from typing import Any
 import numpy as np
 
 from bilateral import metrics
-from protocol.client import arm, ask, online
+from protocol.client import ask
 from services.zenoh_setup import add_zenoh_arguments, make_config, open_session
 
 RAD2DEG = 180.0 / math.pi
 
 
 def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space") -> dict[str, Any]:
-    from .rig import TelemetryLog, wait_until
+    from .rig import TelemetryLog, arm_linked, wait_linked
 
-    wait_until(lambda: online(session, rig) == {"master", "slave"}, 30.0, 0.2, "both stations online")
-    wait_until(
-        lambda: all(ask(session, rig, s, "status").data.get("link") == "ok" for s in ("master", "slave")),
-        20.0,
-        0.1,
-        "both links ok",
-    )
-    armed, line = arm(session, rig)  # the stations start disarmed
+    wait_linked(session, rig, link_s=20.0)
+    armed, line = arm_linked(session, rig)  # the stations start disarmed
     if not armed:
         raise SystemExit(f"probe: {line}")
     trips0 = {side: ask(session, rig, side, "status").data.get("link_trips", 0) for side in ("master", "slave")}

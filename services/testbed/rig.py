@@ -136,6 +136,37 @@ def wait_until(pred: Any, timeout: float, every: float = 0.05, what: str = "cond
     raise AssertionError(f"timed out after {timeout * PATIENCE:g} s waiting for {what}")
 
 
+def wait_linked(session: Any, rig: str, online_s: float = 30.0, link_s: float = 15.0) -> None:
+    """Both stations of ``rig`` online, then both links ``ok`` (an AssertionError naming which
+    wait timed out)."""
+    from protocol.client import ask, online
+
+    wait_until(lambda: online(session, rig) == set(keys.SIDES), online_s, 0.2, f"rig {rig}: both stations online")
+    wait_until(
+        lambda: all(ask(session, rig, s, "status").data.get("link") == "ok" for s in keys.SIDES),
+        link_s,
+        0.1,
+        f"rig {rig}: both links ok",
+    )
+
+
+def arm_linked(session: Any, rig: str, attempts: int = 3) -> tuple[bool, str]:
+    """Arm both stations of a linked rig (:func:`protocol.client.arm`), as a user does: when a
+    station refuses because its link blinked between the check and the request (a loaded machine),
+    wait for both links again and ask again, up to ``attempts`` times, saying so on stdout."""
+    from protocol.client import arm, ask
+
+    ok, line = arm(session, rig)
+    for _ in range(attempts - 1):
+        if ok or "no fresh samples" not in line:
+            break
+        trips = {s: ask(session, rig, s, "status").data.get("link_trips") for s in keys.SIDES}
+        print(f"rig {rig}: {line}; link trips {trips}; arming again once both links are ok", flush=True)
+        wait_linked(session, rig)
+        ok, line = arm(session, rig)
+    return ok, line
+
+
 class TelemetryLog:
     """Collects both stations' telemetry from a session subscription (thread-safe appends)."""
 
@@ -182,29 +213,12 @@ def running_rig(*extra: str, slave_args: tuple[str, ...] = (), arm: bool = True)
     rig.start("slave", *extra, *slave_args)
     session = rig.session()
     try:
-        from protocol.client import online
-
         try:
-            wait_until(lambda: online(session, rig.name) == {"master", "slave"}, 30.0, 0.2, "both stations online")
+            wait_linked(session, rig.name)
         except AssertionError as err:
             raise AssertionError(f"{err}; {rig.describe()}") from None
-        from protocol.client import ask
-
-        def links_ok() -> bool:
-            return all(ask(session, rig.name, s, "status").data.get("link") == "ok" for s in ("master", "slave"))
-
-        wait_until(links_ok, 15.0, 0.1, "both links ok")
         if arm:  # as a user does: the stations start disarmed (bilateral/arming.py)
-            from protocol.client import arm as arm_both
-
-            ok, line = arm_both(session, rig.name)
-            for _ in range(2):  # as a user does again when the link blinked in between (a loaded machine)
-                if ok or "no fresh samples" not in line:
-                    break
-                trips = {s: ask(session, rig.name, s, "status").data.get("link_trips") for s in ("master", "slave")}
-                print(f"running_rig: {line}; link trips {trips}; arming again once both links are ok")
-                wait_until(links_ok, 15.0, 0.1, "both links ok again")
-                ok, line = arm_both(session, rig.name)
+            ok, line = arm_linked(session, rig.name)
             assert ok, f"{line}; {rig.describe()}"
         yield rig, session
     finally:
