@@ -2,12 +2,15 @@
 
 Starts a real master and slave on loopback at 200 Hz and then at 1 kHz, collects every tick's
 period error (start minus absolute deadline) and compute time from their telemetry, and prints
-p50/p99/max, deadline misses per 10,000 ticks and compute per tick. Prints, asserts nothing.
+p50/p99/max, deadline misses per 10,000 ticks, compute per tick and each process's CPU, beside two
+bare loops on the same timer (the floor); then the same station tick in one process, back to back
+and paced (what sleeping between ticks costs the interpreter). Prints, asserts nothing.
 Targets (issue 3): at 1 kHz, p99 period error < 0.25 ms and < 10 misses per 10,000 ticks.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -127,6 +130,51 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
     return rows
 
 
+ONE_TICK = """
+import sys, time
+from bilateral.config import SimConfig
+from bilateral.simulator import Simulation
+from services.loop import LoopTimer, MonotonicClock
+rate, n = float(sys.argv[1]), int(sys.argv[2])
+sim = Simulation(SimConfig())
+for _ in range(400):
+    sim.step()
+timer = LoopTimer(MonotonicClock(), 1.0 / rate) if rate > 0 else None
+busy = 0.0
+for _ in range(min(n, sim.n - sim.k)):
+    if timer is not None:
+        timer.wait()
+    c = time.thread_time()
+    sim.step()
+    busy += time.thread_time() - c
+    if timer is not None:
+        timer.done()
+print(busy / n / 2 * 1e6)
+"""
+
+
+def one_tick(quick: bool) -> None:
+    """The same station tick in one process (the lock-step simulation: both stations and rigs, no
+    Zenoh), its CPU per station and tick back to back and paced by the loop's timer: what sleeping
+    between ticks costs the interpreter (its caches are cold at every wake-up)."""
+    import subprocess
+
+    n = 1000 if quick else 3000
+    print("## One station tick in one process (no Zenoh, no threads)\n")
+    print("| paced at | CPU per station tick (µs) | against back to back |")
+    print("|---|---:|---:|")
+    base = math.nan
+    for rate in (0.0, 1000.0, 200.0):
+        print(f"measuring one tick, {'back to back' if not rate else f'{rate:g} Hz'} ...", file=sys.stderr, flush=True)
+        out = subprocess.run(
+            [sys.executable, "-c", ONE_TICK, str(rate), str(n)], capture_output=True, text=True, check=True
+        ).stdout
+        us = float(out.split()[-1])
+        base = us if not rate else base
+        print(f"| {'back to back' if not rate else f'{rate:g} Hz'} | {us:.1f} | {us / base:.1f}x |")
+    print()
+
+
 def main(quick: bool = False) -> int:
     print("# teleop bench loop: master and slave together on this machine\n")
     setups = (
@@ -142,8 +190,9 @@ def main(quick: bool = False) -> int:
         print_table(rows, title)
     print(
         "(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
-        "machine's scheduler allows)"
+        "machine's scheduler allows)\n"
     )
+    one_tick(quick)
     return 0
 
 

@@ -85,8 +85,12 @@ class StationStatus:
     disagreements: Any = _f("what the two stations should share but do not (teleop status adds it)")
 
     def to_wire(self) -> dict[str, Any]:
-        """The status as the wire carries it (every key, null where unknown)."""
-        return dataclasses.asdict(self)
+        """The status as the wire carries it (every key, null where unknown).
+
+        A shallow copy: the station builds every nested value (a dict of numbers) for this status
+        alone. ``dataclasses.asdict`` gave the same dict at 14 times the cost (80 against 6 µs, in
+        the station's loop at 10 Hz)."""
+        return {k: getattr(self, k) for k in KEYS}
 
     @classmethod
     def offline(cls) -> dict[str, Any]:

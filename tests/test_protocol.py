@@ -291,3 +291,18 @@ def test_events_round_trip_and_a_hostile_event_is_refused() -> None:
         assert err.value.reason == reason, (field, bad)
     with pytest.raises(DecodeError, match="oversized"):
         Event.decode(msgpack.packb({**good, "detail": {"x": "y" * 70_000}}))
+
+
+def test_the_status_on_the_wire_is_every_key_with_its_value_as_asdict_gives_it() -> None:
+    """`StationStatus.to_wire` is a shallow copy (the station's loop builds one at 10 Hz; asdict cost
+    14 times as much): the same dict as `dataclasses.asdict`, nested values included, every key."""
+    import dataclasses
+
+    from protocol.status import KEYS, StationStatus
+
+    values = {k: float(i) for i, k in enumerate(KEYS)}
+    values.update(energy={"e_in_j": 1.0, "w_j": -0.5}, sample_drops={"stale": 3}, recording=None, link="ok")
+    st = StationStatus(**values)
+    wire = st.to_wire()
+    assert wire == dataclasses.asdict(st) and tuple(wire) == KEYS
+    assert StationStatus.offline() == {**dataclasses.asdict(StationStatus()), "link": "lost"}
