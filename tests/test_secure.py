@@ -333,11 +333,12 @@ def test_every_identity_may_publish_serve_and_announce_only_its_own_side(secure)
     assert len(seen) == len(MAY) * len(KEYS) and wrong == {}, wrong
 
 
-def test_observer_and_recorder_read_status_but_may_not_change_it(secure) -> None:  # type: ignore[no-untyped-def]
+def test_observers_recorder_and_stations_read_status_but_may_not_change_it(secure) -> None:  # type: ignore[no-untyped-def]
     """Old code: the observer identity could not read status (one key served reads and changes).
-    Read-only requests have their own key; a change sent there is refused by the station too."""
+    Read-only requests have their own key; a change sent there is refused by the station too. The
+    stations' identities read status as well (a starting station asks its peer: the duplicate guard)."""
     s, cli = secure
-    for who in ("observer", "recorder"):
+    for who in ("observer", "recorder", "master", "slave"):
         sess = session(s.tmp, who, s.port)
         try:
             st = ask(sess, RIG, "slave", "status")
@@ -445,3 +446,20 @@ def test_a_shipped_password_is_refused_before_anything_starts(secure, tmp_path: 
     )
     line = _refused(proc)
     assert "shipped default password" in line and "make-secure.sh" in line
+
+
+def test_a_second_master_is_refused_in_the_secure_setup_too(secure) -> None:  # type: ignore[no-untyped-def]
+    """Old code: the station identities could neither watch liveliness nor read their peer's status, so
+    the guard against two masters of one rig found no live rig and a second master ran beside the first."""
+    s, cli = secure
+    p = s.station("master")
+    try:
+        _, err = p.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        _, err = p.communicate()
+        raise AssertionError(f"a second master kept running in the secure setup: {err[-800:]}") from None
+    print(err.strip())
+    assert p.returncode == 3, err
+    assert f"a master of rig {RIG!r} is already running and reachable" in err and "Traceback" not in err
+    assert ask(cli, RIG, "slave", "status").data["link"] == "ok"  # the first pair runs on
