@@ -1,6 +1,11 @@
 """An attacker on a sample key that is not polite: it listens to the real stream first, so its
 forgeries carry the live epoch, the next sequence number and a current stamp, and only the
-fields it means to attack are wrong."""
+fields it means to attack are wrong.
+
+"Next" and "current" are where the sender is *now*, not where the newest sample it heard was: the
+forger learns the sender's period and its clock's offset (the smallest arrival minus stamp, as the
+door does) and extrapolates, so a forger whose own process is slow (a loaded machine) still lands
+ahead of the real stream instead of behind it."""
 
 from __future__ import annotations
 
@@ -23,9 +28,12 @@ class Forger:
         self._lock = threading.Lock()
         self.newest: Sample | None = None
         self._mine: set[tuple[int, int, float]] = set()  # (a local subscriber also hears our own puts)
+        self.period_s = 0.005  # the sender's, learnt from its samples
+        self.offset_s = float("inf")  # arrival here minus the sender's stamp, at best
         self.sub = session.declare_subscriber(self.key, self._on)
 
     def _on(self, zs: Any) -> None:
+        arrived = time.monotonic()
         try:
             s = ControlSample.decode(zs.payload.to_bytes())
         except Exception:
@@ -33,7 +41,13 @@ class Forger:
         with self._lock:
             if (s.epoch, s.seq, s.t_s) in self._mine:
                 return
-            if self.newest is None or s.epoch != self.newest.epoch or s.seq > self.newest.seq:
+            old = self.newest
+            if old is None or s.epoch != old.epoch or s.seq > old.seq:
+                if old is not None and s.epoch == old.epoch and s.t_s > old.t_s:
+                    self.period_s = (s.t_s - old.t_s) / (s.seq - old.seq)
+                if old is not None and s.epoch != old.epoch:
+                    self.offset_s = float("inf")
+                self.offset_s = min(self.offset_s, arrived - s.t_s)
                 self.newest = s
 
     def wait(self, timeout_s: float = 10.0) -> Sample:
@@ -52,9 +66,12 @@ class Forger:
         samples in between reach, below what a port can gain in a tick), so only what it means to
         attack is wrong."""
         s = self.wait()
-        s.seq += seq_step
-        s.t_s += 0.001 + ahead_s
-        if seq_step > 1:
+        with self._lock:  # the ticks the sender has made since its newest sample heard here
+            elapsed = time.monotonic() - self.offset_s - s.t_s
+            ticks = max(0, int(elapsed / self.period_s)) if self.period_s > 0 else 0
+        s.seq += ticks + seq_step
+        s.t_s += ticks * self.period_s + 0.001 + ahead_s
+        if ticks + seq_step > 1:
             s.e_in_j += 0.1
             s.e_out_j += 0.1
         for k, v in fields.items():
