@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from protocol import keys
-from protocol.client import arm, ask
+from protocol.client import ask
 from services.testbed.fault_probe import measure, partition
 from services.testbed.netns import why_not
-from services.testbed.rig import ROOT, Rig, TelemetryLog, free_port, running_rig, wait_until
+from services.testbed.rig import ROOT, Rig, TelemetryLog, arm_linked, free_port, running_rig, wait_linked
 
 
 def _free_space(rig: Any, s: Any) -> None:
@@ -126,13 +126,8 @@ def router_restart() -> dict[str, Any]:
         conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
         s = zenoh.open(conf)
         try:
-            wait_until(
-                lambda: all(ask(s, rig.name, x, "status").data.get("link") == "ok" for x in ("master", "slave")),
-                30.0,
-                0.2,
-                "both links ok via the router",
-            )
-            armed, line = arm(s, rig.name)
+            wait_linked(s, rig.name, link_s=30.0)  # via the router
+            armed, line = arm_linked(s, rig.name)
             assert armed, line
 
             def fault() -> None:

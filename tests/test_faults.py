@@ -18,8 +18,8 @@ import uuid
 import numpy as np
 import pytest
 
-from protocol.client import arm, ask
-from services.testbed.rig import ROOT, TelemetryLog, free_port, running_rig, teleop, wait_until
+from protocol.client import ask
+from services.testbed.rig import ROOT, TelemetryLog, arm_linked, free_port, running_rig, teleop, wait_until
 
 pytestmark = [pytest.mark.network]
 
@@ -56,7 +56,7 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
                 0.05,
                 "the master disarmed by the new slave",
             )
-            armed, line = arm(s, r.name)
+            armed, line = arm_linked(s, r.name)
             assert armed, line
             time.sleep(2.5)
             m, sl = log.series("master"), log.series("slave")

@@ -20,9 +20,9 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import Writer
 
-from protocol.client import arm, ask
+from protocol.client import ask
 from services.testbed.browser import CHROMIUM
-from services.testbed.rig import PATIENCE, ROOT, running_rig, teleop, wait_until
+from services.testbed.rig import PATIENCE, ROOT, arm_linked, running_rig, teleop, wait_linked, wait_until
 
 
 def plain_read(path: Path, truncated_ok: bool = False) -> tuple[Counter[str], dict[str, list[dict]]]:
@@ -110,8 +110,8 @@ def test_stations_record_a_live_run_that_replays_bit_for_bit(tmp_path: Path) -> 
         rig.procs["master"].terminate()  # restart the master with its own recording
         rig.procs["master"].wait(10)
         rig.start("master", "--scenario", "free-space", "--record", str(fm))
-        wait_until(lambda: ask(s, rig.name, "master", "status").data.get("link") == "ok", 20.0, 0.2, "master back")
-        assert arm(s, rig.name)[0]  # a restarted master starts disarmed, and so disarmed the slave
+        wait_linked(s, rig.name)  # the master back
+        assert arm_linked(s, rig.name)[0]  # a restarted master starts disarmed, and so disarmed the slave
         assert teleop("gains", "set", "--side", "slave", "lambda=7", *rig.tool_args()).returncode == 0
         assert teleop("coupling", "set", "mmt", *rig.tool_args()).returncode == 0
         time.sleep(5.0)
