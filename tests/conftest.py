@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import functools
+import os
+from collections.abc import Iterator
 
 import pytest
 
@@ -23,9 +25,45 @@ def run(scenario: str, controller: str = "fntsmc", observer: str = "afob", durat
 #: in-process tests beside them, in the time the first lane spends waiting on real time. (Both at the
 #: same priority: at nice 10, under load 8 the in-process lane got a hundredth of the machine.)
 REALTIME_LANE, INPROCESS_LANE = "realtime", "inprocess"
+_START = pytest.StashKey["tuple[float, float] | None"]()
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         lane = REALTIME_LANE if item.get_closest_marker("network") else INPROCESS_LANE
         item.add_marker(pytest.mark.xdist_group(lane))
+
+
+def _cpu_times() -> tuple[float, float] | None:
+    """(steal, total) CPU seconds of this machine so far (/proc/stat), or None off Linux."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            ticks = [int(x) for x in f.readline().split()[1:]]
+        hz = os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError):
+        return None
+    return ticks[7] / hz if len(ticks) > 7 else 0.0, sum(ticks[:8]) / hz
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    """Remember the machine's CPU counters when a real-time test starts (see the report hook)."""
+    item.stash[_START] = _cpu_times()
+    yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """A failed real-time test says how much of the machine the hypervisor took meanwhile (steal
+    time: on a shared VM, a host that runs something else on our CPUs stalls every station at once,
+    and a test that expects an unbroken link then fails for a reason outside the code). A figure
+    beside the failure, not an excuse: nothing is re-run or skipped."""
+    outcome = yield
+    report = outcome.get_result()
+    start, now = item.stash.get(_START, None), _cpu_times()
+    if report.failed and item.get_closest_marker("network") and start is not None and now is not None:
+        steal, total = now[0] - start[0], now[1] - start[1]
+        share = 100.0 * steal / total if total > 0 else 0.0
+        report.sections.append(
+            ("host", f"the hypervisor took {steal:.2f} s of this machine's CPU during this test ({share:.1f} %)")
+        )
