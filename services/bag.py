@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import signal
 import sys
 import threading
 import time
@@ -24,6 +23,7 @@ from bilateral.sample import values
 from protocol import keys
 from protocol.messages import ControlSample, DecodeError, Event, Telemetry
 from services.recording import Recorder, header, unique
+from services.signals import stop_on_signals
 from services.zenoh_setup import undeclare_all
 
 log = logging.getLogger("teleop.record")
@@ -172,8 +172,7 @@ def run(args: Any) -> int:
     from services.zenoh_setup import tool_session
 
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop)
     session = tool_session(args)
     got: collections.Counter[str] = collections.Counter()
     try:

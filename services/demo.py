@@ -20,6 +20,8 @@ import threading
 import time
 from typing import Any
 
+from services.signals import stop_on_signals
+
 PR_SET_PDEATHSIG = 1
 
 
@@ -173,8 +175,7 @@ def run_demo(args: argparse.Namespace) -> int:
         print(busy, file=sys.stderr, flush=True)
         return 2
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop)
     mp, sp = f"tcp/127.0.0.1:{args.master_port}", f"tcp/127.0.0.1:{args.slave_port}"
     connect = ["--connect", mp, "--connect", sp]
     common = ["--rig", args.rig]

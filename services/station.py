@@ -26,7 +26,6 @@ import math
 import os
 import queue
 import secrets
-import signal
 import sys
 import threading
 from collections.abc import Callable
@@ -66,6 +65,7 @@ from services.requests import (
     coupling_dict,
     link_dict,
 )
+from services.signals import stop_on_signals
 from services.telemetry import TELEMETRY_HZ, Batch, publish_telemetry
 from services.zenoh_setup import open_session
 
@@ -766,12 +766,7 @@ def run_station(
 ) -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
     rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory, record, overwrite)
-
-    def stop(signum: int, frame: Any) -> None:
-        rt.stop_event.set()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+    stop_on_signals(rt.stop_event)
     log.info("teleop %s: rig %r, %g Hz, scenario %s", side, rig, rate_hz, scenario)
     peer = "slave" if side == "master" else "master"
     try:

@@ -161,3 +161,34 @@ def test_the_router_names_the_endpoint_it_listens_on() -> None:
         p.terminate()
         p.communicate(timeout=15)
     assert f"listening on tcp/127.0.0.1:{port}" in line and "7446" not in line, line
+
+
+def test_a_stop_signal_inside_the_events_own_wait_sets_it_and_returns() -> None:
+    """Old code: every long-running command's SIGTERM/SIGINT handler called ``event.set()``, which takes
+    the event's lock; a signal landing while the main thread held it (inside ``event.wait()``) hung the
+    process for ever (a `teleop router` stopped just after it started, once in an idle suite run). The
+    handler now returns at once, and the event is set as soon as the lock is free."""
+    import signal
+    import threading
+
+    from services.signals import stop_on_signals
+
+    stop = threading.Event()
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stop_on_signals(stop)
+        handler = signal.getsignal(signal.SIGTERM)
+        assert callable(handler)
+        returned = threading.Event()
+
+        def inside_the_lock() -> None:
+            with stop._cond:  # type: ignore[attr-defined]  # where Event.wait() is when the signal lands
+                handler(signal.SIGTERM, None)
+                returned.set()
+
+        threading.Thread(target=inside_the_lock, daemon=True).start()
+        assert returned.wait(5.0), "the handler waited for the lock its own thread holds"
+        assert stop.wait(5.0)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)

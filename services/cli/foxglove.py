@@ -10,8 +10,9 @@ from services.zenoh_setup import add_zenoh_arguments
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import threading
+
+    from services.signals import stop_on_signals
 
     try:
         from services.foxglove_live import serve
@@ -26,8 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from services.zenoh_setup import tool_session
 
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop)
     session = tool_session(args)
 
     def ready(port: int) -> None:

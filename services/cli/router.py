@@ -10,14 +10,13 @@ from services.zenoh_setup import add_zenoh_arguments
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import threading
 
+    from services.signals import stop_on_signals
     from services.zenoh_setup import listen_endpoints, make_config, open_session
 
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop)
     conf = make_config(args, "router")
     session = open_session(conf)
     try:
