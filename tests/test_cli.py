@@ -158,8 +158,14 @@ def test_the_router_names_the_endpoint_it_listens_on() -> None:
     try:
         line = p.stderr.readline()  # type: ignore[union-attr]
     finally:
-        p.terminate()
-        p.communicate(timeout=15)
+        p.terminate()  # at once, as it starts (a stop signal then once hung it: the test below)
+        try:
+            p.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+            raise AssertionError("the router did not stop within 15 s of SIGTERM") from None
+    assert p.returncode == 0, p.returncode
     assert f"listening on tcp/127.0.0.1:{port}" in line and "7446" not in line, line
 
 
