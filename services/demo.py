@@ -118,11 +118,14 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
     session = zenoh.open(conf)
     try:
         deadline = time.monotonic() + 30.0
-        while not stop.is_set() and not all(
-            ask(session, args.rig, s, "status", timeout_s=0.5).ok for s in ("master", "slave")
-        ):
+
+        def linked() -> bool:  # both answer, and each hears the other (arming before that is refused)
+            st = [ask(session, args.rig, s, "status", timeout_s=0.5) for s in ("master", "slave")]
+            return all(r.ok and r.data.get("link") == "ok" for r in st)
+
+        while not stop.is_set() and not linked():
             if time.monotonic() > deadline:
-                print("teleop demo: the stations did not answer within 30 s; no tour", file=sys.stderr, flush=True)
+                print("teleop demo: the stations did not link within 30 s; no tour", file=sys.stderr, flush=True)
                 return
             stop.wait(0.2)
         armed, line = False, "the stations did not link"
@@ -130,7 +133,7 @@ def _tour(args: argparse.Namespace, connect: list[str], stop: threading.Event) -
             armed, line = arm(session, args.rig)
             if armed:
                 break
-            stop.wait(1.0)  # (not linked yet: the arm is refused; ask again)
+            stop.wait(1.0)  # (the link blinked in between: the arm is refused; ask again)
         if stop.is_set():
             return
         out = sys.stdout if armed else sys.stderr

@@ -130,6 +130,10 @@ def test_demo_tours_on_its_own_ports_and_stops_cleanly() -> None:
         assert st["master"]["scenario_remaining_s"] > 20.0  # 30 s scenario, just started
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=15) == 0
+        # it arms once both links are ok (old code asked at once, one station refused, and the
+        # stations' first lines told a new user the other "refused to arm")
+        err = proc.stderr.read()  # type: ignore[union-attr]
+        assert "teleop master: armed" in err and "refused to arm" not in err, err[-2000:]
     finally:
         if proc.poll() is None:
             proc.kill()
