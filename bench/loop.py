@@ -141,7 +141,8 @@ for _ in range(400):
     sim.step()
 timer = LoopTimer(MonotonicClock(), 1.0 / rate) if rate > 0 else None
 busy = 0.0
-for _ in range(min(n, sim.n - sim.k)):
+n = min(n, sim.n - sim.k)  # the ticks the run has left
+for _ in range(n):
     if timer is not None:
         timer.wait()
     c = time.thread_time()

@@ -68,7 +68,7 @@ class Forger:
         s = self.wait()
         with self._lock:  # the ticks the sender has made since its newest sample heard here
             elapsed = time.monotonic() - self.offset_s - s.t_s
-            ticks = max(0, int(elapsed / self.period_s)) if self.period_s > 0 else 0
+            ticks = max(0, int(elapsed / self.period_s))  # (the period is learnt only from a later stamp)
         s.seq += ticks + seq_step
         s.t_s += ticks * self.period_s + 0.001 + ahead_s
         if ticks + seq_step > 1:
