@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from typing import Any
 
 #: Largest sequence number and epoch on the wire (below 2**53, so JSON readers keep them exact).
@@ -72,9 +73,13 @@ WIRE_RANGE: dict[str, tuple[float, float]] = {
 DOCS: dict[str, tuple[str, str]] = {f.name: (f.metadata["doc"], f.metadata["unit"]) for f in dataclasses.fields(Sample)}
 
 
+_values = operator.attrgetter(*FIELDS)
+
+
 def values(s: Sample) -> tuple[Any, ...]:
     """The fields of ``s`` in wire order."""
-    return tuple(getattr(s, k) for k in FIELDS)
+    out: tuple[Any, ...] = _values(s)
+    return out
 
 
 def from_values(vals: Any) -> Sample:

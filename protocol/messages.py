@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import msgpack
@@ -28,6 +29,7 @@ from bilateral.sample import INT_FIELDS as SAMPLE_INT_FIELDS
 from bilateral.sample import SEQ_MAX as _SEQ_MAX
 from bilateral.sample import WIRE_RANGE as SAMPLE_WIRE_RANGE
 from bilateral.sample import Sample
+from bilateral.sample import values as sample_values
 
 SCHEMA_VERSION = 4  # 2: the coupling fields in control samples; 3: the sender's epoch; 4: its arming state
 MAX_SAMPLE_BYTES = 512
@@ -133,12 +135,20 @@ class ControlSample:
 
     @staticmethod
     def encode(s: Sample) -> bytes:
-        return _packb([ControlSample.TAG, SCHEMA_VERSION, *(getattr(s, k) for k in SAMPLE_FIELDS)])
+        return _packb([ControlSample.TAG, SCHEMA_VERSION, *sample_values(s)])
 
     @classmethod
     def decode(cls, payload: bytes) -> Sample:
         """The sample, or :class:`DecodeError` naming what is wrong (never anything else)."""
-        obj = _unpack(payload, MAX_SAMPLE_BYTES)
+        if len(payload) > MAX_SAMPLE_BYTES:
+            raise DecodeError("oversized", f"{len(payload)} bytes > {MAX_SAMPLE_BYTES}")
+        try:  # (msgpack bounds every length by the payload's size, here at most 512 bytes)
+            obj = msgpack.unpackb(payload)
+        except Exception as err:  # msgpack raises several unrelated types on garbage
+            raise DecodeError("undecodable", type(err).__name__) from None
+        s = _fast_sample(obj)
+        if s is not None:
+            return s
         if not isinstance(obj, list):
             raise DecodeError("bad_type", "not an array")
         if len(obj) >= 2 and obj[0] == cls.TAG and obj[1] != SCHEMA_VERSION:
@@ -152,13 +162,6 @@ class ControlSample:
         if obj[0] != cls.TAG:
             raise DecodeError("wrong_tag", repr(obj[0])[:20])
         vals = obj[2:]
-        # the one range check on the flat record: every field of its kind (a float field a float, an
-        # integer field an int, never a bool) and within its range; NaN fails every comparison
-        for (_, kind, lo, hi), x in zip(_SAMPLE_FAST, vals, strict=True):
-            if type(x) is not kind or not lo <= x <= hi:
-                break
-        else:
-            return Sample(*vals)
         # something is wrong (or an integer where a float belongs, which is accepted): the slow path
         # says which field and why
         out: list[Any] = []
@@ -169,8 +172,37 @@ class ControlSample:
 
 #: (name, integer?, lo, hi) per sample field, in wire order.
 _SAMPLE_CHECKS = tuple((k, k in SAMPLE_INT_FIELDS, *SAMPLE_WIRE_RANGE[k]) for k in SAMPLE_FIELDS)
-#: (name, the Python type msgpack gives it, lo, hi) per field: the fast path's check.
-_SAMPLE_FAST = tuple((k, int if is_int else float, lo, hi) for k, is_int, lo, hi in _SAMPLE_CHECKS)
+
+
+def _fast_path() -> Any:
+    """The decoder's fast path, written out from :data:`_SAMPLE_CHECKS` as one expression: the
+    header (an array of the right length, tag, version), then each field of the Python type msgpack
+    gives it (``type(x) is float``: never a bool, nor an int) and within its wire range (NaN fails
+    every comparison). It returns the sample, or None and the slow path says what is wrong. Generated
+    once at import, as :mod:`dataclasses` writes an ``__init__``: a loop over the 18 fields cost
+    2.1 us of the 4.3 us a decode took, the whole decode now ~2.8 us (``teleop bench link``)."""
+    names = [f"f{i}" for i in range(len(_SAMPLE_CHECKS))]
+    terms = [
+        f"t({n}) is {'i' if is_int else 'f'} and {float(lo)!r} <= {n} <= {float(hi)!r}"
+        for n, (_, is_int, lo, hi) in zip(names, _SAMPLE_CHECKS, strict=True)
+    ]
+    fields = ", ".join(names)
+    src = (
+        "def fast(obj, t=type, i=int, f=float, lst=list, n=len):\n"
+        f"    if t(obj) is not lst or n(obj) != {ControlSample.FIELDS}:\n"
+        "        return None\n"
+        f"    tag, version, {fields} = obj\n"
+        f"    if tag == {ControlSample.TAG!r} and version == {SCHEMA_VERSION!r} and " + " and ".join(terms) + ":\n"
+        f"        return Sample({fields})\n"
+        "    return None\n"
+    )
+    scope: dict[str, Any] = {"Sample": Sample}
+    exec(compile(src, "<protocol.messages: the sample decoder's fast path>", "exec"), scope)  # noqa: S102 (our text)
+    return scope["fast"]
+
+
+#: A well-formed sample's wire values -> the sample; None for anything else (the slow path says why).
+_fast_sample: Callable[[Any], Sample | None] = _fast_path()
 
 
 @dataclasses.dataclass(frozen=True)
