@@ -108,6 +108,41 @@ def test_control_sample_rejections(index: int, value: object, reason: str) -> No
     assert err.value.reason == reason
 
 
+def test_every_field_is_accepted_at_its_bounds_and_refused_a_hair_outside() -> None:
+    """The decoder's fast path (one generated expression) and its slow path agree at every edge:
+    each field's wire bounds pass, the next representable value beyond either is out_of_range, an
+    integer where a float belongs is accepted as a float, and a bool never passes."""
+    from bilateral.sample import FIELDS, INT_FIELDS, WIRE_RANGE
+
+    for i, name in enumerate(FIELDS):
+        lo, hi = WIRE_RANGE[name]
+        is_int = name in INT_FIELDS
+        edges = (int(lo), int(hi)) if is_int else (float(lo), float(hi))
+        outside = (
+            (int(lo) - 1, int(hi) + 1) if is_int else (math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf))
+        )
+        for v in edges:
+            wire = list(GOOD)
+            wire[2 + i] = v
+            got = getattr(ControlSample.decode(msgpack.packb(wire)), name)
+            assert got == v and type(got) is type(v), (name, v)
+        for v in outside:
+            wire = list(GOOD)
+            wire[2 + i] = v
+            with pytest.raises(DecodeError) as err:
+                ControlSample.decode(msgpack.packb(wire))
+            assert err.value.reason == "out_of_range", (name, v)
+        wire = list(GOOD)
+        wire[2 + i] = True
+        with pytest.raises(DecodeError) as err:
+            ControlSample.decode(msgpack.packb(wire))
+        assert err.value.reason == "bad_type", name
+        if not is_int and lo <= 0 <= hi:
+            wire[2 + i] = 0
+            got = getattr(ControlSample.decode(msgpack.packb(wire)), name)
+            assert got == 0.0 and type(got) is float, name
+
+
 def test_a_version_1_peer_is_refused_with_a_clear_reason() -> None:
     """Schema 1 had 9 fields and no energies: refused as a whole, saying what to do."""
     old = msgpack.packb(["cs", 1, 5, 1.0, 0.1, 0.0, 0.0, -1, 0.0])
