@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Protocol
 
+from .kernels import State, jitable
 from .model import NominalParams
 from .params import ConfigError, Params, param
 
@@ -49,6 +50,7 @@ class Controller(Protocol):
         ...
 
 
+@jitable
 def spow(x: float, a: float) -> float:
     """x^[a] = |x|^a sign(x)."""
     if x > 0.0:
@@ -58,6 +60,7 @@ def spow(x: float, a: float) -> float:
     return 0.0
 
 
+@jitable
 def sign(x: float) -> float:
     """sign(x) with sign(0) = 0."""
     return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
@@ -97,6 +100,48 @@ class SmcParams(Params):
     )
 
 
+# FNTSMC's constants: the gains, the nominal model, the quadratic branch's z1 z2, and whether the
+# observer's estimate and the reaching law enter (1.0 or 0.0)
+SL, SALPHA, SVS, SNU, SEPS, SRHO1, SRHO2, SJ, SC, SK, SZ1, SZ2, SOBS, SREACH = range(14)
+
+
+@jitable
+def surface_term(c: tuple[float, ...], e: float) -> tuple[float, float]:
+    """Pi(e) and dPi/de of :class:`Fntsmc`."""
+    ae = abs(e)
+    lam, alpha = c[SL], c[SALPHA]
+    if ae > c[SVS]:
+        return lam * spow(e, alpha), lam * alpha * ae ** (alpha - 1.0)
+    return lam * (c[SZ1] * e + c[SZ2] * e * ae), lam * (c[SZ1] + 2.0 * c[SZ2] * ae)
+
+
+@jitable
+def fntsmc_step(
+    c: tuple[float, ...],
+    s: State,
+    theta: float,
+    omega: float,
+    ref: float,
+    ref_rate: float,
+    ref_acc: float,
+    tau_hat: float,
+) -> float:
+    """:meth:`Fntsmc.step`: the joint torque [N m]; ``s[0]`` keeps the sliding variable."""
+    e = theta - ref
+    de = omega - ref_rate
+    pi, dpi = surface_term(c, e)
+    sv = de + pi
+    s[0] = sv
+    acc_r = ref_acc - dpi * de  # theta_r'' = theta_ref'' - d/dt Pi(e)
+    mbar = c[SJ]
+    tau = mbar * acc_r + c[SC] * omega + c[SK] * theta - c[SEPS] * sign(sv)
+    if c[SREACH] != 0.0:
+        tau -= mbar * (c[SRHO1] * sv + c[SRHO2] * spow(sv, c[SNU]))
+    if c[SOBS] != 0.0:
+        tau += tau_hat
+    return tau
+
+
 class Fntsmc:
     """Fast nonsingular terminal sliding-mode control (paper eqs. 24-36; resolutions in docs/design.md).
 
@@ -105,8 +150,11 @@ class Fntsmc:
 
         tau = M theta_r'' + C theta' + K theta - eps sign(s) - M (rho1 s + rho2 s^[nu]) + tau_hat.
 
-    With ``use_observer=False`` and rho1 = rho2 = 0 it is the TSMC baseline.
+    With ``use_observer=False`` and rho1 = rho2 = 0 it is the TSMC baseline. The arithmetic is
+    :func:`fntsmc_step` on the constants ``c`` (``S*`` indices).
     """
+
+    KIND = 0  # (the law's number in a compiled tick)
 
     def __init__(
         self,
@@ -122,33 +170,44 @@ class Fntsmc:
         a, vs = params.alpha, params.varsigma
         self.z1 = (2.0 - a) * vs ** (a - 1.0)
         self.z2 = (a - 1.0) * vs ** (a - 2.0)
-        self.s = 0.0
+        p = params
+        self.c = tuple(
+            float(x)
+            for x in (
+                p.lambda_,
+                p.alpha,
+                p.varsigma,
+                p.nu,
+                p.epsilon,
+                p.rho1,
+                p.rho2,
+                self.mbar,
+                self.cbar,
+                self.kbar,
+                self.z1,
+                self.z2,
+                1.0 if use_observer else 0.0,
+                1.0 if reaching else 0.0,
+            )
+        )
+        self.st = [0.0]
+
+    @property
+    def s(self) -> float:
+        """The sliding variable of the last step."""
+        return float(self.st[0])
 
     def reset(self) -> None:
-        self.s = 0.0
+        self.st[0] = 0.0
 
     def surface_term(self, e: float) -> tuple[float, float]:
         """Pi(e) and dPi/de."""
-        p = self.p
-        ae = abs(e)
-        if ae > p.varsigma:
-            return p.lambda_ * spow(e, p.alpha), p.lambda_ * p.alpha * ae ** (p.alpha - 1.0)
-        return p.lambda_ * (self.z1 * e + self.z2 * e * ae), p.lambda_ * (self.z1 + 2.0 * self.z2 * ae)
+        return surface_term(self.c, e)
 
     def step(self, inp: ControlInput, dt: float) -> float:
-        p = self.p
-        e = inp.theta_rad - inp.ref_rad
-        de = inp.omega_rad_s - inp.ref_rate
-        pi, dpi = self.surface_term(e)
-        s = de + pi
-        self.s = s
-        acc_r = inp.ref_acc - dpi * de  # theta_r'' = theta_ref'' - d/dt Pi(e)
-        tau = self.mbar * acc_r + self.cbar * inp.omega_rad_s + self.kbar * inp.theta_rad - p.epsilon * sign(s)
-        if self.reaching:
-            tau -= self.mbar * (p.rho1 * s + p.rho2 * spow(s, p.nu))
-        if self.use_observer:
-            tau += inp.tau_hat_nm
-        return tau
+        return fntsmc_step(
+            self.c, self.st, inp.theta_rad, inp.omega_rad_s, inp.ref_rad, inp.ref_rate, inp.ref_acc, inp.tau_hat_nm
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,29 +220,43 @@ class PidParams(Params):
     tau_limit_nm: float = param(13.683, 0, 1e3, lo_open=True, unit="N m", doc="anti-windup limit = K_tau x 3 bar")
 
 
+@jitable
+def pid_step(
+    c: tuple[float, ...], s: State, theta: float, omega: float, ref: float, ref_rate: float, dt: float
+) -> float:
+    """:meth:`Pid.step` on the gains (kp, ki, kd, limit) and ``s[0]``, the integral."""
+    kp, ki, kd, lim = c[0], c[1], c[2], c[3]
+    e = ref - theta
+    de = ref_rate - omega
+    unclamped = kp * e + ki * (s[0] + e * dt) + kd * de
+    if -lim < unclamped < lim or (unclamped >= lim and e < 0.0) or (unclamped <= -lim and e > 0.0):
+        s[0] += e * dt
+    tau = kp * e + ki * s[0] + kd * de
+    return lim if tau > lim else -lim if tau < -lim else tau
+
+
 class Pid:
-    """PID on e = ref - theta with conditional-integration anti-windup.
+    """PID on e = ref - theta with conditional-integration anti-windup (:func:`pid_step`).
 
     The integrator is frozen while the output is saturated and the error would push it further.
     """
 
+    KIND = 1  # (the law's number in a compiled tick)
+
     def __init__(self, params: PidParams = PidParams()) -> None:
         self.p = params
-        self.integral = 0.0
+        self.c = (float(params.kp), float(params.ki), float(params.kd), float(params.tau_limit_nm))
+        self.st = [0.0]
+
+    @property
+    def integral(self) -> float:
+        return float(self.st[0])
 
     def reset(self) -> None:
-        self.integral = 0.0
+        self.st[0] = 0.0
 
     def step(self, inp: ControlInput, dt: float) -> float:
-        p = self.p
-        e = inp.ref_rad - inp.theta_rad
-        de = inp.ref_rate - inp.omega_rad_s
-        unclamped = p.kp * e + p.ki * (self.integral + e * dt) + p.kd * de
-        lim = p.tau_limit_nm
-        if -lim < unclamped < lim or (unclamped >= lim and e < 0.0) or (unclamped <= -lim and e > 0.0):
-            self.integral += e * dt
-        tau = p.kp * e + p.ki * self.integral + p.kd * de
-        return lim if tau > lim else -lim if tau < -lim else tau
+        return pid_step(self.c, self.st, inp.theta_rad, inp.omega_rad_s, inp.ref_rad, inp.ref_rate, dt)
 
 
 CONTROLLERS = ("fntsmc", "tsmc", "pid")

@@ -2,6 +2,11 @@
 
 All are exact discretisations (zero-order hold on the input), so they stay correct when a
 filter's pole is faster than the control rate (the 200 rad/s velocity low-pass at 5 ms is).
+
+Each filter's arithmetic is a kernel (:func:`bilateral.kernels.jitable`): a function of the filter's
+constants (a tuple of floats) and its state (a sequence of floats it updates in place: a list here,
+a float64 array in a compiled tick). The classes hold the two and call it; the compiled tick calls
+the same functions on the same numbers.
 """
 
 from __future__ import annotations
@@ -10,31 +15,59 @@ import math
 
 import numpy as np
 
+from .kernels import State, jitable, state_field
+
+# SecondOrderZOH's state: y, y', y'', the period it is discretised for, and its discretisation.
+ZY, ZV, ZACC, ZDT, ZA00, ZA01, ZA10, ZA11, ZB0, ZB1 = range(10)
+# its constants: m, b, k, g
+ZM, ZB, ZK, ZG = range(4)
+
+
+@jitable
+def zoh_step(c: tuple[float, ...], s: State, u: float) -> float:
+    """:meth:`SecondOrderZOH.step` with the discretisation in ``s``; returns y."""
+    y, v = s[ZY], s[ZV]
+    s[ZY] = s[ZA00] * y + s[ZA01] * v + s[ZB0] * u
+    s[ZV] = s[ZA10] * y + s[ZA11] * v + s[ZB1] * u
+    s[ZACC] = (c[ZG] * u - c[ZB] * s[ZV] - c[ZK] * s[ZY]) / c[ZM]
+    return s[ZY]
+
+
+@jitable
+def zoh_predict(s: State, u: float) -> tuple[float, float, float, float]:
+    """:meth:`SecondOrderZOH.predict` with the discretisation in ``s``."""
+    y, v = s[ZY], s[ZV]
+    return s[ZA00] * y + s[ZA01] * v + s[ZB0] * u, s[ZA10] * y + s[ZA11] * v + s[ZB1] * u, s[ZB0], s[ZB1]
+
 
 class SecondOrderZOH:
     """y for ``m y'' + b y' + k y = g u``, discretised exactly with the input held per step.
 
     Used for the impedance filter (eq. 23) and the slave's reference state-variable filter. Gives
-    y, y' and y'' (the latter from the dynamics at the step's end, with the held input).
+    y, y' and y'' (the latter from the dynamics at the step's end, with the held input). The
+    arithmetic is :func:`zoh_step`; ``c`` its constants, ``s`` its state (``Z*`` indices).
     """
 
-    __slots__ = ("m", "b", "k", "g", "y", "v", "acc", "_dt", "_ad", "_bd")
+    __slots__ = ("c", "s")
 
     def __init__(self, m: float, b: float, k: float, g: float = 1.0) -> None:
-        self.m, self.b, self.k, self.g = m, b, k, g
-        self._dt = -1.0
-        self._ad = (1.0, 0.0, 0.0, 1.0)
-        self._bd = (0.0, 0.0)
-        self.reset()
+        self.c = (float(m), float(b), float(k), float(g))
+        self.s = [0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+
+    y = state_field(ZY)
+
+    v = state_field(ZV)
+
+    acc = state_field(ZACC)
 
     def reset(self, y: float = 0.0, v: float = 0.0) -> None:
         """Set the state to position ``y`` and rate ``v`` at rest input."""
-        self.y, self.v = y, v
-        self.acc = 0.0
+        s = self.s
+        s[ZY], s[ZV], s[ZACC] = y, v, 0.0
 
     def prepare(self, dt: float) -> None:
         """Discretise for ``dt`` now (a real-time loop calls this before its first tick)."""
-        if dt != self._dt:
+        if dt != self.s[ZDT]:
             self._discretise(dt)
 
     def _discretise(self, dt: float) -> None:
@@ -44,37 +77,30 @@ class SecondOrderZOH:
         # and the paper's figures stay bit-identical (tests/test_purity.py pins both choices).
         from scipy.linalg import expm
 
-        a = np.array([[0.0, 1.0], [-self.k / self.m, -self.b / self.m]])
-        bvec = np.array([0.0, self.g / self.m])
+        m, b, k, g = self.c
+        a = np.array([[0.0, 1.0], [-k / m, -b / m]])
+        bvec = np.array([0.0, g / m])
         aug = np.zeros((3, 3))
         aug[:2, :2] = a
         aug[:2, 2] = bvec
         e = expm(aug * dt)
-        self._ad = (float(e[0, 0]), float(e[0, 1]), float(e[1, 0]), float(e[1, 1]))
-        self._bd = (float(e[0, 2]), float(e[1, 2]))
-        self._dt = dt
+        s = self.s
+        s[ZA00], s[ZA01], s[ZA10], s[ZA11] = float(e[0, 0]), float(e[0, 1]), float(e[1, 0]), float(e[1, 1])
+        s[ZB0], s[ZB1] = float(e[0, 2]), float(e[1, 2])
+        s[ZDT] = dt
 
     def predict(self, u: float, dt: float) -> tuple[float, float, float, float]:
         """Where a step with input ``u`` held would end, and how an extra held input moves it:
         (y, v, dy/du, dv/du). A law that depends on the end of the step solves for it with these."""
-        if dt != self._dt:
+        if dt != self.s[ZDT]:
             self._discretise(dt)
-        a00, a01, a10, a11 = self._ad
-        b0, b1 = self._bd
-        y, v = self.y, self.v
-        return a00 * y + a01 * v + b0 * u, a10 * y + a11 * v + b1 * u, b0, b1
+        return zoh_predict(self.s, u)
 
     def step(self, u: float, dt: float) -> float:
         """Advance by ``dt`` with input ``u`` held; returns y."""
-        if dt != self._dt:
+        if dt != self.s[ZDT]:
             self._discretise(dt)
-        a00, a01, a10, a11 = self._ad
-        b0, b1 = self._bd
-        y, v = self.y, self.v
-        self.y = a00 * y + a01 * v + b0 * u
-        self.v = a10 * y + a11 * v + b1 * u
-        self.acc = (self.g * u - self.b * self.v - self.k * self.y) / self.m
-        return self.y
+        return zoh_step(self.c, self.s, u)
 
 
 class ImpedanceFilter:
@@ -96,17 +122,17 @@ class ImpedanceFilter:
     @property
     def y(self) -> float:
         """Offset x added to theta_d [rad]."""
-        return self._f.y
+        return float(self._f.s[ZY])
 
     @property
     def v(self) -> float:
         """Its rate [rad/s]."""
-        return self._f.v
+        return float(self._f.s[ZV])
 
     @property
     def acc(self) -> float:
         """Its acceleration [rad/s^2]."""
-        return self._f.acc
+        return float(self._f.s[ZACC])
 
     def reset(self, y: float = 0.0, v: float = 0.0) -> None:
         """Start from offset ``y`` moving at ``v``."""
@@ -154,79 +180,111 @@ class ReferenceFilter:
     def step(self, theta_m_rad: float, omega_m_rad_s: float, dt: float) -> tuple[float, float, float]:
         """(position, rate, acceleration) of the reference for this tick."""
         f = self._svf
-        f.step(theta_m_rad, dt)
-        return theta_m_rad, omega_m_rad_s if self._received else f.v, f.acc
+        f.prepare(dt)
+        return svf_step(f.c, f.s, self._received, theta_m_rad, omega_m_rad_s)
+
+
+@jitable
+def svf_step(
+    c: tuple[float, ...], s: State, received: bool, theta_m: float, omega_m: float
+) -> tuple[float, float, float]:
+    """:meth:`ReferenceFilter.step` on its filter's constants and state (discretised)."""
+    zoh_step(c, s, theta_m)
+    return theta_m, omega_m if received else s[ZV], s[ZACC]
+
+
+# VelocityEstimator's state: omega, the last angle, whether there is one, the period, its pole
+VOMEGA, VLAST, VPRIMED, VDT, VA = range(5)
+
+
+@jitable
+def velocity_step(wc: float, s: State, theta: float, dt: float) -> float:
+    """:meth:`VelocityEstimator.step`: the rate after a new angle."""
+    if dt != s[VDT]:
+        s[VA] = 1.0 - math.exp(-wc * dt)
+        s[VDT] = dt
+    if s[VPRIMED] != 0.0:
+        raw = (theta - s[VLAST]) / dt
+        s[VOMEGA] += s[VA] * (raw - s[VOMEGA])
+    s[VLAST] = theta
+    s[VPRIMED] = 1.0
+    return s[VOMEGA]
 
 
 class VelocityEstimator:
-    """Backward difference of the encoder angle through a first-order low-pass (exact ZOH)."""
+    """Backward difference of the encoder angle through a first-order low-pass (exact ZOH):
+    :func:`velocity_step` on its state ``s`` (``V*`` indices)."""
 
-    __slots__ = ("wc", "omega", "_last", "_dt", "_a")
+    __slots__ = ("wc", "s")
 
     def __init__(self, cutoff_rad_s: float = 200.0) -> None:
-        self.wc = cutoff_rad_s
-        self._dt = -1.0
-        self._a = 0.0
-        self.reset()
+        self.wc = float(cutoff_rad_s)
+        self.s = [0.0, 0.0, 0.0, -1.0, 0.0]
+
+    omega = state_field(VOMEGA)
 
     def reset(self) -> None:
         """Forget the history (the next call only primes the difference)."""
-        self._last: float | None = None
-        self.omega = 0.0
+        s = self.s
+        s[VOMEGA], s[VLAST], s[VPRIMED] = 0.0, 0.0, 0.0
 
     def step(self, theta_rad: float, dt: float) -> float:
         """Angular rate estimate [rad/s] after a new angle sample."""
-        if dt != self._dt:
-            self._a = 1.0 - math.exp(-self.wc * dt)
-            self._dt = dt
-        if self._last is not None:
-            raw = (theta_rad - self._last) / dt
-            self.omega += self._a * (raw - self.omega)
-        self._last = theta_rad
-        return self.omega
+        return velocity_step(self.wc, self.s, theta_rad, dt)
+
+
+# KalmanVelocity's state: angle, rate, the covariance p00 p01 p11, whether primed
+KTHETA, KOMEGA, KP00, KP01, KP11, KPRIMED = range(6)
+
+
+@jitable
+def kalman_step(sigma_a: float, r: float, s: State, theta_rad: float, dt: float) -> float:
+    """:meth:`KalmanVelocity.step`: the filtered rate after a new angle."""
+    if s[KPRIMED] == 0.0:
+        s[KTHETA] = theta_rad
+        s[KPRIMED] = 1.0
+        return s[KOMEGA]
+    # predict
+    th = s[KTHETA] + dt * s[KOMEGA]
+    q = sigma_a**2
+    dt2 = dt * dt
+    p00 = s[KP00] + dt * (2.0 * s[KP01] + dt * s[KP11]) + q * dt2 * dt2 / 4.0
+    p01 = s[KP01] + dt * s[KP11] + q * dt2 * dt / 2.0
+    p11 = s[KP11] + q * dt2
+    # update
+    sv = p00 + r
+    k0, k1 = p00 / sv, p01 / sv
+    innov = theta_rad - th
+    s[KTHETA] = th + k0 * innov
+    s[KOMEGA] += k1 * innov
+    s[KP00] = (1.0 - k0) * p00
+    s[KP01] = (1.0 - k0) * p01
+    s[KP11] = p11 - k1 * p01
+    return s[KOMEGA]
 
 
 class KalmanVelocity:
     """Constant-velocity Kalman filter on the encoder angle (used by the RTOB, paper ref. [35]).
 
     Process noise is white acceleration of standard deviation ``sigma_a``; measurement noise is
-    the encoder's uniform quantisation error, variance q^2/12.
+    the encoder's uniform quantisation error, variance q^2/12. :func:`kalman_step` on ``s``.
     """
 
-    __slots__ = ("sigma_a", "r", "theta", "omega", "p00", "p01", "p11", "_primed")
+    __slots__ = ("sigma_a", "r", "s")
 
     def __init__(self, sigma_a_rad_s2: float = 1.0, quantum_rad: float = 2 * math.pi / 4096) -> None:
-        self.sigma_a = sigma_a_rad_s2
+        self.sigma_a = float(sigma_a_rad_s2)
         self.r = max(quantum_rad**2 / 12.0, 1e-14)
+        self.s = [0.0] * 6
         self.reset()
+
+    omega = state_field(KOMEGA)
 
     def reset(self) -> None:
         """Forget the state."""
-        self.theta = 0.0
-        self.omega = 0.0
-        self.p00, self.p01, self.p11 = self.r, 0.0, 1.0
-        self._primed = False
+        s = self.s
+        s[KTHETA], s[KOMEGA], s[KP00], s[KP01], s[KP11], s[KPRIMED] = 0.0, 0.0, self.r, 0.0, 1.0, 0.0
 
     def step(self, theta_rad: float, dt: float) -> float:
         """Filtered rate [rad/s] after a new angle sample."""
-        if not self._primed:
-            self.theta = theta_rad
-            self._primed = True
-            return self.omega
-        # predict
-        th = self.theta + dt * self.omega
-        q = self.sigma_a**2
-        dt2 = dt * dt
-        p00 = self.p00 + dt * (2.0 * self.p01 + dt * self.p11) + q * dt2 * dt2 / 4.0
-        p01 = self.p01 + dt * self.p11 + q * dt2 * dt / 2.0
-        p11 = self.p11 + q * dt2
-        # update
-        s = p00 + self.r
-        k0, k1 = p00 / s, p01 / s
-        innov = theta_rad - th
-        self.theta = th + k0 * innov
-        self.omega += k1 * innov
-        self.p00 = (1.0 - k0) * p00
-        self.p01 = (1.0 - k0) * p01
-        self.p11 = p11 - k1 * p01
-        return self.omega
+        return kalman_step(self.sigma_a, self.r, self.s, theta_rad, dt)

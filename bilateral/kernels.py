@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Iterator
-from typing import Any, TypeVar
+from collections.abc import Callable, Iterator, MutableSequence
+from typing import Any, TypeAlias, TypeVar
 
 #: The environment variable the ``teleop`` commands read (:mod:`services.kernels_env`): ``python``
 #: never compiles, ``compiled`` compiles wherever a rig does not say (otherwise only where a caller
@@ -34,6 +34,10 @@ H_MAX, H_CONTACT, CONTACT_STEPS, THETA_W, KE, BE, K_H, B_H = range(14, 22)
 N_CONST = 22
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+#: A kernel's state: floats it reads and writes by index (a list in plain Python, a float64 array
+#: in a compiled tick).
+State: TypeAlias = MutableSequence[float]
 
 
 _forbidden = [False]
@@ -55,18 +59,61 @@ def _numba() -> Any:
     return numba
 
 
-#: The helpers the kernels call: registered with numba (``register_jitable``: compiled into a
-#: compiled kernel, plain Python when called from Python) when the first kernel is compiled, so
-#: importing this module never imports numba.
+#: The helpers the kernels call, here and in the modules whose laws are kernels (filters,
+#: observers, controllers, trajectories): registered with numba (``register_jitable``: compiled into
+#: a compiled kernel, plain Python when called from Python) when a kernel that may call them is
+#: compiled, so importing a module never imports numba.
 _HELPERS: list[Callable[..., Any]] = []
+_registered: set[Callable[..., Any]] = set()
 
 
-def _jitable(f: F) -> F:
+def jitable(f: F) -> F:
+    """Mark ``f`` as a kernel helper: plain Python as written, compiled into any compiled kernel
+    that calls it. Its body keeps to what numba and CPython compute alike (see the module's text):
+    floats, ints, tuples, and sequences of floats a kernel reads and writes by index (a list in
+    plain Python, a float64 array compiled)."""
     _HELPERS.append(f)
     return f
 
 
-@_jitable
+def state_field(i: int, doc: str = "") -> Any:
+    """A property that reads and writes ``self.s[i]``: a kernel's state, by the name the class gave
+    it before it was a kernel."""
+
+    def get(self: Any) -> float:
+        return float(self.s[i])
+
+    def put(self: Any, x: float) -> None:
+        self.s[i] = x
+
+    return property(get, put, doc=doc)
+
+
+def _register(numba: Any) -> None:
+    from numba.extending import register_jitable
+
+    for helper in _HELPERS:
+        if helper not in _registered:
+            register_jitable(helper)
+            _registered.add(helper)
+
+
+def compile_kernel(fn: F, cache: bool = True) -> F:
+    """``fn`` compiled by numba (``cache``: on disk beside its module), every :func:`jitable`
+    helper compiled into it.
+
+    Raises:
+        RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
+    """
+    numba = _numba()
+    if numba is None:
+        raise RuntimeError("numba is not installed (or compiling is off: TELEOP_KERNELS=python)")
+    _register(numba)
+    out: F = numba.njit(cache=cache)(fn)
+    return out
+
+
+@jitable
 def _load(kind: int, c: tuple[float, ...], th: float, om: float, thi: float, omi: float) -> float:
     """The load's torque tau_d [N m] (as :mod:`bilateral.environment`'s loads compute it)."""
     if kind == WALL:
@@ -80,7 +127,7 @@ def _load(kind: int, c: tuple[float, ...], th: float, om: float, thi: float, omi
     return 0.0
 
 
-@_jitable
+@jitable
 def _accel(
     kind: int, c: tuple[float, ...], th: float, om: float, p1: float, p2: float, tau_c: float, thi: float, omi: float
 ) -> float:
@@ -97,7 +144,7 @@ def _accel(
     return tau / c[J]
 
 
-@_jitable
+@jitable
 def _rk4(
     kind: int,
     c: tuple[float, ...],
@@ -138,7 +185,7 @@ def _rk4(
     return (th + h / 6.0 * (om + 2.0 * k2x + 2.0 * k3x + k4x), om + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
 
 
-@_jitable
+@jitable
 def _switch(c: tuple[float, ...], th: float, om: float) -> float:
     """> 0 exactly while the wall pushes (as :meth:`bilateral.environment.Wall.switch`)."""
     pen = th - c[THETA_W]
@@ -150,7 +197,7 @@ def _switch(c: tuple[float, ...], th: float, om: float) -> float:
     return x if x < pen else pen
 
 
-@_jitable
+@jitable
 def substeps(kind: int, c: tuple[float, ...], th: float, om: float, dt_s: float) -> int:
     """RK4 substeps for the next period: finer while a contact may be engaged."""
     h = c[H_MAX]
@@ -286,11 +333,7 @@ def rig_advance(compiled: bool | None = None) -> Callable[..., tuple[float, floa
         return advance
     fn = _compiled.get("advance")
     if fn is None:
-        from numba.extending import register_jitable
-
-        for helper in _HELPERS:
-            register_jitable(helper)
-        fn = _compiled["advance"] = numba.njit(cache=True)(advance)
+        fn = _compiled["advance"] = compile_kernel(advance)
     return fn
 
 

@@ -13,6 +13,7 @@ import math
 from typing import Protocol
 
 from .filters import KalmanVelocity
+from .kernels import State, jitable, state_field
 from .model import NominalParams
 from .params import Params, param
 
@@ -108,47 +109,97 @@ def afob_stability(p: AfobParams, dt: float) -> list[tuple[str, str]]:
     return out
 
 
+# the AFOB's state: sigma*, Lambda*, x2*, Upsilon1, Upsilon2, kappa^-1, tau_hat
+ASIG, ALAM, AX2, AUPS1, AUPS2, AKINV, ATAU = range(7)
+# its constants: m, a, eta, delta, and the nominal model's J, C, K
+AM, AA, AETA, ADELTA, AJ, AC, AK = range(7)
+
+
+@jitable
+def afob_step(c: tuple[float, ...], s: State, x1: float, x2: float, tau_nm: float, dt: float) -> float:
+    """:meth:`Afob.step` on its constants and state; returns tau_hat_d [N m]."""
+    mbar = c[AJ]
+    sigma = -1.0 / mbar
+    lam = (tau_nm - c[AC] * x2 - c[AK] * x1) / mbar
+    # Quantities at time k (explicit Euler uses them to move to k+1).
+    sig_f, lam_f, x2_f = s[ASIG], s[ALAM], s[AX2]
+    m = c[AM]
+    q = (x2 - x2_f) / m - lam_f  # ~ sigma* tau_d on the invariant manifold (eq. 12)
+    tau_hat, ups1, ups2, kinv = s[ATAU], s[AUPS1], s[AUPS2], s[AKINV]
+    gamma1 = ups1 * tau_hat - ups2
+    gamma2 = sig_f * sig_f * tau_hat - sig_f * q
+    kappa = 1.0 / kinv if kinv > 0.0 else math.inf  # non-finite: the bank restarts it
+    a = c[AA]
+    s[ATAU] = tau_hat + dt * (-c[ADELTA] * kappa * (gamma1 + c[AETA] * gamma2))
+    s[AUPS1] = ups1 + dt * (-a * ups1 + sig_f * sig_f)
+    s[AUPS2] = ups2 + dt * (-a * ups2 + sig_f * q)
+    s[AKINV] = kinv + dt * (-a * kinv + sig_f * sig_f)
+    s[ASIG] = sig_f + dt * (sigma - sig_f) / m
+    s[ALAM] = lam_f + dt * (lam - lam_f) / m
+    s[AX2] = x2_f + dt * (x2 - x2_f) / m
+    return s[ATAU]
+
+
 class Afob:
     """Adaptive force observer (eqs. 8-22), forward-Euler at the control period.
 
     kappa^-1 is integrated as ``(kappa^-1)' = -a kappa^-1 + sigma*^2`` (eq. 17 rewritten; eq. 18
-    prints kappa0 where kappa0^-1 is meant).
+    prints kappa0 where kappa0^-1 is meant). The arithmetic is :func:`afob_step` on ``c`` and ``s``.
     """
 
     def __init__(self, params: AfobParams = AfobParams(), nominal: NominalParams = NominalParams()) -> None:
         self.p = params
         self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
+        self.c = (
+            float(params.m),
+            float(params.a),
+            float(params.eta),
+            float(params.delta),
+            float(self.mbar),
+            float(self.cbar),
+            float(self.kbar),
+        )
+        self.s = [0.0] * 7
         self.reset()
+
+    sig_f = state_field(ASIG)
+    lam_f = state_field(ALAM)
+    x2_f = state_field(AX2)
+    ups1 = state_field(AUPS1)
+    ups2 = state_field(AUPS2)
+    kinv = state_field(AKINV)
+    tau_hat = state_field(ATAU)
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
-        self.sig_f = 0.0  # sigma*
-        self.lam_f = 0.0  # Lambda*
-        self.x2_f = 0.0  # x2*
-        self.ups1 = 0.0
-        self.ups2 = 0.0
-        self.kinv = 1.0 / self.p.kappa0
-        self.tau_hat = tau0_nm
+        s = self.s
+        s[ASIG] = s[ALAM] = s[AX2] = s[AUPS1] = s[AUPS2] = 0.0
+        s[AKINV] = 1.0 / self.p.kappa0
+        s[ATAU] = tau0_nm
 
     def step(self, sample: JointSample, dt: float) -> float:
-        p = self.p
-        x1, x2 = sample.theta_rad, sample.omega_rad_s
-        sigma = -1.0 / self.mbar
-        lam = (sample.tau_nm - self.cbar * x2 - self.kbar * x1) / self.mbar
-        # Quantities at time k (explicit Euler uses them to move to k+1).
-        sig_f, lam_f, x2_f = self.sig_f, self.lam_f, self.x2_f
-        q = (x2 - x2_f) / p.m - lam_f  # ~ sigma* tau_d on the invariant manifold (eq. 12)
-        gamma1 = self.ups1 * self.tau_hat - self.ups2
-        gamma2 = sig_f * sig_f * self.tau_hat - sig_f * q
-        kappa = 1.0 / self.kinv if self.kinv > 0.0 else math.inf  # non-finite: the bank restarts it
-        self.tau_hat += dt * (-p.delta * kappa * (gamma1 + p.eta * gamma2))
-        self.ups1 += dt * (-p.a * self.ups1 + sig_f * sig_f)
-        self.ups2 += dt * (-p.a * self.ups2 + sig_f * q)
-        self.kinv += dt * (-p.a * self.kinv + sig_f * sig_f)
-        self.sig_f += dt * (sigma - sig_f) / p.m
-        self.lam_f += dt * (lam - lam_f) / p.m
-        self.x2_f += dt * (x2 - x2_f) / p.m
-        return self.tau_hat
+        return afob_step(self.c, self.s, sample.theta_rad, sample.omega_rad_s, sample.tau_nm, dt)
+
+
+# InverseModelLowPass's state: tau_hat, the previous velocity, whether there is one, the period, the pole
+LTAU, LWPREV, LPRIMED, LDT, LA = range(5)
+
+
+@jitable
+def lowpass_step(
+    c: tuple[float, ...], s: State, tau_nm: float, theta_rad: float, omega_rad_s: float, dt: float
+) -> float:
+    """:meth:`InverseModelLowPass.step` on its constants (g, J, C, K) and state; returns tau_hat."""
+    if dt != s[LDT]:
+        s[LA] = math.exp(-c[0] * dt)
+        s[LDT] = dt
+    w_prev = s[LWPREV] if s[LPRIMED] != 0.0 else omega_rad_s
+    s[LWPREV] = omega_rad_s
+    s[LPRIMED] = 1.0
+    u = tau_nm - c[2] * omega_rad_s - c[3] * theta_rad - c[1] * (omega_rad_s - w_prev) / dt
+    a = s[LA]
+    s[LTAU] = a * s[LTAU] + (1.0 - a) * u
+    return s[LTAU]
 
 
 class InverseModelLowPass:
@@ -160,33 +211,27 @@ class InverseModelLowPass:
     exact zero-order hold of the combined input ``tau - C w - K theta + g M w``, the textbook RTOB
     realisation, scales the inertial term by g Ts a / (1 - a): 0.37 at g Ts = 1.75, which is why it
     is not used.) The first step has no previous velocity and takes the acceleration as zero.
+    The arithmetic is :func:`lowpass_step`.
     """
 
-    __slots__ = ("g", "mbar", "cbar", "kbar", "tau_hat", "_w_prev", "_dt", "_a")
+    __slots__ = ("g", "mbar", "cbar", "kbar", "c", "s")
 
     def __init__(self, gain_rad_s: float, nominal: NominalParams) -> None:
         self.g = gain_rad_s
         self.mbar, self.cbar, self.kbar = nominal.j_kgm2, nominal.c_nms, nominal.k_nm
-        self._dt = -1.0
-        self._a = 0.0
-        self.reset()
+        self.c = (float(gain_rad_s), float(self.mbar), float(self.cbar), float(self.kbar))
+        self.s = [0.0, 0.0, 0.0, -1.0, 0.0]
+
+    tau_hat = state_field(LTAU)
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
-        self.tau_hat = tau0_nm
-        self._w_prev: float | None = None
+        s = self.s
+        s[LTAU], s[LWPREV], s[LPRIMED] = tau0_nm, 0.0, 0.0
 
     def step(self, tau_nm: float, theta_rad: float, omega_rad_s: float, dt: float) -> float:
         """Advance one period with this tick's torque, angle and velocity; returns tau_hat [N m]."""
-        if dt != self._dt:
-            self._a = math.exp(-self.g * dt)
-            self._dt = dt
-        w_prev = omega_rad_s if self._w_prev is None else self._w_prev
-        self._w_prev = omega_rad_s
-        u = tau_nm - self.cbar * omega_rad_s - self.kbar * theta_rad - self.mbar * (omega_rad_s - w_prev) / dt
-        a = self._a
-        self.tau_hat = a * self.tau_hat + (1.0 - a) * u
-        return self.tau_hat
+        return lowpass_step(self.c, self.s, tau_nm, theta_rad, omega_rad_s, dt)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,7 +255,7 @@ class Ndo:
 
     @property
     def tau_hat(self) -> float:
-        return self.core.tau_hat
+        return float(self.core.s[LTAU])
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
@@ -252,7 +297,7 @@ class Rtob:
 
     @property
     def tau_hat(self) -> float:
-        return self.core.tau_hat
+        return float(self.core.s[LTAU])
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bilateral import kernels
+from bilateral import controllers, filters, kernels, observers, trajectories
 from bilateral.config import SimConfig
 from bilateral.coupling import COUPLINGS
 from bilateral.environment import NoLoad, Wall, wall_preset
@@ -168,3 +168,107 @@ def test_an_unknown_load_is_refused_by_name() -> None:
     rig = SimulatedAPAM(load=Spring(), compiled=False)
     with pytest.raises(TypeError, match="not Spring"):
         rig.step(0.0, 0.0, 0.005)
+
+
+def _drive_laws(cv, sv, ca, sa, cn, sn, ck, sk, cr, sr, cz, sz, cf, sf, cp, sp, sg, x, out):  # type: ignore[no-untyped-def]
+    """Every law kernel a station runs, over a stream of inputs ``x`` (one row per tick: angle,
+    torque, reference, its rate and acceleration, a glide offset, the period), one output row per
+    tick. Run plain (lists) and compiled (arrays) by the test below."""
+    for i in range(x.shape[0]):
+        th, tau, ref, rate, acc, offset, dt = x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6]
+        om = filters.velocity_step(cv, sv, th, dt)
+        est_a = observers.afob_step(ca, sa, th, om, tau, dt)
+        est_n = observers.lowpass_step(cn, sn, tau, th, om, dt)
+        w = filters.kalman_step(ck[0], ck[1], sk, th, dt)
+        est_r = observers.lowpass_step(cr, sr, tau, th, w, dt)
+        y = filters.zoh_step(cz, sz, -est_a - est_n)
+        py, pv, b0, b1 = filters.zoh_predict(sz, est_r)
+        pos, vel, ac = filters.svf_step(cf, sf, False, th, om)
+        if offset != 0.0:
+            trajectories.glide_start(sg, offset, i * dt)
+        g, dg = trajectories.glide_value(sg, i * dt)
+        t_f = controllers.fntsmc_step(cp[0], sp[0], th, om, ref + g, rate + dg, acc, est_a)
+        t_t = controllers.fntsmc_step(cp[1], sp[1], th, om, ref, rate, acc, est_n)
+        t_p = controllers.pid_step(cp[2], sp[2], th, om, ref, rate, dt)
+        row = (om, est_a, est_n, w, est_r, y, py, pv, b0, b1, pos, vel, ac, g, dg, t_f, t_t, t_p)
+        for j in range(len(row)):
+            out[i, j] = row[j]
+
+
+class _Floats:
+    """An array's rows as Python floats (what the plain path computes with in a station)."""
+
+    def __init__(self, x: np.ndarray) -> None:
+        self.shape, self._rows = x.shape, x.tolist()
+
+    def __getitem__(self, ij: tuple[int, int]) -> float:
+        return float(self._rows[ij[0]][ij[1]])
+
+
+def _law_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
+    t = np.arange(n) * 0.005
+    x = np.zeros((n, 7))
+    x[:, 0] = 0.4 * np.sin(2.0 * t) + rng.normal(0.0, 1e-3, n)  # an angle, with encoder-like noise
+    x[:, 1] = rng.choice([0.0, 3.0, -8.0, 40.0], n) + rng.normal(0.0, 0.5, n)  # torques, some in contact
+    x[:, 2] = 0.4 * np.sin(2.0 * t + 0.3) + np.where(rng.random(n) < 0.01, rng.normal(0.0, 0.5, n), 0.0)
+    x[:, 3] = 0.8 * np.cos(2.0 * t + 0.3)
+    x[:, 4] = -1.6 * np.sin(2.0 * t + 0.3)
+    x[:, 5] = np.where(rng.random(n) < 0.005, rng.normal(0.0, 0.3, n), 0.0)  # a glide now and then
+    x[:, 6] = rng.choice([0.005, 0.005, 0.005, 0.001, 0.02], n)  # (a stalled tick's long period too)
+    x[n - 40, 1] = math.inf  # a torque's inf, then a sensor's NaN: the non-finite paths run too
+    x[n - 20, 0] = math.nan
+    return x
+
+
+@needs_numba
+def test_the_laws_compiled_and_plain_are_bit_identical_over_hostile_inputs() -> None:
+    """The station's laws (:mod:`bilateral.filters`, :mod:`bilateral.observers`,
+    :mod:`bilateral.controllers`, :mod:`bilateral.trajectories`) are kernels: run as plain Python
+    over lists, and compiled over arrays, the same 4,000 ticks of inputs (noise, steps of the
+    reference, glides, contact torques, the period changing, a NaN and an inf) give the same bits."""
+    from bilateral.controllers import Fntsmc, Pid, PidParams, SmcParams
+    from bilateral.filters import KalmanVelocity, ReferenceFilter, SecondOrderZOH, VelocityEstimator
+    from bilateral.model import NominalParams
+    from bilateral.observers import Afob, InverseModelLowPass
+    from bilateral.trajectories import Glide
+
+    def build() -> list[Any]:
+        nom = NominalParams()
+        zoh = SecondOrderZOH(0.05, 1.0, 4.0)
+        zoh.prepare(0.005)
+        svf = ReferenceFilter(40.0)
+        svf.prepare(0.005)
+        laws = (
+            Fntsmc(SmcParams(), nom),
+            Fntsmc(SmcParams(), nom, use_observer=False, reaching=False),
+            Pid(PidParams(tau_limit_nm=2.0)),
+        )
+        v, a, k = VelocityEstimator(200.0), Afob(nominal=nom), KalmanVelocity(1.0, 2 * math.pi / 4096)
+        n, r = InverseModelLowPass(10.0, nom), InverseModelLowPass(350.0, nom)
+        f = svf._svf
+        return [
+            *(v.wc, v.s, a.c, a.s, n.c, n.s, (k.sigma_a, k.r), k.s, r.c, r.s, zoh.c, zoh.s, f.c, f.s),
+            tuple(law.c for law in laws),
+            [law.st for law in laws],
+            Glide(math.radians(20.0)).s,
+        ]
+
+    x = _law_inputs(np.random.default_rng(11), 4000)
+    plain_args, compiled_args = build(), build()
+    # (the discretised filters' dt stays 5 ms: a compiled tick is prepared for its period; the
+    # period itself varies in the inputs for the kernels that take it)
+    x[:, 6] = np.where(np.arange(len(x)) % 2 == 0, x[:, 6], 0.005)
+    out_plain, out_compiled = np.zeros((len(x), 18)), np.zeros((len(x), 18))
+    _drive_laws(*plain_args, _Floats(x), out_plain)
+    flat = (isinstance(a, list) and not isinstance(a[0], list) for a in compiled_args)
+    arrays = [np.array(a, dtype=np.float64) if f else a for a, f in zip(compiled_args, flat, strict=True)]
+    arrays[15] = tuple(np.array(s, dtype=np.float64) for s in compiled_args[15])  # the laws' states
+    kernels.compile_kernel(_drive_laws, cache=False)(*arrays, x, out_compiled)
+    assert np.isfinite(out_plain[: len(x) - 40]).all()  # finite until the hostile inputs
+    assert np.ptp(out_plain[:, 15][: len(x) - 40]) > 1.0  # and the laws did work
+    # bit for bit (-0.0 differs from 0.0), except a NaN's sign, which x86 takes from whichever
+    # operand the compiler put first (a station never lets a NaN through: it restarts the observer
+    # and zeroes a law's NaN torque)
+    canonical = [np.where(np.isnan(o), np.nan, o) for o in (out_plain, out_compiled)]
+    for j in range(out_plain.shape[1]):
+        assert canonical[0][:, j].tobytes() == canonical[1][:, j].tobytes(), j
