@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Iterator, MutableSequence
+from collections.abc import Callable, Iterator, MutableSequence, Sequence
 from typing import Any, TypeAlias, TypeVar
 
 #: The environment variable the ``teleop`` commands read (:mod:`services.kernels_env`): ``python``
@@ -38,6 +38,8 @@ F = TypeVar("F", bound=Callable[..., Any])
 #: A kernel's state: floats it reads and writes by index (a list in plain Python, a float64 array
 #: in a compiled tick).
 State: TypeAlias = MutableSequence[float]
+#: What a kernel only reads by index: a sample's wire values (a tuple here, a float64 array compiled).
+Row: TypeAlias = Sequence[float]
 
 
 _forbidden = [False]

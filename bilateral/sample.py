@@ -65,6 +65,28 @@ class Sample:
 FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Sample))
 #: The fields that are integers (the rest are floats).
 INT_FIELDS: frozenset[str] = frozenset(f.name for f in dataclasses.fields(Sample) if f.type in ("int", int))
+#: The fields' positions in :func:`values` (what a kernel reads a sample by).
+(
+    I_SEQ,
+    I_T,
+    I_THETA,
+    I_OMEGA,
+    I_TAU_HAT,
+    I_ECHO_SEQ,
+    I_ECHO_HOLD,
+    I_COUPLING,
+    I_E_IN,
+    I_E_OUT,
+    I_WAVE,
+    I_TAU_R,
+    I_MODEL_THETA,
+    I_MODEL_K,
+    I_MODEL_B,
+    I_EPOCH,
+    I_RX_OK,
+    I_ARMED,
+) = range(18)
+assert FIELDS.index("armed") == I_ARMED and FIELDS.index("e_in_j") == I_E_IN and len(FIELDS) == 18
 #: name -> (lo, hi) accepted on the wire.
 WIRE_RANGE: dict[str, tuple[float, float]] = {
     f.name: (f.metadata["lo"], f.metadata["hi"]) for f in dataclasses.fields(Sample)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bilateral import controllers, filters, kernels, observers, trajectories
+from bilateral import controllers, coupling, filters, kernels, observers, trajectories
 from bilateral.config import SimConfig
 from bilateral.coupling import COUPLINGS
 from bilateral.environment import NoLoad, Wall, wall_preset
@@ -272,3 +272,85 @@ def test_the_laws_compiled_and_plain_are_bit_identical_over_hostile_inputs() -> 
     canonical = [np.where(np.isnan(o), np.nan, o) for o in (out_plain, out_compiled)]
     for j in range(out_plain.shape[1]):
         assert canonical[0][:, j].tobytes() == canonical[1][:, j].tobytes(), j
+
+
+def _drive_couplings(kind, cm, sm, cs, ss, rows, x, out):  # type: ignore[no-untyped-def]
+    """Both halves of one coupling over a stream of peer samples ``rows`` (wire values) and inputs
+    ``x`` (has a sample, new, fade, angle, rate, estimate, period, has a prediction, the prediction);
+    each tick's outputs and both halves' whole state into a row of ``out``."""
+    for i in range(x.shape[0]):
+        smp = rows[i]
+        has, new, fade = x[i, 0] != 0.0, x[i, 1] != 0.0, x[i, 2]
+        th, om, tau, dt = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
+        has_pred = x[i, 7] != 0.0
+        tau_r = coupling.master_reflect(
+            kind, cm, sm, smp, has, new, fade, th, om, tau, dt, has_pred, x[i, 8], x[i, 9], x[i, 10], x[i, 11]
+        )
+        ref, rate = coupling.slave_reference(kind, cs, ss, smp, new, th, om, tau, dt)
+        bounded, lo, hi = coupling.slave_window(cs, ss, th)
+        row = (tau_r, ref, rate, 1.0 if bounded else 0.0, lo, hi)
+        for j in range(len(row)):
+            out[i, j] = row[j]
+        for j in range(len(sm)):
+            out[i, 6 + j] = sm[j]
+        for j in range(len(ss)):
+            out[i, 6 + len(sm) + j] = ss[j]
+
+
+@needs_numba
+def test_the_couplings_compiled_and_plain_are_bit_identical_over_hostile_inputs() -> None:
+    """Every coupling's two halves (:mod:`bilateral.coupling`) are kernels: plain over lists and
+    tuples, compiled over arrays, 3,000 ticks of peer samples (each field over its wire range now
+    and then, NaN and inf, the wrong coupling's code, missing and repeated samples) and port inputs
+    (contact torques that start and end a fitted wall, a prediction or none) give the same bits:
+    every output and every number of both halves' state, each tick."""
+    from bilateral.sample import FIELDS, WIRE_RANGE
+
+    rng = np.random.default_rng(5)
+    n = 3000
+    t = np.arange(n) * 0.005
+    rows = np.zeros((n, len(FIELDS)))
+    for j, name in enumerate(FIELDS):
+        lo, hi = WIRE_RANGE[name]
+        typical = {
+            "theta_rad": 0.3 * np.sin(t),
+            "omega_rad_s": 0.3 * np.cos(t),
+            "tau_hat_nm": np.maximum(0, 3 * np.sin(0.5 * t)),
+        }
+        rows[:, j] = typical.get(name, rng.uniform(0.0, 1.0, n) * min(hi - lo, 1e3) + max(lo, -1e3) / 2)
+        wild = rng.random(n) < 0.01
+        rows[wild, j] = rng.choice([lo, hi, math.nan, math.inf, -math.inf, 0.0], int(wild.sum()))
+    x = np.zeros((n, 12))
+    x[:, 0] = rng.random(n) > 0.02
+    x[:, 1] = rng.random(n) > 0.2
+    x[:, 2] = np.clip(rng.normal(0.9, 0.2, n), 0.0, 1.0)
+    x[:, 3] = 0.3 * np.sin(t + 0.1)
+    x[:, 4] = 0.3 * np.cos(t + 0.1) + rng.normal(0.0, 0.05, n)
+    x[:, 5] = np.where(np.sin(0.5 * t) > 0, 3 * np.sin(0.5 * t), rng.normal(0.0, 0.03, n))  # contacts
+    x[:, 6] = 0.005
+    x[:, 7] = rng.random(n) > 0.5
+    x[:, 8:12] = rng.normal(0.0, 0.3, (n, 4)) * [1.0, 1.0, 1e-4, 1e-2]
+    drive = kernels.compile_kernel(_drive_couplings, cache=False)
+    for kind in coupling.COUPLINGS:
+        params = coupling.CouplingParams(kind=kind)
+        code = coupling.CODE[kind]
+        for j in range(n):  # mostly this coupling's samples, now and then another's
+            rows[j, FIELDS.index("coupling")] = code if rng.random() > 0.05 else rng.integers(0, 4)
+        halves = []
+        for _ in range(2):
+            m = coupling.make(params, "master", tau_max_nm=13.7, rate_nm_s=100.0, damping_nms_rad=1.0)
+            s = coupling.make(params, "slave", quantum_rad=2 * math.pi / 4096, joint_k_nm_rad=0.3)
+            halves.append((m, s))
+        (mp, sp), (mc, sc) = halves
+        width = 6 + len(mp.s) + len(sp.s)
+        out_plain, out_compiled = np.zeros((n, width)), np.zeros((n, width))
+        plain_rows = [tuple(float(v) for v in r) for r in rows]
+        _drive_couplings(code, mp.c, mp.s, sp.c, sp.s, plain_rows, _Floats(x), out_plain)
+        arr = np.array
+        drive(code, mc.c, arr(mc.s, dtype=np.float64), sc.c, arr(sc.s, dtype=np.float64), rows, x, out_compiled)
+        assert np.nanmax(out_plain[:, 0]) - np.nanmin(out_plain[:, 0]) > 0.1, kind  # the channel reflected
+        if kind == "mmt":  # the slave fitted walls: in contact, its command bounded, a model identified
+            assert out_plain[:, 3].any() and out_plain[:, 6 + len(mp.s) + coupling.S_IDENT].any()
+        canonical = [np.where(np.isnan(o), np.nan, o) for o in (out_plain, out_compiled)]
+        for j in range(width):
+            assert canonical[0][:, j].tobytes() == canonical[1][:, j].tobytes(), (kind, j)
