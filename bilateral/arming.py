@@ -40,6 +40,7 @@ import dataclasses
 import math
 from typing import Any
 
+from .kernels import State, jitable
 from .params import Params, choice, param
 
 DISARMED, ALIGNING, ARMED = "disarmed", "aligning", "armed"
@@ -92,26 +93,146 @@ class Transition:
         return {"from": self.src, "to": self.dst, "why": self.why}
 
 
+# the machine's state: its state's number (CODE), when it entered it, transitions so far, how long
+# the valves have been saturated, the energy window's ring (its head and count), and the transition
+# this call took (its destination's number + 1, the reason's number, the figure the reason gives)
+A_STATE, A_ENTERED, A_CHANGES, A_SAT, A_HEAD, A_COUNT, A_MOVED, A_WHY, A_DETAIL = range(9)
+# its constants: mode auto (1.0) or explicit, align_deg, align_timeout_s, saturation_s, generated_j, window_s
+AC_AUTO, AC_ALIGN, AC_TIMEOUT, AC_SAT, AC_GEN, AC_WINDOW = range(6)
+# the reasons a kernel reports (the class words them; a request's own reason is the caller's)
+W_ARM, W_ALIGNED, W_PEER, W_SLAVE_ARMED, W_TIMEOUT, W_SATURATED, W_GENERATED, W_GIVEN = range(8)
+_DISARMED, _ALIGNING, _ARMED = 0.0, 1.0, 2.0
+
+
+@jitable
+def _go(s: State, dst: float, why: float, detail: float, now_s: float) -> None:
+    s[A_MOVED], s[A_WHY], s[A_DETAIL] = dst + 1.0, why, detail
+    s[A_STATE], s[A_ENTERED] = dst, now_s
+    s[A_CHANGES] += 1.0
+    s[A_SAT] = 0.0
+    s[A_HEAD], s[A_COUNT] = 0.0, 0.0  # the energy window starts again
+
+
+@jitable
+def arming_arm(s: State, now_s: float) -> None:
+    """:meth:`ArmingMachine.arm` on the machine's state."""
+    s[A_MOVED] = 0.0
+    if s[A_STATE] == _DISARMED:
+        _go(s, _ALIGNING, W_ARM, 0.0, now_s)
+
+
+@jitable
+def arming_peer(c: tuple[float, ...], s: State, code: float, now_s: float, from_slave: bool, delay_s: float) -> None:
+    """:meth:`ArmingMachine.peer` on the machine's state (``from_slave``: the peer is the slave)."""
+    s[A_MOVED] = 0.0
+    if c[AC_AUTO] != 0.0:
+        return
+    st = s[A_STATE]
+    if code == _DISARMED and st != _DISARMED:
+        if st == _ARMED or now_s - s[A_ENTERED] > delay_s + 1.0:
+            _go(s, _DISARMED, W_PEER, 0.0, now_s)
+    elif code == _ARMED and st == _ALIGNING and from_slave:
+        _go(s, _ARMED, W_SLAVE_ARMED, 0.0, now_s)
+
+
+@jitable
+def arming_aligned(c: tuple[float, ...], s: State, now_s: float, error_deg: float) -> None:
+    """:meth:`ArmingMachine.aligned` on the machine's state."""
+    s[A_MOVED] = 0.0
+    if s[A_STATE] == _ALIGNING and abs(error_deg) <= c[AC_ALIGN]:
+        _go(s, _ARMED, W_ALIGNED, abs(error_deg), now_s)
+
+
+@jitable
+def arming_watch(
+    c: tuple[float, ...],
+    s: State,
+    wt: State,
+    wv: State,
+    now_s: float,
+    dt: float,
+    delta_p_bar: float,
+    dp_max_bar: float,
+    w_j: float,
+) -> None:
+    """:meth:`ArmingMachine.watch` on the machine's state; ``wt``, ``wv``: the ring of the energy
+    window's running maxima (times, values), as long as the window holds ticks."""
+    s[A_MOVED] = 0.0
+    if c[AC_AUTO] != 0.0:
+        return
+    if s[A_STATE] == _ALIGNING and now_s - s[A_ENTERED] > c[AC_TIMEOUT]:
+        _go(s, _DISARMED, W_TIMEOUT, 0.0, now_s)
+        return
+    if s[A_STATE] != _ARMED:
+        return
+    s[A_SAT] = s[A_SAT] + dt if abs(delta_p_bar) >= 0.99 * dp_max_bar else 0.0
+    if s[A_SAT] >= c[AC_SAT]:
+        _go(s, _DISARMED, W_SATURATED, 0.0, now_s)
+        return
+    if math.isfinite(w_j):
+        # the window's running maximum of W: a ring of decreasing values
+        cap = len(wt)
+        head, count = int(s[A_HEAD]), int(s[A_COUNT])
+        while count > 0 and wv[(head + count - 1) % cap] <= w_j:
+            count -= 1
+        i = (head + count) % cap
+        wt[i], wv[i] = now_s, w_j
+        count += 1
+        while wt[head] < now_s - c[AC_WINDOW]:
+            head = (head + 1) % cap
+            count -= 1
+        s[A_HEAD], s[A_COUNT] = float(head), float(count)
+        top = wv[head]
+        if top - w_j > c[AC_GEN]:
+            _go(s, _DISARMED, W_GENERATED, top - w_j, now_s)
+
+
 class ArmingMachine:
-    """One station's arming state, its watchdog, and the transitions taken."""
+    """One station's arming state, its watchdog, and the transitions taken.
+
+    The machine is a kernel (:func:`arming_peer`, :func:`arming_aligned`, :func:`arming_watch`) on
+    the state ``s`` and the window's ring ``wt``, ``wv``; this class words the reasons it reports
+    and keeps the transitions for a publisher."""
 
     def __init__(self, params: ArmingParams) -> None:
         self.params = params
         self.transitions: collections.deque[Transition] = collections.deque(maxlen=_KEPT)
-        self.state = ARMED if params.mode == "auto" else DISARMED
+        self.c = tuple(
+            float(x)
+            for x in (
+                params.mode == "auto",
+                params.align_deg,
+                params.align_timeout_s,
+                params.saturation_s,
+                params.generated_j,
+                params.window_s,
+            )
+        )
+        self.s = [0.0] * 9
+        self.s[A_STATE] = _ARMED if params.mode == "auto" else _DISARMED
         self.why = "armed from the start (mode auto)" if self.state == ARMED else "started disarmed"
-        self.entered_s = 0.0
-        self.changes = 0  # transitions so far (a reader tells a newer status from an older one)
-        self._saturated_s = 0.0
-        self._w: collections.deque[tuple[float, float]] = collections.deque()  # (t, W): the window's maxima
+        self.wt, self.wv = [0.0] * 64, [0.0] * 64  # (grown as the window fills: see _room)
+
+    @property
+    def state(self) -> str:
+        return STATES[int(self.s[A_STATE])]
+
+    @property
+    def entered_s(self) -> float:
+        return float(self.s[A_ENTERED])
+
+    @property
+    def changes(self) -> int:
+        """Transitions so far (a reader tells a newer status from an older one)."""
+        return int(self.s[A_CHANGES])
 
     @property
     def code(self) -> int:
-        return CODE[self.state]
+        return int(self.s[A_STATE])
 
     @property
     def armed(self) -> bool:
-        return self.state == ARMED
+        return self.s[A_STATE] == _ARMED
 
     @property
     def auto(self) -> bool:
@@ -119,59 +240,63 @@ class ArmingMachine:
 
     def arm(self, now_s: float) -> None:
         """An arm request: ``disarmed`` -> ``aligning`` (already aligning or armed: nothing)."""
-        if self.state == DISARMED:
-            self._go(ALIGNING, "arm requested", now_s)
+        src = self.s[A_STATE]
+        arming_arm(self.s, now_s)
+        self.keep(src, now_s)
 
     def disarm(self, why: str, now_s: float) -> None:
         """Uncouple now (a request, a fault); nothing when already disarmed (or in mode auto)."""
-        if self.state != DISARMED and not self.auto:
-            self._go(DISARMED, why, now_s)
+        if self.s[A_STATE] != _DISARMED and not self.auto:
+            self._go(_DISARMED, W_GIVEN, now_s, why)
 
     def aligned(self, now_s: float, error_deg: float) -> None:
         """The slave's reference has reached the master's and the arm is ``error_deg`` off it."""
-        if self.state == ALIGNING and abs(error_deg) <= self.params.align_deg:
-            self._go(ARMED, f"aligned within {abs(error_deg):.2f} deg", now_s)
+        src = self.s[A_STATE]
+        arming_aligned(self.c, self.s, now_s, error_deg)
+        self.keep(src, now_s)
 
     def peer(self, code: int, now_s: float, peer_name: str, delay_s: float) -> None:
         """The peer's state as its newest fresh sample says (the master follows the slave's);
         ``delay_s`` is how old that sample may be (an aligning station waits that long, and one
         second more, for the peer's samples to say it heard the arm request too)."""
-        if self.auto:
-            return
-        if code == CODE[DISARMED] and self.state != DISARMED:
-            if self.state == ARMED or now_s - self.entered_s > delay_s + 1.0:
-                self._go(DISARMED, f"the {peer_name} is disarmed", now_s)
-        elif code == CODE[ARMED] and self.state == ALIGNING and peer_name == "slave":
-            self._go(ARMED, "the slave aligned and armed", now_s)
+        src = self.s[A_STATE]
+        arming_peer(self.c, self.s, code, now_s, peer_name == "slave", delay_s)
+        self.keep(src, now_s, peer_name)
 
     def watch(self, now_s: float, dt: float, delta_p_bar: float, dp_max_bar: float, w_j: float) -> None:
         """This tick's watchdog signals (only while armed, and never in mode auto)."""
-        if self.auto:
+        src = self.s[A_STATE]
+        self._room()
+        arming_watch(self.c, self.s, self.wt, self.wv, now_s, dt, delta_p_bar, dp_max_bar, w_j)
+        self.keep(src, now_s, dp_max_bar=dp_max_bar)
+
+    def _room(self) -> None:
+        """A full ring doubles (in order, head first) before the kernel pushes onto it."""
+        cap, count = len(self.wt), int(self.s[A_COUNT])
+        if count < cap:
             return
-        if self.state == ALIGNING and now_s - self.entered_s > self.params.align_timeout_s:
-            self._go(DISARMED, f"not aligned within {self.params.align_timeout_s:g} s", now_s)
+        head = int(self.s[A_HEAD])
+        order = [(head + i) % cap for i in range(count)]
+        self.wt = [self.wt[i] for i in order] + [0.0] * cap
+        self.wv = [self.wv[i] for i in order] + [0.0] * cap
+        self.s[A_HEAD] = 0.0
+
+    def keep(self, src: float, now_s: float, peer_name: str = "", dp_max_bar: float = 0.0) -> None:
+        """Word and keep the transition the kernel just reported (if it did), from the state ``src``."""
+        moved = self.s[A_MOVED]
+        if moved == 0.0:
             return
-        if self.state != ARMED:
-            return
-        p = self.params
-        self._saturated_s = self._saturated_s + dt if abs(delta_p_bar) >= 0.99 * dp_max_bar else 0.0
-        if self._saturated_s >= p.saturation_s:
-            self._go(DISARMED, f"pressure difference at its limit ({dp_max_bar:g} bar) for {p.saturation_s:g} s", now_s)
-            return
-        if math.isfinite(w_j):
-            w = self._w  # the window's running maximum of W: a deque of decreasing values
-            while w and w[-1][1] <= w_j:
-                w.pop()
-            w.append((now_s, w_j))
-            while w[0][0] < now_s - p.window_s:
-                w.popleft()
-            top = w[0][1]
-            if top - w_j > p.generated_j:
-                self._go(
-                    DISARMED,
-                    f"the channel generated {top - w_j:.2f} J within {p.window_s:g} s (limit {p.generated_j:g})",
-                    now_s,
-                )
+        p, why, detail = self.params, int(self.s[A_WHY]), self.s[A_DETAIL]
+        words = {
+            W_ARM: "arm requested",
+            W_ALIGNED: f"aligned within {detail:.2f} deg",
+            W_PEER: f"the {peer_name} is disarmed",
+            W_SLAVE_ARMED: "the slave aligned and armed",
+            W_TIMEOUT: f"not aligned within {p.align_timeout_s:g} s",
+            W_SATURATED: f"pressure difference at its limit ({dp_max_bar:g} bar) for {p.saturation_s:g} s",
+            W_GENERATED: f"the channel generated {detail:.2f} J within {p.window_s:g} s (limit {p.generated_j:g})",
+        }[why]
+        self._keep(src, moved - 1.0, words, now_s)
 
     def take(self) -> list[Transition]:
         """The transitions since the last call, oldest first."""
@@ -179,9 +304,12 @@ class ArmingMachine:
         self.transitions.clear()
         return out
 
-    def _go(self, dst: str, why: str, now_s: float) -> None:
-        self.transitions.append(Transition(self.state, dst, why, now_s))
-        self.state, self.why, self.entered_s = dst, why, now_s
-        self.changes += 1
-        self._saturated_s = 0.0
-        self._w.clear()
+    def _go(self, dst: float, why: int, now_s: float, words: str = "arm requested") -> None:
+        src = self.s[A_STATE]
+        _go(self.s, dst, why, 0.0, now_s)
+        self._keep(src, dst, words, now_s)
+
+    def _keep(self, src: float, dst: float, words: str, now_s: float) -> None:
+        self.transitions.append(Transition(STATES[int(src)], STATES[int(dst)], words, now_s))
+        self.why = words
+        self.s[A_MOVED] = 0.0

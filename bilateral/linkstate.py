@@ -28,6 +28,8 @@ import collections
 import dataclasses
 from typing import Any
 
+from .kernels import State, jitable
+
 WAITING, OK, LOST = "waiting", "ok", "lost"
 STATES = (WAITING, OK, LOST)
 
@@ -50,62 +52,110 @@ class Transition:
         return {"from": self.src, "to": self.dst, "why": self.why, "trips": self.trips}
 
 
+# the machine's state: its state's number (STATES' order), trips, joined, a rejoin asked for,
+# and the transition this call took (its destination's number + 1 and the reason's; 0: none)
+L_STATE, L_TRIPS, L_JOINED, L_REJOIN, L_MOVED, L_WHY = range(6)
+L_WAITING, L_OK, L_LOST = 0.0, 1.0, 2.0
+WHY = ("fresh", "stale", "stalled")
+
+
+@jitable
+def _go(s: State, dst: float, why: float) -> None:
+    if s[L_STATE] == L_OK and dst == L_LOST:
+        s[L_TRIPS] += 1.0
+    s[L_STATE] = dst
+    s[L_MOVED], s[L_WHY] = dst + 1.0, why
+
+
+@jitable
+def link_sample(s: State, fresh: bool) -> bool:
+    """:meth:`LinkMachine.sample` on the machine's state; returns ``fresh``."""
+    s[L_MOVED] = 0.0
+    was_ok = s[L_STATE] == L_OK
+    if fresh:
+        if not was_ok:
+            _go(s, L_OK, 0.0)
+    elif was_ok:
+        _go(s, L_LOST, 1.0)
+    s[L_JOINED] = 1.0 if fresh and (not was_ok or s[L_REJOIN] != 0.0) else 0.0
+    s[L_REJOIN] = 0.0
+    return fresh
+
+
+@jitable
+def link_idle(s: State) -> None:
+    """:meth:`LinkMachine.idle` on the machine's state."""
+    s[L_MOVED] = 0.0
+    s[L_JOINED] = 0.0
+    s[L_REJOIN] = 1.0
+
+
 class LinkMachine:
-    """The link's state (``waiting``/``ok``/``lost``), its trips and the transitions taken."""
+    """The link's state (``waiting``/``ok``/``lost``), its trips and the transitions taken.
+
+    The machine is a kernel (:func:`link_sample`, :func:`link_idle`) on the state ``s``; this class
+    keeps the transitions it reports, with their times, for a publisher."""
 
     def __init__(self) -> None:
         self.transitions: collections.deque[Transition] = collections.deque(maxlen=_KEPT)
+        self.s = [0.0] * 6
         self.reset()
 
     def reset(self) -> None:
         """Forget the peer: ``waiting``, no trips."""
-        self.state = WAITING
-        self.trips = 0
-        self.joined = False  # this tick entered ``ok`` (or a rejoin was asked for)
-        self._rejoin = False
+        s = self.s
+        s[L_STATE], s[L_TRIPS], s[L_JOINED], s[L_REJOIN], s[L_MOVED] = L_WAITING, 0.0, 0.0, 0.0, 0.0
+
+    @property
+    def state(self) -> str:
+        return STATES[int(self.s[L_STATE])]
+
+    @property
+    def trips(self) -> int:
+        return int(self.s[L_TRIPS])
+
+    @property
+    def joined(self) -> bool:
+        """This tick entered ``ok`` (or a rejoin was asked for)."""
+        return self.s[L_JOINED] != 0.0
 
     @property
     def ok(self) -> bool:
-        return self.state == OK
+        return self.s[L_STATE] == L_OK
 
     def sample(self, fresh: bool, now_s: float) -> bool:
         """This tick's verdict on the newest peer sample; returns ``fresh``. Sets :attr:`joined`
         when the link enters ``ok`` now (or :meth:`rejoin` asked for it)."""
-        was_ok = self.state == OK
-        if fresh:
-            if not was_ok:
-                self._go(OK, "fresh", now_s)
-        elif was_ok:
-            self._go(LOST, "stale", now_s)
-        self.joined = fresh and (not was_ok or self._rejoin)
-        self._rejoin = False
+        src = self.s[L_STATE]
+        link_sample(self.s, fresh)
+        self.keep(src, now_s)
         return fresh
+
+    def keep(self, src: float, now_s: float) -> None:
+        """Keep the transition the kernel just reported (if it did), from the state ``src``."""
+        moved = self.s[L_MOVED]
+        if moved != 0.0:
+            why = WHY[int(self.s[L_WHY])]
+            self.transitions.append(Transition(STATES[int(src)], STATES[int(moved) - 1], why, now_s, self.trips))
 
     def idle(self) -> None:
         """A tick with no peer sample at all (before the first one arrives): the state stays, and
         the next fresh sample is an entry."""
-        self.joined = False
-        self._rejoin = True
+        link_idle(self.s)
 
     def stall(self, now_s: float) -> None:
         """This station's own loop did not run for longer than the link timeout."""
-        if self.state == OK:
-            self._go(LOST, "stalled", now_s)
+        if self.s[L_STATE] == L_OK:
+            _go(self.s, L_LOST, 2.0)
+            self.keep(L_OK, now_s)
 
     def rejoin(self) -> None:
         """Treat the next fresh sample as an entry into ``ok`` (the slave glides onto it), e.g.
         after a change of coupling, whose reference may differ from the last one."""
-        self._rejoin = True
+        self.s[L_REJOIN] = 1.0
 
     def take(self) -> list[Transition]:
         """The transitions since the last call, oldest first."""
         out = list(self.transitions)
         self.transitions.clear()
         return out
-
-    def _go(self, dst: str, why: str, now_s: float) -> None:
-        src = self.state
-        if src == OK and dst == LOST:
-            self.trips += 1
-        self.state = dst
-        self.transitions.append(Transition(src, dst, why, now_s, self.trips))

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bilateral import controllers, coupling, filters, kernels, observers, trajectories
+from bilateral import arming, controllers, coupling, filters, kernels, linkstate, observers, trajectories
 from bilateral.config import SimConfig
 from bilateral.coupling import COUPLINGS
 from bilateral.environment import NoLoad, Wall, wall_preset
@@ -354,3 +354,60 @@ def test_the_couplings_compiled_and_plain_are_bit_identical_over_hostile_inputs(
         canonical = [np.where(np.isnan(o), np.nan, o) for o in (out_plain, out_compiled)]
         for j in range(width):
             assert canonical[0][:, j].tobytes() == canonical[1][:, j].tobytes(), (kind, j)
+
+
+def _drive_machines(ls, ac, as_, wt, wv, x, out):  # type: ignore[no-untyped-def]
+    """The link and arming machines over a stream of signals ``x`` (fresh or idle, the peer's
+    arming code, an alignment error, the valve command, W, the time); their state each tick."""
+    for i in range(x.shape[0]):
+        now = x[i, 5]
+        if x[i, 0] < 0.0:
+            linkstate.link_idle(ls)
+        else:
+            linkstate.link_sample(ls, x[i, 0] != 0.0)
+        if x[i, 2] > 6.0:  # an arm request now and then
+            arming.arming_arm(as_, now)
+        arming.arming_peer(ac, as_, x[i, 1], now, x[i, 6] != 0.0, 0.1)
+        arming.arming_aligned(ac, as_, now, x[i, 2])
+        arming.arming_watch(ac, as_, wt, wv, now, 0.005, x[i, 3], 3.0, x[i, 4])
+        for j in range(len(ls)):
+            out[i, j] = ls[j]
+        for j in range(len(as_)):
+            out[i, len(ls) + j] = as_[j]
+
+
+@needs_numba
+def test_the_link_and_arming_machines_compiled_and_plain_are_bit_identical() -> None:
+    """The link machine and the arming machine (its watchdog's energy window included) are kernels:
+    plain and compiled, 6,000 ticks of hostile signals (flapping freshness, every peer code, large
+    alignment errors, saturated valves, W falling, NaN) take the same transitions on the same ticks."""
+    from bilateral.arming import ArmingMachine, ArmingParams
+
+    rng = np.random.default_rng(3)
+    n = 6000
+    x = np.zeros((n, 7))
+    x[:, 0] = rng.choice([1.0, 1.0, 1.0, 0.0, -1.0], n)
+    x[:, 1] = rng.choice([0.0, 1.0, 2.0, 2.0, 2.0], n)
+    x[:, 2] = rng.normal(0.0, 3.0, n)
+    x[:, 3] = rng.choice([0.5, 3.0, -3.0], n)
+    x[:, 4] = -np.cumsum(rng.exponential(0.002, n)) + np.where(rng.random(n) < 0.01, math.nan, 0.0)
+    x[:, 5] = np.arange(n) * 0.005
+    x[:, 6] = rng.random(n) < 0.5
+    outs = []
+    for compiled in (False, True):
+        link = linkstate.LinkMachine()
+        arm = ArmingMachine(ArmingParams(mode="explicit", saturation_s=0.05, generated_j=0.2, window_s=0.5))
+        arm.arm(0.0)
+        out = np.zeros((n, len(link.s) + len(arm.s)))
+        if compiled:
+            f64 = np.float64
+            wt, wv = np.zeros(int(0.5 / 0.005) + 2), np.zeros(int(0.5 / 0.005) + 2)
+            drive = kernels.compile_kernel(_drive_machines, cache=False)
+            drive(np.array(link.s, f64), arm.c, np.array(arm.s, f64), wt, wv, x, out)
+        else:
+            arm.wt, arm.wv = [0.0] * 102, [0.0] * 102
+            _drive_machines(link.s, arm.c, arm.s, arm.wt, arm.wv, _Floats(x), out)
+        outs.append(out)
+    changes = outs[0][-1, len(linkstate.LinkMachine().s) + arming.A_CHANGES]
+    assert changes > 20, changes  # the arming machine went round many times
+    assert outs[0].tobytes() == outs[1].tobytes()
