@@ -238,6 +238,12 @@ KTHETA, KOMEGA, KP00, KP01, KP11, KPRIMED = range(6)
 
 
 @jitable
+def kalman_reset(r: float, s: State) -> None:
+    """:meth:`KalmanVelocity.reset` on its state."""
+    s[KTHETA], s[KOMEGA], s[KP00], s[KP01], s[KP11], s[KPRIMED] = 0.0, 0.0, r, 0.0, 1.0, 0.0
+
+
+@jitable
 def kalman_step(sigma_a: float, r: float, s: State, theta_rad: float, dt: float) -> float:
     """:meth:`KalmanVelocity.step`: the filtered rate after a new angle."""
     if s[KPRIMED] == 0.0:
@@ -282,8 +288,7 @@ class KalmanVelocity:
 
     def reset(self) -> None:
         """Forget the state."""
-        s = self.s
-        s[KTHETA], s[KOMEGA], s[KP00], s[KP01], s[KP11], s[KPRIMED] = 0.0, 0.0, self.r, 0.0, 1.0, 0.0
+        kalman_reset(self.r, self.s)
 
     def step(self, theta_rad: float, dt: float) -> float:
         """Filtered rate [rad/s] after a new angle sample."""

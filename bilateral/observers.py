@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Protocol
+from typing import Any, Protocol
 
-from .filters import KalmanVelocity
+from .filters import KalmanVelocity, kalman_reset, kalman_step
 from .kernels import State, jitable, state_field
 from .model import NominalParams
 from .params import Params, param
@@ -112,7 +112,7 @@ def afob_stability(p: AfobParams, dt: float) -> list[tuple[str, str]]:
 # the AFOB's state: sigma*, Lambda*, x2*, Upsilon1, Upsilon2, kappa^-1, tau_hat
 ASIG, ALAM, AX2, AUPS1, AUPS2, AKINV, ATAU = range(7)
 # its constants: m, a, eta, delta, and the nominal model's J, C, K
-AM, AA, AETA, ADELTA, AJ, AC, AK = range(7)
+AM, AA, AETA, ADELTA, AJ, AC, AK, AKAPPA0 = range(8)
 
 
 @jitable
@@ -140,6 +140,14 @@ def afob_step(c: tuple[float, ...], s: State, x1: float, x2: float, tau_nm: floa
     return s[ATAU]
 
 
+@jitable
+def afob_reset(c: tuple[float, ...], s: State, tau0_nm: float) -> None:
+    """:meth:`Afob.reset` on its constants and state."""
+    s[ASIG] = s[ALAM] = s[AX2] = s[AUPS1] = s[AUPS2] = 0.0
+    s[AKINV] = 1.0 / c[AKAPPA0]
+    s[ATAU] = tau0_nm
+
+
 class Afob:
     """Adaptive force observer (eqs. 8-22), forward-Euler at the control period.
 
@@ -158,6 +166,7 @@ class Afob:
             float(self.mbar),
             float(self.cbar),
             float(self.kbar),
+            float(params.kappa0),
         )
         self.s = [0.0] * 7
         self.reset()
@@ -172,10 +181,7 @@ class Afob:
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
-        s = self.s
-        s[ASIG] = s[ALAM] = s[AX2] = s[AUPS1] = s[AUPS2] = 0.0
-        s[AKINV] = 1.0 / self.p.kappa0
-        s[ATAU] = tau0_nm
+        afob_reset(self.c, self.s, tau0_nm)
 
     def step(self, sample: JointSample, dt: float) -> float:
         return afob_step(self.c, self.s, sample.theta_rad, sample.omega_rad_s, sample.tau_nm, dt)
@@ -202,6 +208,12 @@ def lowpass_step(
     return s[LTAU]
 
 
+@jitable
+def lowpass_reset(s: State, tau0_nm: float) -> None:
+    """:meth:`InverseModelLowPass.reset` on its state."""
+    s[LTAU], s[LWPREV], s[LPRIMED] = tau0_nm, 0.0, 0.0
+
+
 class InverseModelLowPass:
     """The discretisation NDO and RTOB share: a first-order low-pass of the inverse model.
 
@@ -226,8 +238,7 @@ class InverseModelLowPass:
 
     def reset(self, tau0_nm: float = 0.0) -> None:
         """Back to the initial state, the estimate starting at ``tau0_nm``."""
-        s = self.s
-        s[LTAU], s[LWPREV], s[LPRIMED] = tau0_nm, 0.0, 0.0
+        lowpass_reset(self.s, tau0_nm)
 
     def step(self, tau_nm: float, theta_rad: float, omega_rad_s: float, dt: float) -> float:
         """Advance one period with this tick's torque, angle and velocity; returns tau_hat [N m]."""
@@ -336,14 +347,110 @@ class ObserverParams(Params):
     rtob: RtobParams = RtobParams()
 
 
+# the bank's estimates, in OBSERVERS' order
+B_AFOB, B_NDO, B_RTOB = range(3)
+
+
+@jitable
+def bank_step(
+    ac: tuple[float, ...],
+    as_: State,
+    nc: tuple[float, ...],
+    ns: State,
+    kc: tuple[float, float],
+    ks: State,
+    rc: tuple[float, ...],
+    rs: State,
+    est: State,
+    theta: float,
+    omega: float,
+    tau: float,
+    dt: float,
+) -> None:
+    """:meth:`ObserverBank.step`: every observer on the same sample, the estimates into ``est``."""
+    est[B_AFOB] = afob_step(ac, as_, theta, omega, tau, dt)
+    est[B_NDO] = lowpass_step(nc, ns, tau, theta, omega, dt)
+    w = kalman_step(kc[0], kc[1], ks, theta, dt)
+    est[B_RTOB] = lowpass_step(rc, rs, tau, theta, w, dt)
+
+
+@jitable
+def bank_recover(
+    ac: tuple[float, ...], as_: State, ns: State, kc: tuple[float, float], ks: State, rs: State, est: State
+) -> int:
+    """:meth:`ObserverBank.recover`: restart every observer whose estimate is not finite; how many."""
+    bad = 0
+    if not math.isfinite(est[B_AFOB]):
+        afob_reset(ac, as_, 0.0)
+        est[B_AFOB] = 0.0
+        bad += 1
+    if not math.isfinite(est[B_NDO]):
+        lowpass_reset(ns, 0.0)
+        est[B_NDO] = 0.0
+        bad += 1
+    if not math.isfinite(est[B_RTOB]):
+        kalman_reset(kc[1], ks)
+        lowpass_reset(rs, 0.0)
+        est[B_RTOB] = 0.0
+        bad += 1
+    return bad
+
+
+class Estimates:
+    """The bank's estimates by observer name (a view of its ``est`` list)."""
+
+    __slots__ = ("est",)
+
+    def __init__(self, est: State) -> None:
+        self.est = est
+
+    def __getitem__(self, name: str) -> float:
+        return float(self.est[OBSERVERS.index(name)])
+
+    def __setitem__(self, name: str, x: float) -> None:
+        self.est[OBSERVERS.index(name)] = x
+
+    def keys(self) -> tuple[str, ...]:
+        return OBSERVERS
+
+    def values(self) -> list[float]:
+        return [float(x) for x in self.est]
+
+    def items(self) -> list[tuple[str, float]]:
+        return list(zip(OBSERVERS, self.values(), strict=True))
+
+    def __iter__(self) -> Any:
+        return iter(OBSERVERS)
+
+    def __len__(self) -> int:
+        return len(OBSERVERS)
+
+
 class ObserverBank:
-    """All three observers stepped on the same samples, so their estimates compare on equal data."""
+    """All three observers stepped on the same samples, so their estimates compare on equal data
+    (:func:`bank_step`)."""
 
     def __init__(self, params: ObserverParams, nominal: NominalParams, encoder_quantum_rad: float) -> None:
         self.afob = Afob(params.afob, nominal)
         self.ndo = Ndo(params.ndo, nominal)
         self.rtob = Rtob(params.rtob, nominal, encoder_quantum_rad)
-        self.estimates = {"afob": 0.0, "ndo": 0.0, "rtob": 0.0}
+        self.est = [0.0, 0.0, 0.0]
+        self.estimates = Estimates(self.est)
+
+    def kernel_args(self) -> tuple[Any, ...]:
+        """What :func:`bank_step` takes before the sample: every observer's constants and state."""
+        kf = self.rtob.kf
+        return (
+            self.afob.c,
+            self.afob.s,
+            self.ndo.core.c,
+            self.ndo.core.s,
+            (kf.sigma_a, kf.r),
+            kf.s,
+            self.rtob.core.c,
+            self.rtob.core.s,
+            self.est,
+        )
 
     def reset(self, start: dict[str, float] | None = None) -> None:
         """Reset every observer, each estimate starting at ``start[name]`` (default 0)."""
@@ -351,20 +458,15 @@ class ObserverBank:
         self.afob.reset(start.get("afob", 0.0))
         self.ndo.reset(start.get("ndo", 0.0))
         self.rtob.reset(start.get("rtob", 0.0))
-        self.estimates = {n: start.get(n, 0.0) for n in OBSERVERS}
+        self.est[:] = [start.get(n, 0.0) for n in OBSERVERS]
 
     def recover(self) -> int:
         """Restart every observer whose estimate is not finite (from 0); how many were."""
-        bad = [n for n, v in self.estimates.items() if not math.isfinite(v)]
-        for n in bad:
-            getattr(self, n).reset(0.0)
-            self.estimates[n] = 0.0
-        return len(bad)
+        a, as_, _, ns, kc, ks, _, rs, est = self.kernel_args()
+        return bank_recover(a, as_, ns, kc, ks, rs, est)
 
-    def step(self, sample: JointSample, dt: float) -> dict[str, float]:
-        """Step every observer; returns name -> tau_hat [N m] (the same dict, updated)."""
-        est = self.estimates
-        est["afob"] = self.afob.step(sample, dt)
-        est["ndo"] = self.ndo.step(sample, dt)
-        est["rtob"] = self.rtob.step(sample, dt)
-        return est
+    def step(self, sample: JointSample, dt: float) -> Estimates:
+        """Step every observer; returns name -> tau_hat [N m] (the same view, updated)."""
+        a, as_, n, ns, kc, ks, r, rs, est = self.kernel_args()
+        bank_step(a, as_, n, ns, kc, ks, r, rs, est, sample.theta_rad, sample.omega_rad_s, sample.tau_nm, dt)
+        return self.estimates
