@@ -94,9 +94,12 @@ class Transition:
 
 
 # the machine's state: its state's number (CODE), when it entered it, transitions so far, how long
-# the valves have been saturated, the energy window's ring (its head and count), and the transition
-# this call took (its destination's number + 1, the reason's number, the figure the reason gives)
-A_STATE, A_ENTERED, A_CHANGES, A_SAT, A_HEAD, A_COUNT, A_MOVED, A_WHY, A_DETAIL = range(9)
+# the valves have been saturated, the energy window's ring (its head and count), and the log of the
+# transitions taken since the class last took them (how many, then per transition: from, to, the
+# reason's number, the figure the reason gives; a station's tick may take up to three)
+A_STATE, A_ENTERED, A_CHANGES, A_SAT, A_HEAD, A_COUNT, A_LOGGED = range(7)
+A_LOG, LOG_KEPT = 7, 4
+N_ARMING = A_LOG + 4 * LOG_KEPT
 # its constants: mode auto (1.0) or explicit, align_deg, align_timeout_s, saturation_s, generated_j, window_s
 AC_AUTO, AC_ALIGN, AC_TIMEOUT, AC_SAT, AC_GEN, AC_WINDOW = range(6)
 # the reasons a kernel reports (the class words them; a request's own reason is the caller's)
@@ -106,7 +109,11 @@ _DISARMED, _ALIGNING, _ARMED = 0.0, 1.0, 2.0
 
 @jitable
 def _go(s: State, dst: float, why: float, detail: float, now_s: float) -> None:
-    s[A_MOVED], s[A_WHY], s[A_DETAIL] = dst + 1.0, why, detail
+    n = int(s[A_LOGGED])
+    if n < LOG_KEPT:
+        i = A_LOG + 4 * n
+        s[i], s[i + 1], s[i + 2], s[i + 3] = s[A_STATE], dst, why, detail
+        s[A_LOGGED] = n + 1.0
     s[A_STATE], s[A_ENTERED] = dst, now_s
     s[A_CHANGES] += 1.0
     s[A_SAT] = 0.0
@@ -116,7 +123,6 @@ def _go(s: State, dst: float, why: float, detail: float, now_s: float) -> None:
 @jitable
 def arming_arm(s: State, now_s: float) -> None:
     """:meth:`ArmingMachine.arm` on the machine's state."""
-    s[A_MOVED] = 0.0
     if s[A_STATE] == _DISARMED:
         _go(s, _ALIGNING, W_ARM, 0.0, now_s)
 
@@ -124,7 +130,6 @@ def arming_arm(s: State, now_s: float) -> None:
 @jitable
 def arming_peer(c: tuple[float, ...], s: State, code: float, now_s: float, from_slave: bool, delay_s: float) -> None:
     """:meth:`ArmingMachine.peer` on the machine's state (``from_slave``: the peer is the slave)."""
-    s[A_MOVED] = 0.0
     if c[AC_AUTO] != 0.0:
         return
     st = s[A_STATE]
@@ -138,7 +143,6 @@ def arming_peer(c: tuple[float, ...], s: State, code: float, now_s: float, from_
 @jitable
 def arming_aligned(c: tuple[float, ...], s: State, now_s: float, error_deg: float) -> None:
     """:meth:`ArmingMachine.aligned` on the machine's state."""
-    s[A_MOVED] = 0.0
     if s[A_STATE] == _ALIGNING and abs(error_deg) <= c[AC_ALIGN]:
         _go(s, _ARMED, W_ALIGNED, abs(error_deg), now_s)
 
@@ -157,7 +161,6 @@ def arming_watch(
 ) -> None:
     """:meth:`ArmingMachine.watch` on the machine's state; ``wt``, ``wv``: the ring of the energy
     window's running maxima (times, values), as long as the window holds ticks."""
-    s[A_MOVED] = 0.0
     if c[AC_AUTO] != 0.0:
         return
     if s[A_STATE] == _ALIGNING and now_s - s[A_ENTERED] > c[AC_TIMEOUT]:
@@ -208,10 +211,10 @@ class ArmingMachine:
                 params.window_s,
             )
         )
-        self.s = [0.0] * 9
+        self.s = [0.0] * N_ARMING
         self.s[A_STATE] = _ARMED if params.mode == "auto" else _DISARMED
         self.why = "armed from the start (mode auto)" if self.state == ARMED else "started disarmed"
-        self.wt, self.wv = [0.0] * 64, [0.0] * 64  # (grown as the window fills: see _room)
+        self.wt, self.wv = [0.0] * 64, [0.0] * 64  # (grown as the window fills: see room)
 
     @property
     def state(self) -> str:
@@ -240,9 +243,8 @@ class ArmingMachine:
 
     def arm(self, now_s: float) -> None:
         """An arm request: ``disarmed`` -> ``aligning`` (already aligning or armed: nothing)."""
-        src = self.s[A_STATE]
         arming_arm(self.s, now_s)
-        self.keep(src, now_s)
+        self.keep(now_s)
 
     def disarm(self, why: str, now_s: float) -> None:
         """Uncouple now (a request, a fault); nothing when already disarmed (or in mode auto)."""
@@ -251,26 +253,23 @@ class ArmingMachine:
 
     def aligned(self, now_s: float, error_deg: float) -> None:
         """The slave's reference has reached the master's and the arm is ``error_deg`` off it."""
-        src = self.s[A_STATE]
         arming_aligned(self.c, self.s, now_s, error_deg)
-        self.keep(src, now_s)
+        self.keep(now_s)
 
     def peer(self, code: int, now_s: float, peer_name: str, delay_s: float) -> None:
         """The peer's state as its newest fresh sample says (the master follows the slave's);
         ``delay_s`` is how old that sample may be (an aligning station waits that long, and one
         second more, for the peer's samples to say it heard the arm request too)."""
-        src = self.s[A_STATE]
         arming_peer(self.c, self.s, code, now_s, peer_name == "slave", delay_s)
-        self.keep(src, now_s, peer_name)
+        self.keep(now_s, peer_name)
 
     def watch(self, now_s: float, dt: float, delta_p_bar: float, dp_max_bar: float, w_j: float) -> None:
         """This tick's watchdog signals (only while armed, and never in mode auto)."""
-        src = self.s[A_STATE]
-        self._room()
+        self.room()
         arming_watch(self.c, self.s, self.wt, self.wv, now_s, dt, delta_p_bar, dp_max_bar, w_j)
-        self.keep(src, now_s, dp_max_bar=dp_max_bar)
+        self.keep(now_s, dp_max_bar=dp_max_bar)
 
-    def _room(self) -> None:
+    def room(self) -> None:
         """A full ring doubles (in order, head first) before the kernel pushes onto it."""
         cap, count = len(self.wt), int(self.s[A_COUNT])
         if count < cap:
@@ -281,22 +280,23 @@ class ArmingMachine:
         self.wv = [self.wv[i] for i in order] + [0.0] * cap
         self.s[A_HEAD] = 0.0
 
-    def keep(self, src: float, now_s: float, peer_name: str = "", dp_max_bar: float = 0.0) -> None:
-        """Word and keep the transition the kernel just reported (if it did), from the state ``src``."""
-        moved = self.s[A_MOVED]
-        if moved == 0.0:
-            return
-        p, why, detail = self.params, int(self.s[A_WHY]), self.s[A_DETAIL]
-        words = {
-            W_ARM: "arm requested",
-            W_ALIGNED: f"aligned within {detail:.2f} deg",
-            W_PEER: f"the {peer_name} is disarmed",
-            W_SLAVE_ARMED: "the slave aligned and armed",
-            W_TIMEOUT: f"not aligned within {p.align_timeout_s:g} s",
-            W_SATURATED: f"pressure difference at its limit ({dp_max_bar:g} bar) for {p.saturation_s:g} s",
-            W_GENERATED: f"the channel generated {detail:.2f} J within {p.window_s:g} s (limit {p.generated_j:g})",
-        }[why]
-        self._keep(src, moved - 1.0, words, now_s)
+    def keep(self, now_s: float, peer_name: str = "", dp_max_bar: float = 0.0) -> None:
+        """Word and keep the transitions the kernels logged (at ``now_s``), and empty the log."""
+        s, p = self.s, self.params
+        for k in range(int(s[A_LOGGED])):
+            i = A_LOG + 4 * k
+            src, dst, why, detail = s[i], s[i + 1], int(s[i + 2]), s[i + 3]
+            words = {
+                W_ARM: "arm requested",
+                W_ALIGNED: f"aligned within {detail:.2f} deg",
+                W_PEER: f"the {peer_name} is disarmed",
+                W_SLAVE_ARMED: "the slave aligned and armed",
+                W_TIMEOUT: f"not aligned within {p.align_timeout_s:g} s",
+                W_SATURATED: f"pressure difference at its limit ({dp_max_bar:g} bar) for {p.saturation_s:g} s",
+                W_GENERATED: f"the channel generated {detail:.2f} J within {p.window_s:g} s (limit {p.generated_j:g})",
+            }[why]
+            self._keep(src, dst, words, now_s)
+        s[A_LOGGED] = 0.0
 
     def take(self) -> list[Transition]:
         """The transitions since the last call, oldest first."""
@@ -304,12 +304,13 @@ class ArmingMachine:
         self.transitions.clear()
         return out
 
-    def _go(self, dst: float, why: int, now_s: float, words: str = "arm requested") -> None:
+    def _go(self, dst: float, why: int, now_s: float, words: str) -> None:
+        self.keep(now_s)
         src = self.s[A_STATE]
         _go(self.s, dst, why, 0.0, now_s)
+        self.s[A_LOGGED] = 0.0
         self._keep(src, dst, words, now_s)
 
     def _keep(self, src: float, dst: float, words: str, now_s: float) -> None:
         self.transitions.append(Transition(STATES[int(src)], STATES[int(dst)], words, now_s))
         self.why = words
-        self.s[A_MOVED] = 0.0
