@@ -2,13 +2,13 @@
 
 A sample is hostile until bounded by physics. Every arriving sample is judged, in order:
 
-1. **Lineage** (:class:`Lineage`): the sender's ``epoch`` (a number each station draws at start) and
+1. **Lineage**: the sender's ``epoch`` (a number each station draws at start) and
    sequence. A new epoch is a restarted peer only when the current one has gone silent; an epoch
    superseded for a while is retired, so a replay of an earlier run is refused (``replayed``); a
    second live sender on the same key is refused (``foreign_epoch``); within an epoch the sequence
    grows (``out_of_order``) by no more than the fastest station could count since the last one
    (``seq_jump``), so one forged number cannot block the real samples.
-2. **Physics** (:class:`Plausibility`): each field within what the peer's rig can do (angle within
+2. **Physics**: each field within what the peer's rig can do (angle within
    the workspace, speed and acceleration within what its muscles can give, torques within twice
    what they can push), consistent with the previous sample (the angle moves as the velocity says,
    within the encoder's resolution), and the coupling fields consistent with the rest (a wave no
@@ -20,8 +20,9 @@ A sample is hostile until bounded by physics. Every arriving sample is judged, i
    stale yet their offset is steady for a second, a clock stepped (either station's) and the
    offset is re-learnt, which the station says in one line.
 
-Only a sample that passes all three reaches the delay line and the station. Whatever passes is
-still only *plausible*; the station bounds what its coupling makes of it at the actuator as well.
+All three are one kernel, :func:`door_check`. Only a sample that passes all three reaches the delay
+line and the station. Whatever passes is still only *plausible*; the station bounds what its
+coupling makes of it at the actuator as well.
 """
 
 from __future__ import annotations
@@ -30,10 +31,29 @@ import collections
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from .coupling import CODE as _CODES
+from .coupling import _max, _min
+from .kernels import Row, State, jitable, state_field
 from .link import DelayLine, Received
-from .sample import Sample
+from .sample import (
+    I_COUPLING,
+    I_E_IN,
+    I_E_OUT,
+    I_EPOCH,
+    I_MODEL_K,
+    I_MODEL_THETA,
+    I_OMEGA,
+    I_SEQ,
+    I_T,
+    I_TAU_HAT,
+    I_TAU_R,
+    I_THETA,
+    I_WAVE,
+    Sample,
+    values,
+)
 
 if TYPE_CHECKING:
     from .config import SimConfig
@@ -49,6 +69,12 @@ EPOCH_SWITCH_S = 0.1
 EPOCH_RETIRE_S = 1.0
 #: Epochs remembered as retired.
 RETIRED = 16
+WAVE_CODE, MMT_CODE = _CODES["wave"], _CODES["mmt"]
+
+
+def _int_state(i: int) -> Any:
+    """A property reading ``self.s[i]`` as an int."""
+    return property(lambda self: int(self.s[i]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +123,122 @@ class PeerLimits:
         )
 
 
+#: The reasons a sample is dropped, by their numbers in a kernel (0: accepted).
+REASONS = (
+    "",
+    "replayed",
+    "foreign_epoch",
+    "out_of_order",
+    "seq_jump",
+    "implausible_theta",
+    "implausible_omega",
+    "implausible_torque",
+    "implausible_wave",
+    "implausible_model",
+    "implausible_energy",
+    "implausible_acceleration",
+    "implausible_motion",
+    "stale",
+    "early",
+)
+(
+    OK,
+    R_REPLAYED,
+    R_FOREIGN,
+    R_ORDER,
+    R_JUMP,
+    R_THETA,
+    R_OMEGA,
+    R_TORQUE,
+    R_WAVE,
+    R_MODEL,
+    R_ENERGY,
+    R_ACCEL,
+    R_MOTION,
+    R_STALE,
+    R_EARLY,
+) = range(15)
+
+# Freshness's state: the offset (whether there is one), the arrival by the sender's clock, the two
+# lowest offsets, the last arrival (whether any), the stale streak (whether, since, lowest, highest),
+# the early offset (whether), re-learnings, the last re-learning's step
+(
+    F_HAS_OFFSET,
+    F_OFFSET,
+    F_ARRIVAL,
+    F_LO0,
+    F_LO1,
+    F_HAS_T,
+    F_T_LAST,
+    F_HAS_STREAK,
+    F_SINCE,
+    F_S_LO,
+    F_S_HI,
+    F_HAS_EARLY,
+    F_EARLY,
+    F_RELEARNED,
+    F_STEP,
+) = range(15)
+N_FRESHNESS = 15
+
+
+@jitable
+def freshness_reset(s: State) -> None:
+    """:meth:`Freshness.reset` on its state (the re-learnings stay counted)."""
+    s[F_HAS_OFFSET], s[F_OFFSET], s[F_ARRIVAL] = 0.0, 0.0, 0.0
+    s[F_LO0], s[F_LO1] = math.inf, math.inf
+    s[F_HAS_T], s[F_HAS_STREAK], s[F_HAS_EARLY] = 0.0, 0.0, 0.0
+
+
+@jitable
+def _relearn(s: State, offset_s: float, old_s: float) -> float:
+    s[F_LO0], s[F_LO1] = offset_s, offset_s
+    s[F_STEP] = offset_s - old_s
+    s[F_RELEARNED] += 1.0
+    s[F_HAS_STREAK], s[F_HAS_EARLY] = 0.0, 0.0
+    return offset_s
+
+
+@jitable
+def freshness_check(c: tuple[float, ...], s: State, sent_s: float, arrived_s: float) -> int:
+    """:meth:`Freshness.check` on its constants (max_late_s, relax_per_s, relearn_s) and state:
+    0 to accept, else :data:`R_STALE` or :data:`R_EARLY`."""
+    max_late, relax, relearn_s = c[0], c[1], c[2]
+    off = arrived_s - sent_s
+    if s[F_HAS_T] != 0.0 and arrived_s > s[F_T_LAST]:
+        up = relax * (arrived_s - s[F_T_LAST])
+        s[F_LO0] += up
+        s[F_LO1] += up
+    s[F_HAS_T], s[F_T_LAST] = 1.0, arrived_s
+    est = s[F_LO1] if math.isfinite(s[F_LO1]) else s[F_LO0]
+    if not math.isfinite(est):  # the first sample: its offset is all there is to go by
+        est = s[F_LO0] = off
+    elif off - est < -max_late:  # from the future
+        if s[F_HAS_EARLY] == 0.0 or abs(off - s[F_EARLY]) > max_late:
+            s[F_HAS_EARLY], s[F_EARLY] = 1.0, off
+            return R_EARLY
+        est = _relearn(s, off, est)
+    else:
+        s[F_HAS_EARLY] = 0.0
+        if off < s[F_LO0]:
+            s[F_LO0], s[F_LO1] = off, s[F_LO0]
+        elif off < s[F_LO1]:
+            s[F_LO1] = off
+        est = s[F_LO1] if math.isfinite(s[F_LO1]) else s[F_LO0]
+        if off - est > max_late:
+            if s[F_HAS_STREAK] == 0.0:
+                s[F_HAS_STREAK], s[F_SINCE], s[F_S_LO], s[F_S_HI] = 1.0, arrived_s, off, off
+            else:
+                s[F_S_LO], s[F_S_HI] = _min(s[F_S_LO], off), _max(s[F_S_HI], off)
+            if arrived_s - s[F_SINCE] < relearn_s or s[F_S_HI] - s[F_S_LO] > max_late:
+                return R_STALE
+            est = _relearn(s, s[F_S_LO], est)
+        s[F_HAS_STREAK] = 0.0
+    s[F_HAS_OFFSET], s[F_OFFSET] = 1.0, est
+    s[F_ARRIVAL] = sent_s + est
+    return OK
+
+
 class Freshness:
     """A sample's age by the sender's clock, with the clocks' offset learnt and re-learnt.
 
@@ -109,205 +251,218 @@ class Freshness:
     Stale samples for ``relearn_s`` whose offsets stay within ``max_late_s`` of each other are no
     backlog (a backlog drains, its offsets fall by its length) but a clock that stepped the other
     way: the offset is re-learnt from them. :attr:`relearned` counts re-learnings, :attr:`step_s`
-    says by how much the last one moved the offset.
+    says by how much the last one moved the offset. The judgement is :func:`freshness_check`.
     """
 
     def __init__(self, max_late_s: float, relax_per_s: float = 1e-3, relearn_s: float = 1.0) -> None:
         self.max_late_s = max_late_s
         self.relax_per_s = relax_per_s
         self.relearn_s = relearn_s
-        self.relearned = 0
-        self.step_s = 0.0
+        self.c = (float(max_late_s), float(relax_per_s), float(relearn_s))
+        self.s = [0.0] * N_FRESHNESS
         self.reset()
+
+    relearned = _int_state(F_RELEARNED)
+    step_s = state_field(F_STEP)
+    arrival_s = state_field(F_ARRIVAL)
+
+    @property
+    def offset_s(self) -> float | None:
+        return float(self.s[F_OFFSET]) if self.s[F_HAS_OFFSET] != 0.0 else None
 
     def reset(self) -> None:
         """Forget the sender (a new peer)."""
-        self.offset_s: float | None = None
-        self.arrival_s = 0.0
-        self._lo = [math.inf, math.inf]
-        self._t_last: float | None = None
-        self._streak: list[float] | None = None  # [since, lowest offset, highest offset]
-        self._early: float | None = None
-
-    def _relearn(self, offset_s: float, old_s: float) -> float:
-        self._lo = [offset_s, offset_s]
-        self.step_s = offset_s - old_s
-        self.relearned += 1
-        self._streak = self._early = None
-        return offset_s
+        freshness_reset(self.s)
 
     def check(self, sent_s: float, arrived_s: float) -> str | None:
         """None to accept the sample (then :attr:`arrival_s` is when it would have arrived over the
         best path: its age by the sender's clock), else ``"stale"`` or ``"early"``."""
-        off = arrived_s - sent_s
-        lo = self._lo
-        if self._t_last is not None and arrived_s > self._t_last:
-            up = self.relax_per_s * (arrived_s - self._t_last)
-            lo[0] += up
-            lo[1] += up
-        self._t_last = arrived_s
-        est = lo[1] if math.isfinite(lo[1]) else lo[0]
-        if not math.isfinite(est):  # the first sample: its offset is all there is to go by
-            est = lo[0] = off
-        elif off - est < -self.max_late_s:  # from the future
-            if self._early is None or abs(off - self._early) > self.max_late_s:
-                self._early = off
-                return "early"
-            est = self._relearn(off, est)
+        r = freshness_check(self.c, self.s, sent_s, arrived_s)
+        return REASONS[r] if r else None
+
+
+# The door's state: the lineage (the epoch, whether there is one, the last sequence and arrival, the
+# retired epochs' ring: count and head, the superseded epoch: whether, which, since when), the
+# physics (whether there is a previous sample, its arrival, the previous pair's difference velocity:
+# whether, which), the arrival the door passed on, and what happened that the station says in a line
+# (a re-learnt offset, a restarted peer); then the retired ring, then the previous sample's values.
+(
+    D_EPOCH,
+    D_HAS_EPOCH,
+    D_LAST_SEQ,
+    D_LAST_ARRIVAL,
+    D_RET_N,
+    D_RET_HEAD,
+    D_HAS_PREVIOUS,
+    D_PREVIOUS,
+    D_PREVIOUS_T,
+    D_HAS_PREV,
+    D_PREV_ARRIVAL,
+    D_HAS_RAW,
+    D_RAW,
+    D_ARRIVAL,
+    D_EV_RELEARNT,
+    D_EV_RESTART,
+) = range(16)
+D_RETIRED = 16
+D_PREV = D_RETIRED + RETIRED
+N_DOOR = D_PREV + 18
+# the door's constants (the peer's limits, then the freshness margin)
+DC_THETA, DC_TAU, DC_OMEGA, DC_ACCEL, DC_Q, DC_LAG, DC_REF_RATE, DC_POWER, DC_BUNCHING = range(9)
+
+
+@jitable
+def _retired(s: State, epoch: float) -> bool:
+    for i in range(int(s[D_RET_N])):
+        if s[D_RETIRED + (int(s[D_RET_HEAD]) + i) % RETIRED] == epoch:
+            return True
+    return False
+
+
+@jitable
+def _retire(s: State, epoch: float) -> None:
+    n, head = int(s[D_RET_N]), int(s[D_RET_HEAD])
+    if n < RETIRED:
+        s[D_RETIRED + (head + n) % RETIRED] = epoch
+        s[D_RET_N] = n + 1.0
+    else:  # the oldest is forgotten
+        s[D_RETIRED + head] = epoch
+        s[D_RET_HEAD] = (head + 1) % RETIRED
+
+
+@jitable
+def _elapsed(c: tuple[float, ...], s: State, smp: Row, arrived_s: float) -> float:
+    """Time since the previous sample by the sender's clock, but never more than the receiver
+    saw pass plus the bunching a path allows: a forged stamp buys no slack."""
+    return _min(smp[I_T] - s[D_PREV + I_T], _max(0.0, arrived_s - s[D_PREV_ARRIVAL]) + c[DC_BUNCHING])
+
+
+@jitable
+def _physics(c: tuple[float, ...], s: State, smp: Row, arrived_s: float, wave_b: float, k_max: float) -> int:
+    """The physics' judgement: 0 if the peer's rig could have sent ``smp``, else the reason."""
+    tau2 = 2.0 * c[DC_TAU]
+    theta_max = c[DC_THETA]
+    if abs(smp[I_THETA]) > theta_max:
+        return R_THETA
+    if abs(smp[I_OMEGA]) > c[DC_OMEGA]:
+        return R_OMEGA
+    if abs(smp[I_TAU_HAT]) > tau2 or abs(smp[I_TAU_R]) > tau2:
+        return R_TORQUE
+    if smp[I_COUPLING] == WAVE_CODE:
+        # u = (b omega + tau)/sqrt(2b) and v = (b omega - tau)/sqrt(2b) at a port whose velocity
+        # is within the reference's reach of the sensor's and whose torque is the estimate's or
+        # the reflected one, plus what the muscles can add
+        port = wave_b * (abs(smp[I_OMEGA]) + c[DC_REF_RATE]) + _max(abs(smp[I_TAU_HAT]), abs(smp[I_TAU_R]))
+        if abs(smp[I_WAVE]) > (port + c[DC_TAU]) / math.sqrt(2.0 * wave_b):
+            return R_WAVE
+    if smp[I_COUPLING] == MMT_CODE and smp[I_MODEL_K] != 0.0:
+        if abs(smp[I_MODEL_THETA]) > theta_max or abs(smp[I_MODEL_K]) > 2.0 * k_max:
+            return R_MODEL
+    if s[D_HAS_PREV] == 0.0 or smp[I_SEQ] <= s[D_PREV + I_SEQ]:
+        return OK
+    p = D_PREV
+    dt = _elapsed(c, s, smp, arrived_s)
+    # energies only grow, and by no more than the port's largest power in the time that passed
+    # (a clock stepped back: the time the receiver saw)
+    span = dt if dt > 0.0 else _max(0.0, arrived_s - s[D_PREV_ARRIVAL]) + c[DC_BUNCHING]
+    for now, before in ((smp[I_E_IN], s[p + I_E_IN]), (smp[I_E_OUT], s[p + I_E_OUT])):
+        if now < before or now - before > c[DC_POWER] * span + 1e-9:
+            return R_ENERGY
+    if not (0.0 < dt and dt <= CONSISTENCY_GAP_S):
+        return OK  # a gap (or a clock step, which freshness judges): no motion to compare
+    q = c[DC_Q]
+    period = dt / (smp[I_SEQ] - s[p + I_SEQ])
+    a = c[DC_ACCEL]
+    om, p_om = smp[I_OMEGA], s[p + I_OMEGA]
+    if abs(om - p_om) > a * dt + 2.0 * q / period:
+        return R_ACCEL
+    # the angle moves as fast as the (lagging, filtered) velocity says, plus what the arm can
+    # gain meanwhile and a count either way
+    speed = _max(abs(om), abs(p_om)) + a * (dt + c[DC_LAG])
+    raw = (smp[I_THETA] - s[p + I_THETA]) / dt
+    if abs(raw) > speed + 2.0 * q / dt:
+        return R_MOTION
+    if s[D_HAS_RAW] != 0.0 and abs(raw - s[D_RAW]) > a * dt + 4.0 * q / period:
+        return R_MOTION  # the angle reverses faster than the arm can accelerate
+    # (No bound on the jerk: a wall's impact reverses the acceleration within a tick, before any
+    # estimate shows its force; a fake that alternates the angle at the loop's rate is therefore
+    # held only to this acceleration bound, and at one count it is a real master's dither.)
+    return OK
+
+
+@jitable
+def door_check(
+    c: tuple[float, ...],
+    fc: tuple[float, ...],
+    s: State,
+    fs: State,
+    smp: Row,
+    arrived_s: float,
+    wave_b: float,
+    k_max: float,
+) -> int:
+    """:meth:`Door.check` on the door's constants and state and its freshness': 0 to accept (then
+    ``s[D_ARRIVAL]`` is the sample's arrival by the sender's clock), else the reason's number."""
+    s[D_EV_RELEARNT] = s[D_EV_RESTART] = 0.0
+    # the lineage
+    epoch, seq = smp[I_EPOCH], smp[I_SEQ]
+    new_epoch = False
+    if s[D_HAS_EPOCH] == 0.0 or epoch != s[D_EPOCH]:
+        if _retired(s, epoch):
+            return R_REPLAYED
+        if s[D_HAS_EPOCH] != 0.0 and arrived_s - s[D_LAST_ARRIVAL] < EPOCH_SWITCH_S:
+            return R_FOREIGN
+        new_epoch = True
+    else:
+        if seq <= s[D_LAST_SEQ]:
+            return R_ORDER
+        if seq - s[D_LAST_SEQ] > 1 + MAX_RATE_HZ * _max(0.0, arrived_s - s[D_LAST_ARRIVAL]) + 64:
+            return R_JUMP
+    if new_epoch:
+        s[D_HAS_PREV], s[D_PREV_ARRIVAL], s[D_HAS_RAW] = 0.0, 0.0, 0.0
+    reason = _physics(c, s, smp, arrived_s, wave_b, k_max)
+    if reason != OK:
+        return reason
+    if new_epoch:
+        freshness_reset(fs)
+    relearned = fs[F_RELEARNED]
+    reason = freshness_check(fc, fs, smp[I_T], arrived_s)
+    if reason != OK:
+        return reason
+    if fs[F_RELEARNED] != relearned:
+        s[D_EV_RELEARNT] = 1.0
+    if new_epoch and s[D_HAS_EPOCH] != 0.0:
+        s[D_EV_RESTART] = 1.0
+    # commit the lineage
+    if new_epoch:
+        if s[D_HAS_EPOCH] != 0.0:
+            s[D_HAS_PREVIOUS], s[D_PREVIOUS], s[D_PREVIOUS_T] = 1.0, s[D_EPOCH], arrived_s
+        s[D_HAS_EPOCH], s[D_EPOCH] = 1.0, epoch
+    elif s[D_HAS_PREVIOUS] != 0.0 and arrived_s - s[D_PREVIOUS_T] >= EPOCH_RETIRE_S:
+        _retire(s, s[D_PREVIOUS])  # the successor has been live a while: a restart
+        s[D_HAS_PREVIOUS] = 0.0
+    s[D_LAST_SEQ], s[D_LAST_ARRIVAL] = seq, arrived_s
+    # commit the physics
+    p = D_PREV
+    if s[D_HAS_PREV] != 0.0:
+        dt = _elapsed(c, s, smp, arrived_s)
+        if seq > s[p + I_SEQ] and 0.0 < dt and dt <= CONSISTENCY_GAP_S:
+            s[D_HAS_RAW], s[D_RAW] = 1.0, (smp[I_THETA] - s[p + I_THETA]) / dt
         else:
-            self._early = None
-            if off < lo[0]:
-                lo[0], lo[1] = off, lo[0]
-            elif off < lo[1]:
-                lo[1] = off
-            est = lo[1] if math.isfinite(lo[1]) else lo[0]
-            if off - est > self.max_late_s:
-                s = self._streak
-                if s is None:
-                    s = self._streak = [arrived_s, off, off]
-                else:
-                    s[1], s[2] = min(s[1], off), max(s[2], off)
-                if arrived_s - s[0] < self.relearn_s or s[2] - s[1] > self.max_late_s:
-                    return "stale"
-                est = self._relearn(s[1], est)
-            self._streak = None
-        self.offset_s = est
-        self.arrival_s = sent_s + est
-        return None
-
-
-class Lineage:
-    """The sender's epoch and sequence (see the module's docstring)."""
-
-    def __init__(self) -> None:
-        self.epoch: int | None = None
-        self.last_seq = -1
-        self.last_arrival = -math.inf
-        self.retired: collections.deque[int] = collections.deque(maxlen=RETIRED)
-        self._previous: tuple[int, float] | None = None  # (superseded epoch, when the current began)
-
-    def judge(self, s: Sample, arrived_s: float) -> tuple[str | None, bool]:
-        """(reason to drop or None, whether accepting starts a new epoch)."""
-        if s.epoch != self.epoch:
-            if s.epoch in self.retired:
-                return "replayed", False
-            if self.epoch is not None and arrived_s - self.last_arrival < EPOCH_SWITCH_S:
-                return "foreign_epoch", False
-            return None, True
-        if s.seq <= self.last_seq:
-            return "out_of_order", False
-        if s.seq - self.last_seq > 1 + MAX_RATE_HZ * max(0.0, arrived_s - self.last_arrival) + 64:
-            return "seq_jump", False
-        return None, False
-
-    def commit(self, s: Sample, arrived_s: float, new_epoch: bool) -> None:
-        if new_epoch:
-            if self.epoch is not None:
-                self._previous = (self.epoch, arrived_s)
-            self.epoch = s.epoch
-        elif self._previous is not None and arrived_s - self._previous[1] >= EPOCH_RETIRE_S:
-            self.retired.append(self._previous[0])  # the successor has been live a while: a restart
-            self._previous = None
-        self.last_seq = s.seq
-        self.last_arrival = arrived_s
-
-
-class Plausibility:
-    """Each field within the peer's physics, and consistent with the previous sample."""
-
-    def __init__(self, limits: PeerLimits, coupling: Callable[[], CouplingParams], bunching_s: float) -> None:
-        self.limits = limits
-        self.coupling = coupling
-        self.bunching_s = bunching_s
-        self.reset()
-
-    def reset(self) -> None:
-        self.prev: Sample | None = None
-        self._prev_arrival = 0.0
-        self._raw_prev: float | None = None  # the previous pair's difference velocity
-
-    def _elapsed(self, s: Sample, arrived_s: float) -> float:
-        """Time since the previous sample by the sender's clock, but never more than the receiver
-        saw pass plus the bunching a path allows: a forged stamp buys no slack."""
-        p = self.prev
-        assert p is not None
-        return min(s.t_s - p.t_s, max(0.0, arrived_s - self._prev_arrival) + self.bunching_s)
-
-    def judge(self, s: Sample, arrived_s: float) -> str | None:
-        """None if ``s`` is something the peer's rig could have sent, else the field at fault."""
-        lim = self.limits
-        tau2 = 2.0 * lim.tau_max_nm
-        if abs(s.theta_rad) > lim.theta_max_rad:
-            return "implausible_theta"
-        if abs(s.omega_rad_s) > lim.omega_max_rad_s:
-            return "implausible_omega"
-        if abs(s.tau_hat_nm) > tau2 or abs(s.tau_r_nm) > tau2:
-            return "implausible_torque"
-        reason = self._coupling_fields(s)
-        if reason is not None:
-            return reason
-        p = self.prev
-        if p is None or s.seq <= p.seq:
-            return None
-        dt = self._elapsed(s, arrived_s)
-        # energies only grow, and by no more than the port's largest power in the time that passed
-        # (a clock stepped back: the time the receiver saw)
-        span = dt if dt > 0.0 else max(0.0, arrived_s - self._prev_arrival) + self.bunching_s
-        for now, before in ((s.e_in_j, p.e_in_j), (s.e_out_j, p.e_out_j)):
-            if now < before or now - before > lim.power_max_w * span + 1e-9:
-                return "implausible_energy"
-        if not 0.0 < dt <= CONSISTENCY_GAP_S:
-            return None  # a gap (or a clock step, which freshness judges): no motion to compare
-        q = lim.quantum_rad
-        period = dt / (s.seq - p.seq)
-        a = lim.accel_max_rad_s2
-        if abs(s.omega_rad_s - p.omega_rad_s) > a * dt + 2.0 * q / period:
-            return "implausible_acceleration"
-        # the angle moves as fast as the (lagging, filtered) velocity says, plus what the arm can
-        # gain meanwhile and a count either way
-        speed = max(abs(s.omega_rad_s), abs(p.omega_rad_s)) + a * (dt + lim.lag_s)
-        raw = (s.theta_rad - p.theta_rad) / dt
-        if abs(raw) > speed + 2.0 * q / dt:
-            return "implausible_motion"
-        if self._raw_prev is not None and abs(raw - self._raw_prev) > a * dt + 4.0 * q / period:
-            return "implausible_motion"  # the angle reverses faster than the arm can accelerate
-        # (No bound on the jerk: a wall's impact reverses the acceleration within a tick, before any
-        # estimate shows its force; a fake that alternates the angle at the loop's rate is therefore
-        # held only to this acceleration bound, and at one count it is a real master's dither.)
-        return None
-
-    def _coupling_fields(self, s: Sample) -> str | None:
-        from .coupling import CODE  # (coupling imports nothing of this module)
-
-        lim = self.limits
-        c = self.coupling()
-        if s.coupling == CODE["wave"]:
-            b = c.wave.b_nms_rad
-            # u = (b omega + tau)/sqrt(2b) and v = (b omega - tau)/sqrt(2b) at a port whose velocity
-            # is within the reference's reach of the sensor's and whose torque is the estimate's or
-            # the reflected one, plus what the muscles can add
-            port = b * (abs(s.omega_rad_s) + lim.ref_rate_rad_s) + max(abs(s.tau_hat_nm), abs(s.tau_r_nm))
-            if abs(s.wave) > (port + lim.tau_max_nm) / math.sqrt(2.0 * b):
-                return "implausible_wave"
-        if s.coupling == CODE["mmt"] and s.model_k_nm_rad != 0.0:
-            if abs(s.model_theta_rad) > lim.theta_max_rad or abs(s.model_k_nm_rad) > 2.0 * c.mmt.k_max_nm_rad:
-                return "implausible_model"
-        return None
-
-    def commit(self, s: Sample, arrived_s: float) -> None:
-        p = self.prev
-        dt = self._elapsed(s, arrived_s) if p is not None else 0.0
-        self._raw_prev = (
-            (s.theta_rad - p.theta_rad) / dt
-            if p is not None and s.seq > p.seq and 0.0 < dt <= CONSISTENCY_GAP_S
-            else None
-        )
-        self.prev = s
-        self._prev_arrival = arrived_s
+            s[D_HAS_RAW] = 0.0
+    else:
+        s[D_HAS_RAW] = 0.0
+    for i in range(18):
+        s[p + i] = smp[i]
+    s[D_HAS_PREV], s[D_PREV_ARRIVAL] = 1.0, arrived_s
+    s[D_ARRIVAL] = _min(arrived_s, fs[F_ARRIVAL])
+    return OK
 
 
 class Door:
-    """Lineage, physics and freshness of every arriving sample (see the module's docstring).
+    """Lineage, physics and freshness of every arriving sample (see the module's docstring): the
+    judgement is :func:`door_check`, on the constants ``c`` and the state ``s`` (the lineage's and
+    the physics'), and :attr:`freshness`'.
 
     Args:
         limits: What the peer's rig can do.
@@ -316,41 +471,55 @@ class Door:
     """
 
     def __init__(self, limits: PeerLimits, coupling: Callable[[], CouplingParams], max_late_s: float) -> None:
-        self.lineage = Lineage()
-        self.physics = Plausibility(limits, coupling, max_late_s)
+        self.limits = limits
+        self.coupling = coupling
+        lim = limits
+        self.c = tuple(
+            float(x)
+            for x in (
+                lim.theta_max_rad,
+                lim.tau_max_nm,
+                lim.omega_max_rad_s,
+                lim.accel_max_rad_s2,
+                lim.quantum_rad,
+                lim.lag_s,
+                lim.ref_rate_rad_s,
+                lim.power_max_w,
+                max_late_s,
+            )
+        )
+        self.s = [0.0] * N_DOOR
+        self.s[D_LAST_SEQ], self.s[D_LAST_ARRIVAL] = -1.0, -math.inf
         self.freshness = Freshness(max_late_s)
         self.events: list[str] = []  # one line each, for the station's log and status
-        self.arrival_s = 0.0
+
+    arrival_s = state_field(D_ARRIVAL)
+
+    @property
+    def epoch(self) -> int | None:
+        """The sender's epoch the door follows (None before the first sample)."""
+        return int(self.s[D_EPOCH]) if self.s[D_HAS_EPOCH] != 0.0 else None
 
     def check(self, s: Sample, arrived_s: float) -> str | None:
         """None to accept ``s`` (then :attr:`arrival_s` is its arrival by the sender's clock), else
         the reason it is dropped (a counter's name)."""
-        reason, new_epoch = self.lineage.judge(s, arrived_s)
-        if reason is not None:
-            return reason
-        if new_epoch:
-            self.physics.reset()
-        reason = self.physics.judge(s, arrived_s)
-        if reason is not None:
-            return reason
-        fresh = self.freshness
-        if new_epoch:
-            fresh.reset()
-        relearned = fresh.relearned
-        reason = fresh.check(s.t_s, arrived_s)
-        if reason is not None:
-            return reason
-        if fresh.relearned != relearned:
+        c = self.coupling()
+        f = self.freshness
+        r = door_check(self.c, f.c, self.s, f.s, values(s), arrived_s, c.wave.b_nms_rad, c.mmt.k_max_nm_rad)
+        if r:
+            return REASONS[r]
+        self.say()
+        return None
+
+    def say(self) -> None:
+        """The lines for what the last accepted sample showed (a re-learnt offset, a restart)."""
+        if self.s[D_EV_RELEARNT] != 0.0:
             self.events.append(
-                f"the peer's samples arrive {fresh.step_s * 1e3:+.0f} ms from where they did "
+                f"the peer's samples arrive {self.freshness.step_s * 1e3:+.0f} ms from where they did "
                 "(a clock stepped, or the path changed): offset re-learnt"
             )
-        if new_epoch and self.lineage.epoch is not None:
+        if self.s[D_EV_RESTART] != 0.0:
             self.events.append("the peer restarted (a new epoch): following it")
-        self.lineage.commit(s, arrived_s, new_epoch)
-        self.physics.commit(s, arrived_s)
-        self.arrival_s = min(arrived_s, fresh.arrival_s)
-        return None
 
 
 class Receiver:
