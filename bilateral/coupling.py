@@ -36,6 +36,8 @@ import dataclasses
 import math
 
 from .kernels import Row, State, jitable, state_field
+from .kernels import cmax as _max
+from .kernels import cmin as _min
 from .params import ConfigError, Params, choice, param
 from .sample import (
     I_COUPLING,
@@ -297,18 +299,6 @@ MC_LIM, MC_RATE, MC_DEADBAND, MC_ENDS, MC_PCLIM, MC_B, MC_FHZ, MC_KMAX, MC_BMAX,
 DIRECT, TDPA, WAVE_KIND, MMT = (CODE[k] for k in COUPLINGS)
 #: A sample's wire values when there is none (a kernel is told ``has`` False with it).
 NO_SAMPLE = (0.0,) * 18
-
-
-@jitable
-def _max(a: float, b: float) -> float:
-    """``max(a, b)`` as CPython computes it."""
-    return b if b > a else a
-
-
-@jitable
-def _min(a: float, b: float) -> float:
-    """``min(a, b)`` as CPython computes it."""
-    return b if b < a else a
 
 
 @jitable

@@ -11,10 +11,12 @@ wall changes faster than the control period.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from typing import Protocol
 
+from .kernels import jitable
 from .params import ConfigError, Params, param
 from .trajectories import min_jerk
 
@@ -156,12 +158,23 @@ class PushIntent(Params):
             )
 
     def __call__(self, t_s: float) -> tuple[float, float]:
-        peak = self.peak_deg * DEG
-        if t_s < self.down_s:
-            s, ds = min_jerk((t_s - self.up_s) / self.ramp_s)
-            return peak * s, peak * ds / self.ramp_s
-        s, ds = min_jerk((t_s - self.down_s) / self.ramp_s)
-        return peak * (1.0 - s), -peak * ds / self.ramp_s
+        return push_intent(self.consts, t_s)
+
+    @functools.cached_property
+    def consts(self) -> tuple[float, float, float, float]:
+        """:func:`push_intent`'s constants: the peak [rad], up, down, ramp [s]."""
+        return float(self.peak_deg * DEG), float(self.up_s), float(self.down_s), float(self.ramp_s)
+
+
+@jitable
+def push_intent(c: tuple[float, float, float, float], t_s: float) -> tuple[float, float]:
+    """:class:`PushIntent` at ``t_s``: the intended angle and its rate."""
+    peak, up, down, ramp = c[0], c[1], c[2], c[3]
+    if t_s < down:
+        s, ds = min_jerk((t_s - up) / ramp)
+        return peak * s, peak * ds / ramp
+    s, ds = min_jerk((t_s - down) / ramp)
+    return peak * (1.0 - s), -peak * ds / ramp
 
 
 class HeldIntent:

@@ -116,6 +116,18 @@ def compile_kernel(fn: F, cache: bool = True) -> F:
 
 
 @jitable
+def cmax(a: float, b: float) -> float:
+    """``max(a, b)`` as CPython computes it (the first wins a tie; a NaN second is passed over)."""
+    return b if b > a else a
+
+
+@jitable
+def cmin(a: float, b: float) -> float:
+    """``min(a, b)`` as CPython computes it."""
+    return b if b < a else a
+
+
+@jitable
 def _load(kind: int, c: tuple[float, ...], th: float, om: float, thi: float, omi: float) -> float:
     """The load's torque tau_d [N m] (as :mod:`bilateral.environment`'s loads compute it)."""
     if kind == WALL:

@@ -24,6 +24,9 @@ import numpy as np
 
 from . import kernels
 from .environment import HeldIntent, Intent, Load, NoLoad, Operator, OperatorParams, Wall
+from .kernels import cmax as _max
+from .kernels import cmin as _min
+from .kernels import jitable
 from .link import Clock
 from .model import NominalParams
 from .params import Params, param
@@ -186,11 +189,33 @@ class SimWorld:
 
 
 def quantiser(step: float) -> Callable[[float], float]:
-    """Round-to-nearest quantiser with the given step (identity when step is 0)."""
+    """Round-to-nearest quantiser with the given step (identity when step is 0): :func:`quantise`."""
+    inv = 1.0 / step if step > 0.0 else 0.0
+    return lambda x: quantise(x, step, inv)
+
+
+@jitable
+def quantise(x: float, step: float, inv: float) -> float:
+    """``x`` to the nearest multiple of ``step`` (``inv`` = 1 / step; ties to even; step 0: ``x``)."""
     if step <= 0.0:
-        return lambda x: x
-    inv = 1.0 / step
-    return lambda x: round(x * inv) * step
+        return x
+    return round(x * inv) * step
+
+
+@jitable
+def sensors(c: tuple[float, ...], theta: float, p1: float, p2: float) -> tuple[float, float, float]:
+    """The rig's encoder and pressure sensors (:data:`SENSOR` constants: the encoder's count and its
+    inverse, the pressure step and its inverse, the span): what :meth:`SimulatedAPAM.sample` reads."""
+    span = c[4]
+    p1 = 0.0 if p1 < 0.0 else span if p1 > span else p1
+    p2 = 0.0 if p2 < 0.0 else span if p2 > span else p2
+    return quantise(theta, c[0], c[1]), quantise(p1, c[2], c[3]), quantise(p2, c[2], c[3])
+
+
+@jitable
+def valve(delta_p_bar: float, lim: float) -> float:
+    """The command a rig applies: clamped to its limit, NaN never (:meth:`SimulatedAPAM.command`)."""
+    return 0.0 if delta_p_bar != delta_p_bar else _min(_max(delta_p_bar, -lim), lim)
 
 
 class SimulatedAPAM:
@@ -228,11 +253,13 @@ class SimulatedAPAM:
         self._c1 = r * r * m.b1 * fb
         self._k0 = 2 * r * r * m.k0 * fk
         self._k1 = r * r * m.k1 * fk
-        self._q_theta = quantiser(2 * math.pi / rig.encoder_counts if rig.encoder_counts else 0.0)
+        q_theta = 2 * math.pi / rig.encoder_counts if rig.encoder_counts else 0.0
         span = rig.pressure_span_bar
         levels = (1 << rig.pressure_bits) - 1 if rig.pressure_bits else 0
-        q_p = quantiser(span / levels if levels else 0.0)
-        self._q_p: Callable[[float], float] = lambda p: q_p(0.0 if p < 0.0 else span if p > span else p)
+        q_p = span / levels if levels else 0.0
+        inv = (1.0 / q_theta if q_theta > 0.0 else 0.0), (1.0 / q_p if q_p > 0.0 else 0.0)
+        #: the sensors' constants (:func:`sensors`)
+        self.sensor_c = (float(q_theta), inv[0], float(q_p), inv[1], float(span))
         self._kernel = kernels.rig_advance(compiled)
         self._compiled_kernel = self._kernel is not kernels.advance
         # the kernel's hand argument when the load is not a hand
@@ -271,11 +298,10 @@ class SimulatedAPAM:
 
     def sample(self) -> Measurement:
         """The sensors as they are now, without advancing (stamped with the rig's own time)."""
-        return Measurement(self._q_theta(self.theta), self._q_p(self.p1), self._q_p(self.p2), self.t_s)
+        return Measurement(*sensors(self.sensor_c, self.theta, self.p1, self.p2), self.t_s)
 
     def command(self, delta_p_bar: float) -> float:
-        lim = self.nominal.dp_max_bar
-        dp = 0.0 if delta_p_bar != delta_p_bar else min(max(delta_p_bar, -lim), lim)
+        dp = valve(delta_p_bar, self.nominal.dp_max_bar)
         self._dp = dp
         return dp
 

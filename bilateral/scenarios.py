@@ -14,10 +14,12 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 
 from .environment import DEG, WALL_PRESETS, HeldIntent, Intent, PushIntent, WallParams, wall_preset
+from .kernels import jitable
 from .params import ConfigError, Params, param
 
 #: A master reference: scenario time -> (theta_d, theta_d', theta_d'') in rad, rad/s, rad/s^2.
@@ -35,18 +37,31 @@ class ChirpParams(Params):
     sweep_s: float = param(30.0, 0, 1e4, lo_open=True, unit="s", doc="sweep length = run length")
 
     def __call__(self, t_s: float) -> tuple[float, float, float]:
-        a0 = self.amp_deg * DEG
-        amp, damp = a0 * (1.0 - self.decay_per_s * t_s), -a0 * self.decay_per_s
-        k = (self.f_end_hz - self.f_start_hz) / self.sweep_s
-        two_pi = 2.0 * math.pi
-        phi = two_pi * (self.f_start_hz * t_s + 0.5 * k * t_s * t_s)
-        dphi = two_pi * (self.f_start_hz + k * t_s)
-        ddphi = two_pi * k
-        sp, cp = math.sin(phi), math.cos(phi)
-        th = amp * sp
-        dth = damp * sp + amp * cp * dphi
-        ddth = 2.0 * damp * cp * dphi + amp * (cp * ddphi - sp * dphi * dphi)
-        return th, dth, ddth
+        return chirp(self.consts, t_s)
+
+    @functools.cached_property
+    def consts(self) -> tuple[float, float, float, float, float]:
+        """:func:`chirp`'s constants: the amplitude [deg], decay, start and end frequencies, sweep."""
+        c = (self.amp_deg, self.decay_per_s, self.f_start_hz, self.f_end_hz, self.sweep_s)
+        return float(c[0]), float(c[1]), float(c[2]), float(c[3]), float(c[4])
+
+
+@jitable
+def chirp(c: tuple[float, float, float, float, float], t_s: float) -> tuple[float, float, float]:
+    """:class:`ChirpParams` at ``t_s``: theta_d and its two derivatives."""
+    amp_deg, decay, f_start, f_end, sweep = c[0], c[1], c[2], c[3], c[4]
+    a0 = amp_deg * DEG
+    amp, damp = a0 * (1.0 - decay * t_s), -a0 * decay
+    k = (f_end - f_start) / sweep
+    two_pi = 2.0 * math.pi
+    phi = two_pi * (f_start * t_s + 0.5 * k * t_s * t_s)
+    dphi = two_pi * (f_start + k * t_s)
+    ddphi = two_pi * k
+    sp, cp = math.sin(phi), math.cos(phi)
+    th = amp * sp
+    dth = damp * sp + amp * cp * dphi
+    ddth = 2.0 * damp * cp * dphi + amp * (cp * ddphi - sp * dphi * dphi)
+    return th, dth, ddth
 
 
 def zero_reference(t_s: float) -> tuple[float, float, float]:

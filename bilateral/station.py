@@ -40,8 +40,6 @@ from .coupling import (
     S_MODEL_TH,
     S_OMEGA_SD,
     WAVE,
-    _max,
-    _min,
     master_reflect,
     slave_reference,
     slave_window,
@@ -60,6 +58,8 @@ from .filters import (
     zoh_step,
 )
 from .kernels import Row, State, jitable, state_field
+from .kernels import cmax as _max
+from .kernels import cmin as _min
 from .link import Received
 from .linkstate import L_JOINED, L_OK, L_STATE, LinkMachine, link_idle, link_sample
 from .linkstate import LOST as LINK_LOST

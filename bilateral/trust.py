@@ -34,8 +34,9 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from .coupling import CODE as _CODES
-from .coupling import _max, _min
 from .kernels import Row, State, jitable, state_field
+from .kernels import cmax as _max
+from .kernels import cmin as _min
 from .link import DelayLine, Received
 from .sample import (
     I_COUPLING,
