@@ -252,7 +252,7 @@ def kalman_step(sigma_a: float, r: float, s: State, theta_rad: float, dt: float)
         return s[KOMEGA]
     # predict
     th = s[KTHETA] + dt * s[KOMEGA]
-    q = sigma_a**2
+    q = sigma_a * sigma_a  # (multiplied, not pow: see bilateral.trajectories.min_jerk)
     dt2 = dt * dt
     p00 = s[KP00] + dt * (2.0 * s[KP01] + dt * s[KP11]) + q * dt2 * dt2 / 4.0
     p01 = s[KP01] + dt * s[KP11] + q * dt2 * dt / 2.0

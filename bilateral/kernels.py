@@ -228,6 +228,7 @@ def substeps(kind: int, c: tuple[float, ...], th: float, om: float, dt_s: float)
     return n if n > 1 else 1
 
 
+@jitable
 def advance(
     kind: int,
     c: tuple[float, ...],

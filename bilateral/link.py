@@ -13,6 +13,8 @@ import collections
 import random
 from typing import Generic, Protocol, TypeVar
 
+from .kernels import jitable
+
 T = TypeVar("T")
 
 #: A sample due at t is released by a clock reading of t minus this: release times are sums of
@@ -64,6 +66,20 @@ class Received(Generic[T]):
         self.arrived_s = arrived_s
         self.released_s = released_s
         self.budget_s = budget_s
+
+
+@jitable
+def release_time(now: float, delay_s: float, jitter_s: float, u: float, last_s: float) -> float:
+    """When a sample arriving ``now`` is released: after the delay, moved by the jitter (``u``: a
+    uniform draw in [0, 1)), never before it arrived nor before the sample ahead of it."""
+    release = now + delay_s
+    if jitter_s > 0.0:
+        release += jitter_s * (2.0 * u - 1.0)
+    if release < now:
+        release = now
+    if release < last_s:
+        release = last_s
+    return release
 
 
 class DelayLine(Generic[T]):
@@ -131,14 +147,8 @@ class DelayLine(Generic[T]):
         if self.loss > 0.0 and rng.random() < self.loss:
             self.lost += 1
             return
-        release = now + self.delay_s
-        if self.jitter_s > 0.0:
-            release += self.jitter_s * (2.0 * rng.random() - 1.0)
-        if release < now:
-            release = now
-        if release < self._last_release:
-            release = self._last_release
-        self._last_release = release
+        u = rng.random() if self.jitter_s > 0.0 else 0.0
+        release = self._last_release = release_time(now, self.delay_s, self.jitter_s, u, self._last_release)
         self._queue.append((release, now, sample))
 
     def latest(self) -> Received[T] | None:

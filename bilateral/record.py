@@ -72,6 +72,18 @@ class Record:
 
     def __init__(self) -> None:
         self._ticks: list[list[float]] = []
+        self._table: np.ndarray | None = None  # rows loaded at once (:meth:`load`), before the ticks
+
+    def load(self, table: np.ndarray) -> None:
+        """Rows of :data:`FIELDS` made elsewhere (the compiled lock-step run), before any tick added."""
+        assert table.ndim == 2 and table.shape[1] == len(FIELDS) and not self._ticks
+        self._table = table
+
+    def _all(self) -> list[list[float]]:
+        if self._table is not None:
+            self._ticks = self._table.tolist() + self._ticks
+            self._table = None
+        return self._ticks
 
     def add(
         self,
@@ -125,19 +137,22 @@ class Record:
     @property
     def rows(self) -> dict[str, list[float]]:
         """The ticks so far as columns, by field name."""
-        return columns(self._ticks)
+        return columns(self._all())
 
     def take(self) -> list[list[float]]:
         """Hand over the ticks so far, one list per tick (no copy), and start empty; the receiver
         makes the columns (:func:`columns`), so a station's loop does no more than swap a list."""
-        ticks, self._ticks = self._ticks, []
+        ticks, self._ticks = self._all(), []
         return ticks
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The rows as float64 arrays."""
-        if not self._ticks:
+        if self._table is not None and not self._ticks:
+            table = self._table
+        elif not self._all():
             return {name: np.zeros(0) for name in FIELDS}
-        table = np.asarray(self._ticks, dtype=float)
+        else:
+            table = np.asarray(self._ticks, dtype=float)
         assert table.shape[1] == len(FIELDS), "a row per tick has every field, in FIELDS order"
         return {name: np.ascontiguousarray(table[:, i]) for i, name in enumerate(FIELDS)}
 

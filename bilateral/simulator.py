@@ -214,8 +214,30 @@ class Simulation:
             driver.tick(self.k, t, self.dt)
         self.k += 1
 
-    def run(self, progress: Callable[[float], None] | None = None) -> SimResult:
-        """Step to the end; ``progress`` is called now and then with the fraction done."""
+    def run(self, progress: Callable[[float], None] | None = None, compiled: bool | None = None) -> SimResult:
+        """Step to the end; ``progress`` is called now and then with the fraction done.
+
+        ``compiled``: run the whole loop compiled (:mod:`bilateral.lockstep`: the same kernels, the
+        same records to the bit); None: where this process prefers compiling
+        (:func:`bilateral.kernels.default`), numba is installed and the run is one the loop takes.
+
+        Raises:
+            RuntimeError: ``compiled=True`` without numba (or with ``TELEOP_KERNELS=python``).
+            ValueError: ``compiled=True`` for a run the compiled loop does not take (it says why).
+        """
+        from . import kernels, lockstep
+
+        if compiled is None:
+            compiled = kernels.default() and kernels.available() and lockstep.unsupported(self) is None
+        elif compiled and not kernels.available():
+            raise RuntimeError("numba is not installed (or compiling is off: TELEOP_KERNELS=python)")
+        if compiled:
+            if progress is not None:
+                progress(0.0)
+            lockstep.run(self)
+            if progress is not None:
+                progress(1.0)
+            return self.result()
         every = max(1, self.n // 50)
         while self.k < self.n:
             if progress is not None and self.k % every == 0:
@@ -248,6 +270,7 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     plant_factory: PlantFactory | None = None,
     keep_log: bool = False,
+    compiled: bool | None = None,
 ) -> SimResult:
     """Run one configuration to the end.
 
@@ -256,13 +279,14 @@ def simulate(
         progress: Called now and then with the fraction done (0..1).
         plant_factory: Replaces the RK4 rig (the benchmark's solve_ivp baseline uses it).
         keep_log: Keep what replay needs (``result.logs``; a recording is written from it).
+        compiled: The whole loop compiled, or not, or (None) where it pays: see :meth:`Simulation.run`.
 
     Returns:
         The recorded run with its metrics.
     """
     sim = Simulation(config, plant_factory, keep_log)
     try:
-        return sim.run(progress)
+        return sim.run(progress, compiled)
     finally:
         sim.close()
 

@@ -323,6 +323,7 @@ N_STATION = 39
 # what the tick's output row holds, after the command (StepOutput's fields from omega on)
 N_OUT = 20
 LAW_SMC, LAW_PID = 0, 1
+N_LAW_CONSTS = 14  # (FNTSMC's)
 
 
 @jitable
@@ -893,7 +894,9 @@ class Station:
         bank = self.bank
         a, as_, n, ns, kc, ks, r, rs, est = bank.kernel_args()
         zoh = self.filter_zoh()
-        parts = (a, n, kc, r, law.c, self.coupling.c, self.arming.c, zoh.c)
+        # (every law's constants as long as the longest law's: a compiled tick types both laws' calls)
+        law_c = law.c + (0.0,) * (N_LAW_CONSTS - len(law.c))
+        parts = (a, n, kc, r, law_c, self.coupling.c, self.arming.c, zoh.c)
         states = (
             self.s,
             self.vel.s,

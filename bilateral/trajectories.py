@@ -17,7 +17,9 @@ def min_jerk(x: float) -> tuple[float, float]:
     if x >= 1.0:
         return 1.0, 0.0
     x2 = x * x
-    return x2 * x * (10.0 - 15.0 * x + 6.0 * x2), 30.0 * x2 * (1.0 - x) ** 2
+    y = 1.0 - x  # (squared by multiplying: CPython's y ** 2 is libm's pow, 1 ulp off y * y in 0.1 % of
+    # cases, and a compiled kernel multiplies: the product is the same everywhere)
+    return x2 * x * (10.0 - 15.0 * x + 6.0 * x2), 30.0 * x2 * (y * y)
 
 
 # a glide's state: its speed, the offset, when it started, how long it takes

@@ -411,3 +411,81 @@ def test_the_link_and_arming_machines_compiled_and_plain_are_bit_identical() -> 
     changes = outs[0][-1, len(linkstate.LinkMachine().s) + arming.A_CHANGES]
     assert changes > 20, changes  # the arming machine went round many times
     assert outs[0].tobytes() == outs[1].tobytes()
+
+
+def _same_drops(a: SimResult, b: SimResult) -> None:
+    assert {k: dict(v) for k, v in a.drops.items()} == {k: dict(v) for k, v in b.drops.items()}
+
+
+#: The matrix the compiled loop must match: every law x observer x coupling, in a short contact with
+#: the literal stiff wall (the push starts at 0.2 s and meets the wall within the run).
+QUICK_PUSH = {"push_stiff": {"up_s": 0.2, "down_s": 2.6, "ramp_s": 1.2}}
+MATRIX = {
+    f"{ctl}+{obs}+{cpl}": {
+        "scenario": "contact-stiff-literal",
+        "duration_s": 4.0,
+        "scenarios": QUICK_PUSH,
+        "link": {"m2s_delay_s": 0.05, "s2m_delay_s": 0.05},
+        "coupling": {"kind": cpl},
+        "master": {"controller": ctl, "observer": obs},
+        "slave": {"controller": ctl, "observer": obs},
+    }
+    for ctl in ("fntsmc", "tsmc", "pid")
+    for obs in ("afob", "ndo", "rtob")
+    for cpl in COUPLINGS
+}
+
+
+@needs_numba
+@pytest.mark.parametrize("name", [n for n in CASES if n != "scenario manual"])
+def test_the_compiled_lockstep_run_gives_the_objects_records_bit_for_bit(name: str) -> None:
+    """The whole lock-step loop compiled (:mod:`bilateral.lockstep`: both stations, doors, delay
+    lines and rigs) against the objects stepping one tick at a time: every record column, every
+    drop count, the same to the bit."""
+    cfg = SimConfig().replace(**CASES[name])
+    objects, compiled = simulate(cfg, compiled=False), simulate(cfg, compiled=True)
+    _same(objects, compiled)
+    _same_drops(objects, compiled)
+    assert repr(objects.metrics) == repr(compiled.metrics)  # (NaN where a metric does not apply)
+
+
+@needs_numba
+def test_every_law_observer_and_coupling_runs_compiled_as_the_objects_do() -> None:
+    """The matrix of :data:`MATRIX` (3 laws x 3 observers x 4 couplings, a short literal-wall
+    contact at 50 ms): the compiled loop's records equal the objects' in every run, and each run
+    reached the wall."""
+    for name, changes in MATRIX.items():
+        cfg = SimConfig().replace(**changes)
+        objects, compiled = simulate(cfg, compiled=False), simulate(cfg, compiled=True)
+        _same(objects, compiled)
+        _same_drops(objects, compiled)
+        assert float(np.max(objects.slave["tau_ext_nm"])) > 0.0, name
+
+
+def test_the_loop_in_plain_python_is_the_objects_run() -> None:
+    """The compiled loop's source run as plain Python (what numba compiles) gives the objects' records:
+    a failure here is the loop's plumbing, not the compiler."""
+    from bilateral import lockstep
+    from bilateral.simulator import Simulation
+
+    cfg = SimConfig().replace(**CASES["loss and jitter"])
+    sim = Simulation(cfg)
+    lockstep.run(sim, compiled=False)
+    _same(simulate(cfg, compiled=False), sim.result())
+
+
+def test_a_run_the_compiled_loop_does_not_take_says_why_and_runs_as_objects() -> None:
+    from bilateral import lockstep
+    from bilateral.simulator import Simulation
+
+    manual = SimConfig().replace(scenario="manual", duration_s=1.0)
+    assert lockstep.unsupported(Simulation(manual)) == "the manual scenario's hand is set live"
+    explicit = SimConfig().replace(duration_s=1.0, arming={"mode": "explicit"})
+    assert "arming is not auto" in str(lockstep.unsupported(Simulation(explicit)))
+    logged = Simulation(SimConfig().replace(duration_s=1.0), keep_log=True)
+    assert lockstep.unsupported(logged) == "replay logs are kept"
+    with pytest.raises(ValueError, match="manual scenario"):
+        Simulation(manual).run(compiled=True) if kernels.available() else lockstep.run(Simulation(manual))
+    # where the process prefers compiling, such a run still runs (as objects)
+    with kernels.preferred(True):
+        assert len(simulate(manual).t) == 200
