@@ -82,6 +82,39 @@ def per_step_costs(n: int = 20000) -> list[tuple[str, float]]:
     return out
 
 
+def compiled_rows(duration: float) -> None:
+    """The whole lock-step loop compiled (:mod:`bilateral.lockstep`) beside the objects' run of the
+    same configuration, in the same process: speed, and whether every record column is equal."""
+    from bilateral import kernels
+
+    if not kernels.available():
+        print("(the compiled loop: numba is not installed, or TELEOP_KERNELS=python)\n")
+        return
+    t0 = time.perf_counter()
+    simulate(SimConfig(scenario="free-space", duration_s=0.1), compiled=True)  # load (or compile) the kernel
+    print(f"compiled loop loaded in {time.perf_counter() - t0:.2f} s (numba's import and its cache)\n")
+    print(
+        "| scenario | objects, plain Python (x real time) | whole loop compiled (x real time) | "
+        "speed-up | µs per tick (both stations and rigs) | records equal to the bit |"
+    )
+    print("|---|---:|---:|---:|---:|---|")
+    for scn in ("free-space", "contact-stiff", "contact-stiff-literal"):
+        cfg = SimConfig(scenario=scn, duration_s=duration)
+        plain, t_plain = _timed(lambda cfg=cfg: simulate(cfg, compiled=False))
+        fast, t_fast = min((_timed(lambda cfg=cfg: simulate(cfg, compiled=True)) for _ in range(3)), key=lambda x: x[1])
+        same = all(
+            getattr(plain, s)[k].tobytes() == getattr(fast, s)[k].tobytes()
+            for s in ("master", "slave")
+            for k in plain.master
+        )
+        ticks = len(fast.t)
+        print(
+            f"| {scn} | {duration / t_plain:.0f} | {duration / t_fast:.0f} | {t_plain / t_fast:.0f}x | "
+            f"{t_fast / ticks * 1e6:.2f} | {'yes' if same else 'NO'} |"
+        )
+    print("\n(a run's time includes building it and its metrics; the tick figure divides that by its ticks)\n")
+
+
 def main(quick: bool = False) -> int:
     """Run the benchmark and print its figures."""
     duration = 6.0 if quick else 30.0
@@ -114,6 +147,7 @@ def main(quick: bool = False) -> int:
         "\n(closed loop: angle differences include controller reactions to encoder counts that"
         " flip differently; 'tight' is LSODA with rtol 1e-10, atol 1e-13)\n"
     )
+    compiled_rows(duration)
     print("| per-step cost | µs |")
     print("|---|---:|")
     for name, us in per_step_costs(4000 if quick else 20000):

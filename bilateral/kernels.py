@@ -16,8 +16,12 @@ is ``-0.0``), and there are no reductions whose order a compiler could choose.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import math
+import os
+import warnings
 from collections.abc import Callable, Iterator, MutableSequence, Sequence
+from pathlib import Path
 from typing import Any, TypeAlias, TypeVar
 
 #: The environment variable the ``teleop`` commands read (:mod:`services.kernels_env`): ``python``
@@ -78,6 +82,17 @@ def jitable(f: F) -> F:
     return f
 
 
+_INLINE: set[Callable[..., Any]] = set()
+
+
+def inlined(f: F) -> F:
+    """:func:`jitable`, and inlined where a compiled kernel calls it (numba's ``inline='always'``):
+    the tick's glue, which hands tuples of state arrays down; called, each call would pass them
+    field by field and count their references."""
+    _INLINE.add(f)
+    return jitable(f)
+
+
 def state_field(i: int, doc: str = "") -> Any:
     """A property that reads and writes ``self.s[i]``: a kernel's state, by the name the class gave
     it before it was a kernel."""
@@ -96,7 +111,10 @@ def _register(numba: Any) -> None:
 
     for helper in _HELPERS:
         if helper not in _registered:
-            register_jitable(helper)
+            if helper in _INLINE:
+                register_jitable(inline="always")(helper)
+            else:
+                register_jitable(helper)
             _registered.add(helper)
 
 
@@ -111,8 +129,35 @@ def compile_kernel(fn: F, cache: bool = True) -> F:
     if numba is None:
         raise RuntimeError("numba is not installed (or compiling is off: TELEOP_KERNELS=python)")
     _register(numba)
+    if cache:
+        numba.config.CACHE_DIR = str(cache_dir())
+    # (inlining the tick's glue trips an internal pedantic check of numba's, which says so in a
+    # warning asking for a report; the compiled code is checked against the plain, bit for bit)
+    warnings.filterwarnings("ignore", category=numba.core.errors.NumbaIRAssumptionWarning)
     out: F = numba.njit(cache=cache)(fn)
     return out
+
+
+def cache_dir() -> Path:
+    """Where compiled kernels are kept: one folder per version of the kernels' source.
+
+    numba's own cache is keyed by the compiled function's file alone: change a helper it calls in
+    another module (a station's law, the door) and it would load the old machine code. Every module
+    of :mod:`bilateral` goes into the folder's name instead (a SHA-256 of their text), so a changed
+    kernel compiles afresh (about 25 s for the lock-step loop) and an unchanged one loads in a
+    fraction of a second. Under ``$XDG_CACHE_HOME`` (else ``~/.cache``)/teleop/kernels."""
+    global _CACHE_DIR
+    if _CACHE_DIR is None:
+        h = hashlib.sha256()
+        for src in sorted(Path(__file__).parent.glob("*.py")):
+            h.update(src.name.encode())
+            h.update(src.read_bytes())
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        _CACHE_DIR = base / "teleop" / "kernels" / h.hexdigest()[:16]
+    return _CACHE_DIR
+
+
+_CACHE_DIR: Path | None = None
 
 
 @jitable

@@ -324,7 +324,7 @@ def run(sim: Simulation, compiled: bool = True) -> None:
                 np.zeros((n + 1, width)),
                 arr(qs),
                 (float(line.delay_s), float(line.jitter_s), float(line.loss)),
-                _draws(line, 2 * n + 2),
+                _draws(line, ((line.loss > 0.0) + (line.jitter_s > 0.0)) * (n + 1)),  # (what a send draws)
                 np.zeros(width),
             )
         )
@@ -404,5 +404,8 @@ def _advance_draws(line: Any, used: int) -> None:
 
 
 # the loop's parts (compiled into it)
-for _helper in (_intent, _rig_tick, _poll, _accept, _record, _before, _after):
-    kernels.jitable(_helper)
+_PARTS: tuple[Any, ...] = (_intent, _rig_tick, _poll, _accept, _record)
+for _part in _PARTS:
+    kernels.jitable(_part)
+for _part in (_before, _after):
+    kernels.inlined(_part)

@@ -57,7 +57,7 @@ from .filters import (
     zoh_predict,
     zoh_step,
 )
-from .kernels import Row, State, jitable, state_field
+from .kernels import Row, State, inlined, state_field
 from .kernels import cmax as _max
 from .kernels import cmin as _min
 from .link import Received
@@ -326,7 +326,7 @@ LAW_SMC, LAW_PID = 0, 1
 N_LAW_CONSTS = 14  # (FNTSMC's)
 
 
-@jitable
+@inlined
 def _sense(kc: Any, pc: Any, xs: Any, theta: float, p1: float, p2: float, dt: float) -> None:
     st, est = xs[X_STATION], xs[X_EST]
     st[T_THETA] = theta
@@ -341,7 +341,7 @@ def _sense(kc: Any, pc: Any, xs: Any, theta: float, p1: float, p2: float, dt: fl
     st[T_TAU_HAT] = est[int(kc[K_OBSERVER])]
 
 
-@jitable
+@inlined
 def _link(
     kc: Any, xs: Any, smp: Row, has: bool, arrived_s: float, released_s: float, budget_s: float, now_s: float
 ) -> bool:
@@ -377,7 +377,7 @@ def _link(
     return link_sample(ls, fresh)
 
 
-@jitable
+@inlined
 def _limit(kc: Any, st: State, target: float, rate: float, step: float) -> tuple[float, float]:
     """The position reference moves at most ``step`` from where it was and stays inside the
     workspace, whatever was asked (its rate is held to the cap too); counts the ticks it had to."""
@@ -395,7 +395,7 @@ def _limit(kc: Any, st: State, target: float, rate: float, step: float) -> tuple
     return out, rate
 
 
-@jitable
+@inlined
 def _actuate(kc: Any, pc: Any, xs: Any, ref: float, rate: float, acc: float, dt: float) -> float:
     st = xs[X_STATION]
     st[T_REF0], st[T_REF1], st[T_REF2] = ref, rate, acc
@@ -431,7 +431,7 @@ def _actuate(kc: Any, pc: Any, xs: Any, ref: float, rate: float, acc: float, dt:
     return dp
 
 
-@jitable
+@inlined
 def _output(kc: Any, xs: Any, master: bool, now_s: float, out: State, sample: State) -> None:
     """The tick's output row (StepOutput's fields from omega on) and the sample to send, made now."""
     st, est, cs, arm = xs[X_STATION], xs[X_EST], xs[X_COUPLING], xs[X_ARMING]
@@ -468,7 +468,7 @@ def _output(kc: Any, xs: Any, master: bool, now_s: float, out: State, sample: St
             sample[I_MODEL_B] = cs[S_MODEL_B]
 
 
-@jitable
+@inlined
 def _arming_tick(
     pc: Any, xs: Any, smp: Row, fresh: bool, has: bool, budget_s: float, now_s: float, master: bool
 ) -> None:
@@ -477,14 +477,14 @@ def _arming_tick(
         arming_peer(pc[P_ARMING], xs[X_ARMING], smp[I_ARMED], now_s, master, budget_s)
 
 
-@jitable
+@inlined
 def _watch(kc: Any, pc: Any, xs: Any, now_s: float, dt: float) -> None:
     """The arming watchdog's signals of this tick (after the command)."""
     st = xs[X_STATION]
     arming_watch(pc[P_ARMING], xs[X_ARMING], xs[X_WT], xs[X_WV], now_s, dt, st[T_DP], kc[K_DP_MAX], xs[X_COUPLING][E_W])
 
 
-@jitable
+@inlined
 def master_step(
     kc: Any,
     pc: Any,
@@ -567,7 +567,7 @@ def master_step(
     return dp
 
 
-@jitable
+@inlined
 def slave_step(
     kc: Any,
     pc: Any,
