@@ -1,10 +1,13 @@
-"""The compiled rig against the plain-Python rig, in the runs studies are made of (``teleop bench sweep``).
+"""The compiled lock-step loop against the plain-Python objects, in the runs studies are made of
+(``teleop bench sweep``). "compiled" is what a study's worker runs: the whole loop of both stations,
+doors, delay lines and rigs compiled (:mod:`bilateral.lockstep`); "plain" the objects stepped tick by
+tick in plain Python (what runs without numba, or with ``TELEOP_KERNELS=python``).
 
 Prints, asserts nothing, each figure beside its baseline in the same run:
 
 * each literal wall's contact run at 1 s (27 s hold; the cells that were 68 % of the delay map's
-  time): seconds per run with the plain rig and with the compiled rig, the ratio, and the largest
-  difference between the two runs' records (0: bit for bit);
+  time): seconds per run plain and compiled, the ratio, and the largest difference between the
+  two runs' records (0: bit for bit);
 * a Monte-Carlo study (contact-stiff at 1 s, +-10 % on the slave's inertia, muscle force, spring
   and damping coefficients and regulator lags) through ``teleop experiment sweep``'s local
   backend on every core, plain and compiled: runs per second and the rows compared.
@@ -103,7 +106,7 @@ def main(quick: bool = False) -> int:
     s = study(n, hold)
     jobs = len(os.sched_getaffinity(0))
     print(f"\n## A {n}-run Monte-Carlo (contact-stiff at 1 s, +-10 % slave plant), {jobs} processes\n")
-    print("| rig | wall [s] | runs/s | rows |")
+    print("| path | wall [s] | runs/s | rows |")
     print("|---|---:|---:|---|")
     rows = {}
     for mode in ("python", "compiled"):
