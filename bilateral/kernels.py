@@ -16,12 +16,8 @@ is ``-0.0``), and there are no reductions whose order a compiler could choose.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import math
-import os
-import warnings
 from collections.abc import Callable, Iterator, MutableSequence, Sequence
-from pathlib import Path
 from typing import Any, TypeAlias, TypeVar
 
 #: The environment variable the ``teleop`` commands read (:mod:`services.kernels_env`): ``python``
@@ -119,8 +115,8 @@ def _register(numba: Any) -> None:
 
 
 def compile_kernel(fn: F, cache: bool = True) -> F:
-    """``fn`` compiled by numba (``cache``: on disk beside its module), every :func:`jitable`
-    helper compiled into it.
+    """``fn`` compiled by numba (``cache``: on disk, where :func:`set_cache_dir` says; nowhere
+    before it is said), every :func:`jitable` helper compiled into it.
 
     Raises:
         RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
@@ -129,35 +125,29 @@ def compile_kernel(fn: F, cache: bool = True) -> F:
     if numba is None:
         raise RuntimeError("numba is not installed (or compiling is off: TELEOP_KERNELS=python)")
     _register(numba)
+    where = _CACHE_DIR[0]
+    if callable(where):
+        where = _CACHE_DIR[0] = where()
+    cache = cache and where is not None
     if cache:
-        numba.config.CACHE_DIR = str(cache_dir())
-    # (inlining the tick's glue trips an internal pedantic check of numba's, which says so in a
-    # warning asking for a report; the compiled code is checked against the plain, bit for bit)
-    warnings.filterwarnings("ignore", category=numba.core.errors.NumbaIRAssumptionWarning)
+        numba.config.CACHE_DIR = where
     out: F = numba.njit(cache=cache)(fn)
     return out
 
 
-def cache_dir() -> Path:
-    """Where compiled kernels are kept: one folder per version of the kernels' source.
+def set_cache_dir(path: str | Callable[[], str] | None) -> None:
+    """Where :func:`compile_kernel` keeps compiled kernels (None: nowhere, each process compiles).
 
     numba's own cache is keyed by the compiled function's file alone: change a helper it calls in
-    another module (a station's law, the door) and it would load the old machine code. Every module
-    of :mod:`bilateral` goes into the folder's name instead (a SHA-256 of their text), so a changed
-    kernel compiles afresh (about 25 s for the lock-step loop) and an unchanged one loads in a
-    fraction of a second. Under ``$XDG_CACHE_HOME`` (else ``~/.cache``)/teleop/kernels."""
-    global _CACHE_DIR
-    if _CACHE_DIR is None:
-        h = hashlib.sha256()
-        for src in sorted(Path(__file__).parent.glob("*.py")):
-            h.update(src.name.encode())
-            h.update(src.read_bytes())
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        _CACHE_DIR = base / "teleop" / "kernels" / h.hexdigest()[:16]
-    return _CACHE_DIR
+    another module (a station's law, the door) and it would load the old machine code. So this module
+    caches only into a folder its caller names for the version of the kernels' source
+    (:func:`services.kernels_env.cache_dir` names one per SHA-256 of the package's text, which every
+    ``teleop`` command and study worker sets); without one, a process compiles afresh (about 25 s for
+    the lock-step loop, once per process). A callable is asked on the first compile."""
+    _CACHE_DIR[0] = path
 
 
-_CACHE_DIR: Path | None = None
+_CACHE_DIR: list[str | Callable[[], str] | None] = [None]
 
 
 @jitable

@@ -7,13 +7,40 @@ do (the delay map, the Z-width, sweeps), where it pays.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import warnings
+from pathlib import Path
 
+import bilateral
 from bilateral import kernels
 
 
+def cache_dir() -> Path:
+    """Where compiled kernels are kept: one folder per version of the kernels' source, a SHA-256
+    of every module of :mod:`bilateral` (numba's own cache would load stale code after a helper in
+    another module changed: see :func:`bilateral.kernels.set_cache_dir`). Under ``$XDG_CACHE_HOME``
+    (else ``~/.cache``)/teleop/kernels."""
+    h = hashlib.sha256()
+    for src in sorted(Path(bilateral.__file__).parent.glob("*.py")):
+        h.update(src.name.encode())
+        h.update(src.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "teleop" / "kernels" / h.hexdigest()[:16]
+
+
+def quiet() -> None:
+    """Hide the warning numba prints, asking for a bug report, when its internal pedantic check trips
+    on the lock-step loop's inlined glue (``variable ... is not in scope``): the compiled code is
+    checked against the plain, bit for bit (tests/test_kernels.py)."""
+    warnings.filterwarnings("ignore", message=r"variable '.*' is not in scope")
+
+
 def apply() -> str:
-    """Apply the variable to this process; what it says (``""`` when unset)."""
+    """Apply the variable to this process, and name the compiled kernels' cache; what the
+    variable says (``""`` when unset)."""
+    kernels.set_cache_dir(lambda: str(cache_dir()))  # (named when a kernel first compiles)
+    quiet()
     mode = os.environ.get(kernels.ENV, "").strip().lower()
     if mode == "python":
         kernels.forbid()

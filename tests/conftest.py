@@ -8,8 +8,15 @@ from collections.abc import Iterator
 
 import pytest
 
+from bilateral import kernels
 from bilateral.config import SimConfig
 from bilateral.simulator import SimResult, simulate
+from services import kernels_env
+
+# compiled kernels are cached where the teleop commands keep them (one folder per version of the
+# source): a test process loads them instead of compiling the lock-step loop (~25 s) afresh
+kernels.set_cache_dir(str(kernels_env.cache_dir()))
+kernels_env.quiet()
 
 
 @functools.cache
