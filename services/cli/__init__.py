@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 from collections.abc import Sequence
 
@@ -110,10 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # the project's own diagnostics at the chosen level; other libraries' (web servers...) warnings only
     logging.basicConfig(level=logging.WARNING, format="%(message)s", stream=sys.stderr)
     logging.getLogger("teleop").setLevel(args.log_level)
-    if os.environ.get("TELEOP_KERNELS"):
-        from services import kernels_env
+    from services import kernels_env
 
-        kernels_env.apply()
+    kernels_env.apply()  # TELEOP_KERNELS, and where compiled kernels are cached (named only if one compiles)
     if extra:
         # `gains set --side slave lambda=8 rho1=10`: the name=value pairs may follow options
         if getattr(args, "command", None) == "gains" and not any(x.startswith("-") for x in extra):
