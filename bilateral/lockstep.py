@@ -278,6 +278,12 @@ def _intent_of(load: Operator) -> Any:
     return closure[0].cell_contents if closure else load.intent
 
 
+def _floats(x: Any) -> list[float]:
+    """An array's values as Python floats (a list's as they are)."""
+    out: list[float] = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+    return out
+
+
 def _f64(x: Any) -> np.ndarray:
     return np.array(x, dtype=np.float64)
 
@@ -354,14 +360,14 @@ def run(sim: Simulation, compiled: bool = True) -> None:
     # the states are the objects' again
     for (xs, xs_run), st, (_, _, _, out, so) in zip(states, stations, args, strict=True):
         for a, b in zip(xs, xs_run, strict=True):
-            a[:] = [float(v) for v in b]
-        st._out[:] = [float(v) for v in out]
-        st._sample_out[:] = [float(v) for v in so]
+            a[:] = _floats(b)
+        st._out[:] = _floats(out)
+        st._sample_out[:] = _floats(so)
     for side, q in zip(("master", "slave"), inbound, strict=True):
         rx = sim.inbound[side]
         door, line = rx.door, rx.line
-        door.s[:] = [float(v) for v in q[2]]
-        door.freshness.s[:] = [float(v) for v in q[3]]
+        door.s[:] = _floats(q[2])
+        door.freshness.s[:] = _floats(q[3])
         qs, newest = q[10], q[13]
         for reason, count in zip(REASONS, q[6], strict=True):
             if count:
@@ -372,14 +378,14 @@ def run(sim: Simulation, compiled: bool = True) -> None:
         _advance_draws(line, int(qs[Q_DRAWS]))
         line._queue.clear()
         if qs[Q_HAS]:
-            vals: list[Any] = [float(v) for v in newest]
+            vals: list[Any] = _floats(newest)
             for i, name in enumerate(SAMPLE_FIELDS):
                 if name in SAMPLE_INT_FIELDS:
                     vals[i] = int(vals[i])
             budget = line.delay_s + line.jitter_s
             line._newest = Received(Sample(*vals), float(qs[Q_ARRIVED_S]), float(qs[Q_RELEASED_S]), budget)
     for plant, rig in zip(plants, rigs, strict=True):
-        rs = [float(v) for v in rig[3]]
+        rs = _floats(rig[3])
         plant.theta, plant.omega, plant.p1, plant.p2 = rs[R_TH], rs[R_OM], rs[R_P1], rs[R_P2]
         plant.t_s, plant._dp, plant._last_read_s, plant.tau_ext = rs[R_T], rs[R_DP], rs[R_READ], rs[R_TAU_EXT]
         if isinstance(plant.load, Operator):
@@ -394,7 +400,8 @@ def _draws(line: Any, count: int) -> np.ndarray:
     """The next ``count`` draws of the line's generator, without using them up."""
     rng = random.Random()
     rng.setstate(line._rng.getstate())
-    return np.array([rng.random() for _ in range(count)])
+    draw = rng.random
+    return np.fromiter((draw() for _ in range(count)), dtype=np.float64, count=count)
 
 
 def _advance_draws(line: Any, used: int) -> None:

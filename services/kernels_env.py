@@ -16,13 +16,13 @@ import bilateral
 from bilateral import kernels
 
 
-def cache_dir() -> Path:
+def cache_dir(package: Path | None = None) -> Path:
     """Where compiled kernels are kept: one folder per version of the kernels' source, a SHA-256
     of every module of :mod:`bilateral` (numba's own cache would load stale code after a helper in
     another module changed: see :func:`bilateral.kernels.set_cache_dir`). Under ``$XDG_CACHE_HOME``
-    (else ``~/.cache``)/teleop/kernels."""
+    (else ``~/.cache``)/teleop/kernels. ``package``: another copy of the package's folder (a test's)."""
     h = hashlib.sha256()
-    for src in sorted(Path(bilateral.__file__).parent.glob("*.py")):
+    for src in sorted((package or Path(bilateral.__file__).parent).glob("*.py")):
         h.update(src.name.encode())
         h.update(src.read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")

@@ -9,6 +9,7 @@ record column must be equal to the bit. Without numba installed the compiled hal
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -489,3 +490,21 @@ def test_a_run_the_compiled_loop_does_not_take_says_why_and_runs_as_objects() ->
     # where the process prefers compiling, such a run still runs (as objects)
     with kernels.preferred(True):
         assert len(simulate(manual).t) == 200
+
+
+def test_the_compiled_kernels_cache_follows_every_module_of_the_package(tmp_path: Path) -> None:
+    """numba keys its cache by the compiled function's own file: a changed helper in another module
+    (a law, the door) would load stale machine code. The cache folder is named by the whole
+    package's text instead: the same text, the same folder; one byte changed in any module, another."""
+    import shutil
+
+    import bilateral
+    from services import kernels_env
+
+    copy = tmp_path / "bilateral"
+    shutil.copytree(Path(bilateral.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    here = kernels_env.cache_dir()
+    assert kernels_env.cache_dir(copy) == here
+    law = copy / "controllers.py"
+    law.write_text(law.read_text(encoding="utf-8").replace("tau += tau_hat", "tau += 1.0 * tau_hat"), encoding="utf-8")
+    assert kernels_env.cache_dir(copy) != here
