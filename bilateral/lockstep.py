@@ -30,7 +30,7 @@ from .arming import A_LOGGED
 from .environment import Operator, PushIntent, push_intent
 from .kernels import HAND, cmin
 from .link import RELEASE_TOLERANCE_S, Received, release_time
-from .plant import SimulatedAPAM, sensors, valve
+from .plant import Shifted, SimulatedAPAM, sensors, valve
 from .record import FIELDS as RECORD_FIELDS
 from .sample import FIELDS as SAMPLE_FIELDS
 from .sample import I_THETA, Sample
@@ -61,7 +61,9 @@ def _intent(kind: int, c: tuple[float, float, float, float, float], t_s: float) 
     return th, dth
 
 
-def _rig_tick(kind: Any, c: Any, sc: Any, st: Any, hand: Any, ik: Any, ic: Any, max_adv: Any, now: Any) -> Any:
+def _rig_tick(
+    kind: Any, c: Any, sc: Any, st: Any, hand: Any, ik: Any, ic: Any, it0: Any, max_adv: Any, now: Any
+) -> Any:
     """:meth:`SimulatedAPAM.read` on the loop's numbers: advance to ``now`` under the held command."""
     elapsed = cmin(now - st[R_READ], max_adv)
     st[R_READ] = now
@@ -74,10 +76,10 @@ def _rig_tick(kind: Any, c: Any, sc: Any, st: Any, hand: Any, ik: Any, ic: Any, 
             for i in range(n):
                 ti = i * h
                 tm, te = ti + 0.5 * h, ti + h
-                a, b = _intent(ik, ic, t0 + ti)
-                d, e = _intent(ik, ic, t0 + tm)
-                f, g = _intent(ik, ic, t0 + tm)
-                x, y = _intent(ik, ic, t0 + te)
+                a, b = _intent(ik, ic, (t0 + ti) - it0)
+                d, e = _intent(ik, ic, (t0 + tm) - it0)
+                f, g = _intent(ik, ic, (t0 + tm) - it0)
+                x, y = _intent(ik, ic, (t0 + te) - it0)
                 hand[i, 0], hand[i, 1], hand[i, 2], hand[i, 3] = a, b, d, e
                 hand[i, 4], hand[i, 5], hand[i, 6], hand[i, 7] = f, g, x, y
         th, om, p1, p2 = kernels.advance(kind, c, hand, th, om, st[R_P1], st[R_P2], st[R_DP], 0.0, elapsed)
@@ -85,7 +87,7 @@ def _rig_tick(kind: Any, c: Any, sc: Any, st: Any, hand: Any, ik: Any, ic: Any, 
         st[R_TH], st[R_OM], st[R_P1], st[R_P2] = th, om, p1, p2
         thi, omi = 0.0, 0.0
         if kind == HAND:
-            thi, omi = _intent(ik, ic, st[R_T])
+            thi, omi = _intent(ik, ic, st[R_T] - it0)
             st[R_INTENT] = thi
         st[R_TAU_EXT] = 0.0 + kernels._load(kind, c, th, om, thi, omi)
     return sensors(sc, st[R_TH], st[R_P1], st[R_P2])
@@ -170,8 +172,8 @@ def _record(rec: Any, k: Any, now: Any, rs: Any, meas: Any, out: Any, dp: Any, p
 
 def _before(rig: Any, q: Any, now: Any, tol: Any) -> Any:
     """A tick's start: the rig read (advanced to now), the newest sample the line released."""
-    kind, c, sc, rs, hand, ik, ic, max_adv, _ = rig
-    meas = _rig_tick(kind, c, sc, rs, hand, ik, ic, max_adv, now)
+    kind, c, sc, rs, hand, ik, ic, it0, max_adv, _ = rig
+    meas = _rig_tick(kind, c, sc, rs, hand, ik, ic, it0, max_adv, now)
     _, _, _, _, _, _, _, q_rel, q_arr, q_rows, qs, _, _, newest = q
     _poll(q_rel, q_arr, q_rows, qs, newest, now, tol)
     return meas
@@ -181,7 +183,7 @@ def _after(
     rig: Any, peer_q: Any, rec: Any, k: Any, now: Any, transport: Any, meas: Any, out: Any, so: Any, dp: Any, q: Any
 ) -> Any:
     """A tick's end: the command applied, the sample sent through the peer's door, the row recorded."""
-    rs, lim = rig[3], rig[8]
+    rs, lim = rig[3], rig[9]
     applied = valve(dp, lim)
     rs[R_DP] = applied
     dc, fc, ds, fs, wb, km, drops, q_rel, q_arr, q_rows, qs, lc, draws, _ = peer_q
@@ -211,7 +213,7 @@ def _run(
     ``m``, ``s``: each station's (constants, parts' constants, states, output row, sample row);
     ``mq``, ``sq``: each station's inbound (door, freshness, the coupling's wave b and wall k_max,
     drops, the queue, the line's settings and draws, the newest sample); ``mrig``, ``srig``: each
-    rig's (kind, constants, sensors, state, hand rows, intent, max advance, valve limit); ``ref``:
+    rig's (kind, constants, sensors, state, hand rows, intent and its start, max advance, valve limit); ``ref``:
     the master's task (kind: 0 home, 1 the chirp; its constants; its start)."""
     rk, rc, t0 = ref
     mkc, mpc, mxs, mout, mso = m
@@ -273,9 +275,13 @@ def unsupported(sim: Simulation) -> str | None:
 
 
 def _intent_of(load: Operator) -> Any:
-    """The intent behind a rig's hand (the world shifts its time: :class:`bilateral.plant.SimWorld`)."""
-    closure = getattr(load.intent, "__closure__", None)
-    return closure[0].cell_contents if closure else load.intent
+    """The intent behind a rig's hand (the world shifts its time: :class:`bilateral.plant.Shifted`)."""
+    return load.intent.intent if isinstance(load.intent, Shifted) else load.intent
+
+
+def _intent_start(load: Operator) -> float:
+    """When the hand's intent starts, on the rig's clock."""
+    return float(load.intent.t0_s) if isinstance(load.intent, Shifted) else 0.0
 
 
 def _floats(x: Any) -> list[float]:
@@ -349,7 +355,8 @@ def run(sim: Simulation, compiled: bool = True) -> None:
         rs.append(hand.intent_rad if hand is not None else math.nan)
         hands = np.zeros((HAND_ROWS, 8))
         lim = float(plant.nominal.dp_max_bar)
-        rigs.append((kind, consts, plant.sensor_c, arr(rs), hands, ik, ic, float(plant.max_advance_s), lim))
+        it0 = _intent_start(hand) if hand is not None else 0.0
+        rigs.append((kind, consts, plant.sensor_c, arr(rs), hands, ik, ic, it0, float(plant.max_advance_s), lim))
     master = sim.master
     chirped = isinstance(master.reference, ChirpParams)
     task: Any = master.reference

@@ -141,9 +141,16 @@ def simulated(plant: Plant) -> Simulated | None:
     return plant if isinstance(plant, Simulated) else None
 
 
-def _shifted(intent: Intent, t0_s: float) -> Intent:
-    """``intent`` with its time starting at ``t0_s``."""
-    return lambda t: intent(t - t0_s)
+class Shifted:
+    """``intent`` with its time starting at ``t0_s`` (the compiled loop reads both)."""
+
+    __slots__ = ("intent", "t0_s")
+
+    def __init__(self, intent: Intent, t0_s: float) -> None:
+        self.intent, self.t0_s = intent, t0_s
+
+    def __call__(self, t_s: float) -> tuple[float, float]:
+        return self.intent(t_s - self.t0_s)
 
 
 class SimWorld:
@@ -166,7 +173,7 @@ class SimWorld:
                 intent = self.hand = HeldIntent(0.0)
                 self.hand.value_rad = p.theta
             t0 = p.t_s  # the rig's own time base
-            load: Load = Operator(self._operator, _shifted(intent, t0))
+            load: Load = Operator(self._operator, Shifted(intent, t0))
         elif side == "slave" and scenario.wall is not None:
             load = Wall(scenario.wall)
         else:
