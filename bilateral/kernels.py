@@ -1,16 +1,22 @@
-"""Kernels: the simulated rig's integrator over plain floats, compiled by numba when it is installed.
+"""Kernels: the arithmetic of a tick over plain floats, run as Python or compiled by numba.
 
-One implementation. Each kernel is a plain Python function; :func:`rig_advance` hands out either
-that function or numba's compilation of it (``cache=True``, no ``fastmath``: IEEE arithmetic in the
-order the source writes it), and the helpers it calls are ``register_jitable`` (plain Python when
-called from Python, compiled into the kernel when called from it). The test suite runs both and
-demands bit-identical records. Without numba (or after :func:`forbid`, which
-``TELEOP_KERNELS=python`` in a ``teleop`` command's environment does), everything runs as plain
-Python. A rig compiles only where its caller asks (:func:`preferred`): the studies' worker processes.
+One implementation. A kernel is a plain Python function of constants (a tuple of floats) and a state
+(a sequence of floats it updates by index), marked :func:`jitable` (or :func:`inlined`): plain Python
+when called from Python, compiled into any compiled kernel that calls it (``register_jitable``). The
+laws, observers, filters, couplings, the link and arming machines, the door, a station's whole tick
+(their modules) and the rig's integrator (:func:`advance`, here) are kernels; their classes hold the
+constants and the state and call them. :func:`compile_kernel` compiles one (``cache`` where
+:func:`set_cache_dir` says, no ``fastmath``: IEEE arithmetic in the order the source writes it);
+:func:`rig_advance` hands out the rig's, plain or compiled; :mod:`bilateral.lockstep` compiles a
+whole lock-step run. The test suite runs both ways and demands bit-identical records. Without numba
+(or after :func:`forbid`, which ``TELEOP_KERNELS=python`` in a ``teleop`` command's environment does),
+everything runs as plain Python. Compiling happens only where a caller asks (:func:`preferred`): the
+studies' worker processes.
 
 The kernels avoid what numba and CPython might not agree on bit for bit: ``min``/``max`` are
-written as comparisons with CPython's rule (the first argument wins a tie, so ``max(-0.0, 0.0)``
-is ``-0.0``), and there are no reductions whose order a compiler could choose.
+:func:`cmin`/:func:`cmax` (CPython's rule: the first argument wins a tie, so ``max(-0.0, 0.0)`` is
+``-0.0``), a square is a product (CPython's ``** 2`` is libm's ``pow``), sums run left to right, and
+there are no reductions whose order a compiler could choose.
 """
 
 from __future__ import annotations
