@@ -108,6 +108,18 @@ def state_field(i: int, doc: str = "") -> Any:
     return property(get, put, doc=doc)
 
 
+def int_field(i: int, doc: str = "") -> Any:
+    """:func:`state_field` for a count or a code: ``self.s[i]`` read as an int (written as a float)."""
+
+    def get(self: Any) -> int:
+        return int(self.s[i])
+
+    def put(self: Any, x: int) -> None:
+        self.s[i] = float(x)
+
+    return property(get, put, doc=doc)
+
+
 def _register(numba: Any) -> None:
     from numba.extending import register_jitable
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -193,12 +192,6 @@ class SimWorld:
     def intent_rad(self) -> float:
         """The angle the operator's hand wants now (NaN where there is no hand)."""
         return self.load.intent_rad if isinstance(self.load, Operator) else math.nan
-
-
-def quantiser(step: float) -> Callable[[float], float]:
-    """Round-to-nearest quantiser with the given step (identity when step is 0): :func:`quantise`."""
-    inv = 1.0 / step if step > 0.0 else 0.0
-    return lambda x: quantise(x, step, inv)
 
 
 @jitable

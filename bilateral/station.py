@@ -57,7 +57,7 @@ from .filters import (
     zoh_predict,
     zoh_step,
 )
-from .kernels import Row, State, inlined, state_field
+from .kernels import Row, State, inlined, int_field, state_field
 from .kernels import cmax as _max
 from .kernels import cmin as _min
 from .link import Received
@@ -637,18 +637,6 @@ def slave_step(
     return dp
 
 
-def _int_field(i: int, doc: str = "") -> Any:
-    """A property that reads ``self.s[i]`` as an int and writes it."""
-
-    def get(self: Any) -> int:
-        return int(self.s[i])
-
-    def put(self: Any, x: int) -> None:
-        self.s[i] = float(x)
-
-    return property(get, put, doc=doc)
-
-
 _SAMPLE_INTS = tuple(i for i, name in enumerate(SAMPLE_FIELDS) if name in SAMPLE_INT_FIELDS)
 
 
@@ -709,14 +697,14 @@ class Station:
     theta_d = state_field(T_THETA_D)
     fade = state_field(T_FADE)
     peer_tau_nm = state_field(T_PEER_TAU)
-    observer_resets = _int_field(T_RESETS, "observers restarted after a non-finite estimate")
-    catch_ups = _int_field(T_CATCH_UPS, "slave: ticks its reference was held to the master's pace (a burst caught up)")
-    ref_limited = _int_field(T_REF_LIMITED, "ticks the position reference was held to the rate cap or the workspace")
-    seq = _int_field(T_SEQ)
+    observer_resets = int_field(T_RESETS, "observers restarted after a non-finite estimate")
+    catch_ups = int_field(T_CATCH_UPS, "slave: ticks its reference was held to the master's pace (a burst caught up)")
+    ref_limited = int_field(T_REF_LIMITED, "ticks the position reference was held to the rate cap or the workspace")
+    seq = int_field(T_SEQ)
     rtt_s = state_field(T_RTT)
     clock_offset_s = state_field(T_CLOCK_OFFSET)
-    peer_seq = _int_field(T_PEER_SEQ)
-    peer_coupling = _int_field(T_PEER_COUPLING)
+    peer_seq = int_field(T_PEER_SEQ)
+    peer_coupling = int_field(T_PEER_COUPLING)
 
     @property
     def peer_rx_ok(self) -> bool:

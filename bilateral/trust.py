@@ -31,10 +31,10 @@ import collections
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from .coupling import CODE as _CODES
-from .kernels import Row, State, jitable, state_field
+from .kernels import Row, State, int_field, jitable, state_field
 from .kernels import cmax as _max
 from .kernels import cmin as _min
 from .link import DelayLine, Received
@@ -71,11 +71,6 @@ EPOCH_RETIRE_S = 1.0
 #: Epochs remembered as retired.
 RETIRED = 16
 WAVE_CODE, MMT_CODE = _CODES["wave"], _CODES["mmt"]
-
-
-def _int_state(i: int) -> Any:
-    """A property reading ``self.s[i]`` as an int."""
-    return property(lambda self: int(self.s[i]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,7 +258,7 @@ class Freshness:
         self.s = [0.0] * N_FRESHNESS
         self.reset()
 
-    relearned = _int_state(F_RELEARNED)
+    relearned = int_field(F_RELEARNED)
     step_s = state_field(F_STEP)
     arrival_s = state_field(F_ARRIVAL)
 
