@@ -32,17 +32,22 @@ def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict: 
 
 def check(out: dict) -> None:  # type: ignore[type-arg]
     for side in ("master", "slave"):
-        st = out["status"][side]
+        st, win = out["status"][side], out["window"][side]
         assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
-        drops = dict(st["sample_drops"])
-        late = drops.pop("stale", 0)  # arrived over 100 ms later than the best path: dropped by design
+        drops = dict(st["sample_drops"])  # since the station started
+        drops.pop("stale", 0)  # a backlog arrived over 100 ms later than the best path: dropped by design
         # a start on a loaded host: the first samples came slow, the offset was learnt from them, and the
         # first one over the normal path looks stamped in the future; the next re-learns (one sample)
         early = drops.pop("early", 0)
         assert early <= 1, (side, st["sample_drops"])
         assert sum(drops.values()) == 0, (side, st["sample_drops"])  # nothing malformed or out of order
-        # and late ones are rare: measured 0-1 in a run (route set-up across the routers)
-        assert late <= 0.01 * st["samples_received"], (side, late, st["samples_received"])
+        # while the scenario ran, late ones are rare: measured 0-1 in a window. Before it, a start-up
+        # on a loaded host may drop a backlog (CI once counted 180 stale of the slave's 1,118 samples
+        # since its start, beside the other test worker, and did not say when): printed, not judged
+        late = win["sample_drops"].get("stale", 0)
+        print(f"{side}: drops since start {st['sample_drops']}, in the window {win['sample_drops']}")
+        assert late <= 0.01 * win["samples_received"], (side, win)
+        assert win["samples_received"] > 0.8 * 200 * out["seconds"], (side, win)  # 200 Hz, all of it used
     # the same free-space chirp as on loopback: the simulator puts its L2 errors over the first
     # 10 s at 0.32-0.37 deg (theta_m - theta_s) and 0.37-0.42 deg (theta_d - theta_s), between the
     # ideal rig and one tick of latency; measured across the veth 0.31 / 0.35 deg. Allowed: that

@@ -32,7 +32,7 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
     armed, line = arm_linked(session, rig)  # the stations start disarmed
     if not armed:
         raise SystemExit(f"probe: {line}")
-    trips0 = {side: ask(session, rig, side, "status").data.get("link_trips", 0) for side in ("master", "slave")}
+    before = {side: ask(session, rig, side, "status").data for side in ("master", "slave")}
     log = TelemetryLog(session, rig)
     try:
         for side in ("slave", "master"):
@@ -58,9 +58,21 @@ def collect(session: Any, rig: str, seconds: float, scenario: str = "free-space"
         "rtt_ms_p50": float(np.nanmedian(rtt) * 1e3),
         "rtt_ms_p99": float(np.nanpercentile(rtt, 99) * 1e3),
         "rows": int(sel.sum()),
+        "seconds": seconds,
         # link losses during the measured scenario (not while routes were still forming at start-up)
-        "link_trips": {side: status[side].get("link_trips", 0) - trips0[side] for side in status},
+        "link_trips": {side: status[side].get("link_trips", 0) - before[side].get("link_trips", 0) for side in status},
+        # and the samples each door received and dropped during it (a loaded host's start-up may drop
+        # a backlog as stale before the scenario: counted in the status, not here)
+        "window": {side: _window(before[side], status[side]) for side in status},
         "status": status,
+    }
+
+
+def _window(before: dict[str, Any], after: dict[str, Any]) -> dict[str, Any]:
+    drops0, drops1 = before.get("sample_drops", {}), after.get("sample_drops", {})
+    return {
+        "samples_received": after.get("samples_received", 0) - before.get("samples_received", 0),
+        "sample_drops": {k: v - drops0.get(k, 0) for k, v in drops1.items() if v != drops0.get(k, 0)},
     }
 
 
