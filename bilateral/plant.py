@@ -268,6 +268,9 @@ class SimulatedAPAM:
         self._consts: tuple[int, tuple[float, ...]] = (kernels.FREE, ())
         self.reset()
         self.world: SimWorld | None = SimWorld(self, operator)
+        if self._compiled_kernel:  # numba compiles at the first call: now, not in a tick (a pure function)
+            kind, c = self._constants()
+            self._kernel(kind, c, self._no_hand, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1e-3)
 
     def reset(self) -> Measurement:
         p0 = self.nominal.p0_bar

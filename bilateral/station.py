@@ -23,7 +23,10 @@ import dataclasses
 import math
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from . import coupling as couplings
+from . import kernels
 from .arming import A_STATE, ALIGNING, DISARMED, ArmingMachine, ArmingParams, arming_aligned, arming_peer, arming_watch
 from .controllers import CONTROLLERS, ControllerParams, Pid, fntsmc_step, make_controller, pid_step
 from .coupling import (
@@ -637,7 +640,73 @@ def slave_step(
     return dp
 
 
+def _master_tick(
+    kc: Any,
+    pc: Any,
+    xs: Any,
+    smp: Row,
+    has: bool,
+    arrived_s: float,
+    released_s: float,
+    budget_s: float,
+    theta: float,
+    p1: float,
+    p2: float,
+    now_s: float,
+    dt: float,
+    th: float,
+    dth: float,
+    ddth: float,
+    out: State,
+    sample: State,
+) -> float:
+    """:func:`master_step` as one compiled call (what :meth:`Station.compile` runs; the step and
+    everything it calls is inlined into it)."""
+    return master_step(
+        kc, pc, xs, smp, has, arrived_s, released_s, budget_s, theta, p1, p2, now_s, dt, th, dth, ddth, out, sample
+    )  # fmt: skip
+
+
+def _slave_tick(
+    kc: Any,
+    pc: Any,
+    xs: Any,
+    smp: Row,
+    has: bool,
+    arrived_s: float,
+    released_s: float,
+    budget_s: float,
+    theta: float,
+    p1: float,
+    p2: float,
+    now_s: float,
+    dt: float,
+    out: State,
+    sample: State,
+) -> float:
+    """:func:`slave_step` as one compiled call."""
+    return slave_step(kc, pc, xs, smp, has, arrived_s, released_s, budget_s, theta, p1, p2, now_s, dt, out, sample)
+
+
+_TICKS: dict[str, Any] = {}
+
+
+def compiled_tick(master: bool) -> Any:
+    """The compiled :func:`_master_tick` (``master``) or :func:`_slave_tick`: compiled once per
+    process, loaded from the kernels' cache where it has been compiled before.
+
+    Raises:
+        RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
+    """
+    name = "master" if master else "slave"
+    fn = _TICKS.get(name)
+    if fn is None:
+        fn = _TICKS[name] = kernels.compile_kernel(_master_tick if master else _slave_tick)
+    return fn
+
+
 _SAMPLE_INTS = tuple(i for i, name in enumerate(SAMPLE_FIELDS) if name in SAMPLE_INT_FIELDS)
+_NO_SAMPLE = np.zeros(len(SAMPLE_FIELDS))
 
 
 class Station:
@@ -687,6 +756,7 @@ class Station:
         self._sample_out = [0.0] * len(SAMPLE_FIELDS)
         self._received = False  # (the slave's reference filter says)
         self._args: tuple[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]] | None = None
+        self._tick: Any = None  # the compiled tick (:meth:`compile`), or None: the kernels as Python
 
     theta_rad = state_field(T_THETA)
     omega_rad_s = state_field(T_OMEGA)
@@ -857,7 +927,65 @@ class Station:
         """A part was replaced: the next tick builds the kernel's arguments again."""
         self._args = None
 
+    @property
+    def compiled(self) -> bool:
+        """Whether each tick runs as one compiled call (:meth:`compile`)."""
+        return self._tick is not None
+
+    def compile(self, dt: float) -> None:
+        """From the next tick on (of period ``dt``), run each tick as one compiled call of the same kernels (the
+        records stay the same to the bit: tests/test_kernels.py). The states become float64 arrays,
+        held by the same objects, so every view and operation reads and writes them as before.
+        The first compile of a version of the package takes tens of seconds; afterwards the
+        kernels' cache loads it in about a second.
+
+        Raises:
+            RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
+        """
+        self._tick = tick = compiled_tick(isinstance(self, MasterStation))
+        self._rebuild()
+        # numba compiles at the first call: make it on copies now, not in a tick
+        kc, pc, xs = self.kernel_args(dt)
+        copies = tuple(x.copy() for x in xs)
+        out, sample = self._out.copy(), self._sample_out.copy()
+        head = (kc, pc, copies, _NO_SAMPLE.copy(), False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, dt)
+        tick(*head, 0.0, 0.0, 0.0, out, sample) if isinstance(self, MasterStation) else tick(*head, out, sample)
+
+    def _as_arrays(self) -> None:
+        """Every state a compiled tick takes as a float64 array, in the object that holds it (and in
+        the views that share it: the coupling's energy books, the bank's estimates)."""
+        bank, law = self.bank, self.controller
+        owners = (
+            (self, "s"),
+            (self.vel, "s"),
+            (bank.afob, "s"),
+            (bank.ndo.core, "s"),
+            (bank.rtob.kf, "s"),
+            (bank.rtob.core, "s"),
+            (bank, "est"),
+            (law, "st"),
+            (self.coupling, "s"),
+            (self.machine, "s"),
+            (self.arming, "s"),
+            (self.arming, "wt"),
+            (self.arming, "wv"),
+            (self, "_sent_seq"),
+            (self, "_sent_t"),
+            (self.filter_zoh(), "s"),
+            (self.glide, "s"),  # type: ignore[attr-defined]  # (each side has its glide)
+            (self, "_out"),
+            (self, "_sample_out"),
+        )
+        for owner, name in owners:
+            x = getattr(owner, name)
+            if not isinstance(x, np.ndarray):
+                setattr(owner, name, np.array(x, dtype=np.float64))
+        self.coupling.energy.s = self.coupling.s
+        bank.estimates.est = bank.est
+
     def _build_args(self) -> tuple[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]]:
+        if self._tick is not None:
+            self._as_arrays()
         law: Any = self.controller
         kind = LAW_PID if isinstance(law, Pid) else LAW_SMC
         consts = (
@@ -914,10 +1042,12 @@ class Station:
         """After the kernel: the transitions it took kept, its numbers as a StepOutput and Sample."""
         self.machine.keep(link_was, now_s)
         self.arming.keep(now_s, self.PEER, self.nominal.dp_max_bar)
-        vals: list[Any] = list(self._sample_out)
+        so, o = self._sample_out, self._out
+        vals: list[Any] = so.tolist() if isinstance(so, np.ndarray) else list(so)
         for i in _SAMPLE_INTS:
             vals[i] = int(vals[i])
-        o = self._out
+        if isinstance(o, np.ndarray):
+            o = o.tolist()
         return StepOutput(dp, Sample(*vals), *o[:19], int(o[19]))  # type: ignore[arg-type, call-arg]
 
 
@@ -1036,7 +1166,16 @@ class MasterStation(Station):
         smp, has, arrived, released, budget = _received(rx)
         th, dth, ddth = self.reference(now_s - self.s[T_T0])
         link_was = self.machine.s[L_STATE]
-        dp = master_step(
+        tick = self._tick
+        if tick is None:
+            step: Any = master_step
+        else:  # (floats only: another type would compile another version, mid-run)
+            step, smp = tick, np.array(smp, dtype=np.float64) if has else _NO_SAMPLE
+            theta_rad, p1_bar, p2_bar = float(theta_rad), float(p1_bar), float(p2_bar)
+            now_s, dt = float(now_s), float(dt)
+            arrived, released, budget = float(arrived), float(released), float(budget)
+            th, dth, ddth = float(th), float(dth), float(ddth)
+        dp = step(
             kc,
             pc,
             xs,
@@ -1056,7 +1195,7 @@ class MasterStation(Station):
             self._out,
             self._sample_out,
         )
-        return self._finish(dp, link_was, now_s)
+        return self._finish(float(dp), link_was, now_s)
 
 
 class SlaveStation(Station):
@@ -1115,7 +1254,15 @@ class SlaveStation(Station):
         kc, pc, xs = self.kernel_args(dt)
         smp, has, arrived, released, budget = _received(rx)
         link_was = self.machine.s[L_STATE]
-        dp = slave_step(
+        tick = self._tick
+        if tick is None:
+            step: Any = slave_step
+        else:
+            step, smp = tick, np.array(smp, dtype=np.float64) if has else _NO_SAMPLE
+            theta_rad, p1_bar, p2_bar = float(theta_rad), float(p1_bar), float(p2_bar)
+            now_s, dt = float(now_s), float(dt)
+            arrived, released, budget = float(arrived), float(released), float(budget)
+        dp = step(
             kc,
             pc,
             xs,
@@ -1132,4 +1279,4 @@ class SlaveStation(Station):
             self._out,
             self._sample_out,
         )
-        return self._finish(dp, link_was, now_s)
+        return self._finish(float(dp), link_was, now_s)

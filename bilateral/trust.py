@@ -31,14 +31,17 @@ import collections
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from .coupling import CODE as _CODES
-from .kernels import Row, State, int_field, jitable, state_field
+from .kernels import Row, State, compile_kernel, int_field, jitable, state_field
 from .kernels import cmax as _max
 from .kernels import cmin as _min
 from .link import DelayLine, Received
 from .sample import (
+    FIELDS,
     I_COUPLING,
     I_E_IN,
     I_E_OUT,
@@ -233,6 +236,9 @@ def freshness_check(c: tuple[float, ...], s: State, sent_s: float, arrived_s: fl
     s[F_HAS_OFFSET], s[F_OFFSET] = 1.0, est
     s[F_ARRIVAL] = sent_s + est
     return OK
+
+
+_COMPILED: dict[str, Any] = {}
 
 
 class Freshness:
@@ -488,6 +494,23 @@ class Door:
         self.s[D_LAST_SEQ], self.s[D_LAST_ARRIVAL] = -1.0, -math.inf
         self.freshness = Freshness(max_late_s)
         self.events: list[str] = []  # one line each, for the station's log and status
+        self._check: Callable[..., int] | None = None  # compiled (:meth:`compile`), or None: Python
+
+    def compile(self) -> None:
+        """Judge every sample from now on with :func:`door_check` compiled (the same verdicts to the
+        bit); its states become float64 arrays, held where they were.
+
+        Raises:
+            RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
+        """
+        fn: Any = _COMPILED.get("door")
+        if fn is None:
+            fn = _COMPILED["door"] = compile_kernel(door_check)
+        s: Any = np.array(self.s, dtype=np.float64)
+        fs: Any = np.array(self.freshness.s, dtype=np.float64)
+        self.s, self.freshness.s = s, fs
+        fn(self.c, self.freshness.c, s.copy(), fs.copy(), np.zeros(len(FIELDS)), 0.0, 0.0, 0.0)  # (compiled now)
+        self._check = fn
 
     arrival_s = state_field(D_ARRIVAL)
 
@@ -501,7 +524,12 @@ class Door:
         the reason it is dropped (a counter's name)."""
         c = self.coupling()
         f = self.freshness
-        r = door_check(self.c, f.c, self.s, f.s, values(s), arrived_s, c.wave.b_nms_rad, c.mmt.k_max_nm_rad)
+        if self._check is None:
+            r = door_check(self.c, f.c, self.s, f.s, values(s), arrived_s, c.wave.b_nms_rad, c.mmt.k_max_nm_rad)
+        else:  # (floats only: another type would compile another version)
+            row = np.array(values(s), dtype=np.float64)
+            b, k = float(c.wave.b_nms_rad), float(c.mmt.k_max_nm_rad)
+            r = self._check(self.c, f.c, self.s, f.s, row, float(arrived_s), b, k)
         if r:
             return REASONS[r]
         self.say()

@@ -28,11 +28,13 @@ import queue
 import secrets
 import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
 import zenoh
 
+from bilateral import kernels
 from bilateral.config import SimConfig
 from bilateral.coupling import COUPLINGS
 from bilateral.environment import WALL_PRESETS, wall_preset
@@ -172,6 +174,13 @@ class StationRuntime:
             make_door(side, self.config, self.station),
             self.config.seed,
         )
+        self.kernels = "python"
+        if kernels.default() and kernels.available():  # TELEOP_KERNELS=compiled
+            t0 = time.monotonic()
+            self.station.compile(self.period_s)
+            self.link.door.compile()
+            self.kernels = "compiled"
+            log.info("teleop %s: the tick and the door compiled (%.1f s)", side, time.monotonic() - t0)
         self.mailbox = Mailbox()
         self.stop_event = threading.Event()
         self.request_drops: collections.Counter[str] = collections.Counter()
@@ -408,6 +417,7 @@ class StationRuntime:
             t_start_mono=self.t_start,
             rate_target_hz=1.0 / self.period_s,
             scheduling=self.scheduling,
+            kernels=self.kernels,
             rtt_s=st.rtt_s,
             clock_offset_s=st.clock_offset_s,
             sample_age_s=(now - (peer.t_s - st.clock_offset_s)) if peer is not None else math.nan,

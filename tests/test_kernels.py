@@ -508,3 +508,88 @@ def test_the_compiled_kernels_cache_follows_every_module_of_the_package(tmp_path
     law = copy / "controllers.py"
     law.write_text(law.read_text(encoding="utf-8").replace("tau += tau_hat", "tau += 1.0 * tau_hat"), encoding="utf-8")
     assert kernels_env.cache_dir(copy) != here
+
+
+def _stepped(cfg: SimConfig, compiled: bool, script: dict[int, list[tuple[str, str, dict[str, Any]]]]) -> Any:
+    """The objects stepped tick by tick, as a live station steps them; ``compiled``: each station's
+    tick and door as one compiled call (what ``TELEOP_KERNELS=compiled`` makes a station run).
+    ``script``: at tick k, the operations a user's requests perform (side, op, args)."""
+    from bilateral.simulator import Simulation
+
+    sim = Simulation(cfg)
+    if compiled:
+        for st in (sim.master, sim.slave):
+            st.compile(sim.dt)
+            assert st.compiled
+        for rx in sim.inbound.values():
+            rx.door.compile()
+    while sim.k < sim.n:
+        for side, op, args in script.get(sim.k, ()):
+            sim.perform(side, op, {**args, "now_s": sim.k * sim.dt} if "now_s" in args else args)
+        sim.step()
+    return sim
+
+
+def _same_states(a: Any, b: Any) -> None:
+    """Every view a status shows, the same to the bit (the states held as arrays read as the lists did)."""
+    for x, y in ((a.master, b.master), (a.slave, b.slave)):
+        assert dict(x.bank.estimates) == dict(y.bank.estimates)
+        assert x.coupling.energy.as_dict() == y.coupling.energy.as_dict()
+        assert (x.link, x.link_trips, x.arming.state, x.rtt_s, x.seq, x.catch_ups) == (
+            y.link,
+            y.link_trips,
+            y.arming.state,
+            y.rtt_s,
+            y.seq,
+            y.catch_ups,
+        )
+        assert type(x.arming.state) is str and type(y.seq) is int and type(y.rtt_s) is float
+    for side in ("master", "slave"):
+        assert a.inbound[side].drops == b.inbound[side].drops
+        assert a.inbound[side].door.freshness.offset_s == b.inbound[side].door.freshness.offset_s
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "name", ["scenario free-space", "coupling wave", "coupling mmt", "pid+rtob", "loss and jitter"]
+)
+def test_a_station_whose_tick_is_compiled_runs_as_the_objects_do(name: str) -> None:
+    """A station's tick and its door compiled (the live stations' ``TELEOP_KERNELS=compiled``): the
+    records, drops and every status view equal the plain objects' to the bit."""
+    cfg = SimConfig().replace(**CASES[name])
+    plain, compiled = _stepped(cfg, False, {}), _stepped(cfg, True, {})
+    _same(plain.result(), compiled.result())
+    _same_states(plain, compiled)
+
+
+@needs_numba
+def test_a_compiled_station_takes_every_operation_as_the_objects_do() -> None:
+    """Operations replace parts mid-run (a law's gains, the coupling, the impedance), disarm and arm,
+    and a stall: the compiled station rebuilds its arrays and stays equal to the plain one, bit for
+    bit."""
+    changes = {
+        **CASES["coupling tdpa"],
+        "arming": {"mode": "explicit"},
+        "scenarios": {"hold_s": 4.0},
+    }
+    cfg = SimConfig().replace(**changes)
+    gains = {"controller": "pid", "observer": "ndo"}
+    script: dict[int, list[tuple[str, str, dict[str, Any]]]] = {
+        0: [("master", "arm", {"now_s": 0.0}), ("slave", "arm", {"now_s": 0.0})],
+        600: [("slave", "apply_side", {"side": gains})],
+        1200: [("master", "set_coupling", {"params": {"kind": "wave"}, "now_s": 0.0})],
+        1201: [("slave", "set_coupling", {"params": {"kind": "wave"}, "now_s": 0.0})],
+        1800: [("master", "set_impedance", {"params": {"k_d": 20.0}, "dt": cfg.dt_s})],
+        2400: [("slave", "disarm", {"why": "test", "now_s": 0.0})],
+        2600: [("master", "arm", {"now_s": 0.0}), ("slave", "arm", {"now_s": 0.0})],
+        3000: [("master", "on_stall", {"now_s": 0.0}), ("slave", "on_stall", {"now_s": 0.0})],
+    }
+    plain, compiled = _stepped(cfg, False, script), _stepped(cfg, True, script)
+    _same(plain.result(), compiled.result())
+    _same_states(plain, compiled)
+    # and the operations happened: the coupling changed, the arms were re-armed and moved
+    assert compiled.master.coupling.name == "wave" and compiled.slave.side.controller == "pid"
+    assert compiled.slave.arming.changes >= 4  # aligning, armed, disarmed, aligning again (at least)
+    assert float(np.max(np.abs(compiled.result().slave["theta_rad"]))) > 0.01
+    # the compiled station held its states as arrays throughout (the parts replaced included)
+    assert isinstance(compiled.master.coupling.s, np.ndarray) and isinstance(compiled.slave.controller.st, np.ndarray)
