@@ -10,13 +10,17 @@ Targets (issue 3): at 1 kHz, p99 period error < 0.25 ms and < 10 misses per 10,0
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import sys
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
+from bilateral import kernels
 from protocol.client import ask
 from services.testbed.rig import TelemetryLog, cpu_s, running_rig
 
@@ -132,11 +136,20 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
 
 ONE_TICK = """
 import sys, time
+from services import kernels_env
+from bilateral import kernels
 from bilateral.config import SimConfig
 from bilateral.simulator import Simulation
 from services.loop import LoopTimer, MonotonicClock
-rate, n = float(sys.argv[1]), int(sys.argv[2])
-sim = Simulation(SimConfig())
+kernels_env.apply()
+rate, n, compiled = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3] == "compiled"
+with kernels.preferred(compiled):  # (the rigs' kernel)
+    sim = Simulation(SimConfig())
+if compiled:  # each station's tick and door, as TELEOP_KERNELS=compiled makes a live station run them
+    for st in (sim.master, sim.slave):
+        st.compile(sim.dt)
+    for rx in sim.inbound.values():
+        rx.door.compile()
 for _ in range(400):
     sim.step()
 timer = LoopTimer(MonotonicClock(), 1.0 / rate) if rate > 0 else None
@@ -157,37 +170,68 @@ print(busy / n / 2 * 1e6)
 def one_tick(quick: bool) -> None:
     """The same station tick in one process (the lock-step simulation: both stations and rigs, no
     Zenoh), its CPU per station and tick back to back and paced by the loop's timer: what sleeping
-    between ticks costs the interpreter (its caches are cold at every wake-up)."""
+    between ticks costs the interpreter (its caches are cold at every wake-up); as plain Python and
+    with each station's tick, door and rig compiled."""
     import subprocess
 
     n = 1000 if quick else 3000
     print("## One station tick in one process (no Zenoh, no threads)\n")
-    print("| paced at | CPU per station tick (µs) | against back to back |")
-    print("|---|---:|---:|")
+    print(
+        "| paced at | plain Python: CPU per station tick (µs) | against back to back "
+        "| compiled tick, door and rig (µs) | against plain |"
+    )
+    print("|---|---:|---:|---:|---:|")
     base = math.nan
+    modes = ("plain", "compiled") if kernels.available() else ("plain",)
     for rate in (0.0, 1000.0, 200.0):
-        print(f"measuring one tick, {'back to back' if not rate else f'{rate:g} Hz'} ...", file=sys.stderr, flush=True)
-        out = subprocess.run(
-            [sys.executable, "-c", ONE_TICK, str(rate), str(n)], capture_output=True, text=True, check=True
-        ).stdout
-        us = float(out.split()[-1])
-        base = us if not rate else base
-        print(f"| {'back to back' if not rate else f'{rate:g} Hz'} | {us:.1f} | {us / base:.1f}x |")
+        label = "back to back" if not rate else f"{rate:g} Hz"
+        us = {}
+        for mode in modes:
+            print(f"measuring one tick, {label}, {mode} ...", file=sys.stderr, flush=True)
+            out = subprocess.run(
+                [sys.executable, "-c", ONE_TICK, str(rate), str(n), mode], capture_output=True, text=True, check=True
+            ).stdout
+            us[mode] = float(out.split()[-1])
+        base = us["plain"] if not rate else base
+        c = us.get("compiled", math.nan)
+        print(f"| {label} | {us['plain']:.1f} | {us['plain'] / base:.1f}x | {c:.1f} | {c / us['plain']:.2f}x |")
     print()
+
+
+@contextlib.contextmanager
+def _kernels_env(mode: str) -> Iterator[None]:
+    """The stations started within run their kernels as ``TELEOP_KERNELS`` says (unset: ``""``)."""
+    old = os.environ.get(kernels.ENV)
+    if mode:
+        os.environ[kernels.ENV] = mode
+    else:
+        os.environ.pop(kernels.ENV, None)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(kernels.ENV, None)
+        else:
+            os.environ[kernels.ENV] = old
 
 
 def main(quick: bool = False) -> int:
     print("# teleop bench loop: master and slave together on this machine\n")
     setups = (
-        ("normal scheduling", ()),
-        ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50")),
+        ("normal scheduling", (), ""),
+        ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50"), ""),
+        ("normal scheduling, each station's tick and door compiled (TELEOP_KERNELS=compiled)", (), "compiled"),
     )
-    for title, extra in setups:
+    for title, extra, mode in setups:
+        if mode and not kernels.available():
+            print(f"## {title}\n\nnot measured: numba is not installed (or TELEOP_KERNELS=python)\n")
+            continue
         rows = []
-        for rate, secs in ((200.0, 10.0 if quick else 50.0), (1000.0, 4.0 if quick else 10.0)):
-            print(f"measuring {rate:g} Hz for {secs:g} s, {title} ...", file=sys.stderr, flush=True)
-            rows += measure(rate, secs, extra)
-            rows += bare_loops(rate, int(rate * secs), "fifo" if extra else "normal")
+        with _kernels_env(mode):
+            for rate, secs in ((200.0, 10.0 if quick else 50.0), (1000.0, 4.0 if quick else 10.0)):
+                print(f"measuring {rate:g} Hz for {secs:g} s, {title} ...", file=sys.stderr, flush=True)
+                rows += measure(rate, secs, extra)
+                rows += bare_loops(rate, int(rate * secs), "fifo" if extra else "normal")
         print_table(rows, title)
     print(
         "(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
