@@ -245,3 +245,35 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
         assert a["rate_hz"] > 150.0  # loose functional bound (target 200 Hz); timing is benchmarked
     assert sum(after["slave"]["request_drops"].values()) >= len(bad_requests) - 1
     assert ask(s, r.name, "slave", "gains.show").data == gains_before
+
+
+def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_ones(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """``TELEOP_KERNELS=compiled``: each station runs its tick and door as one compiled call (compiled
+    at start; the first start of a version takes tens of seconds, so the link gets minutes). Both say
+    so in their status, link, arm, and track the free-space chirp in the band the plain stations do."""
+    from bilateral import kernels
+    from services.testbed.probe import collect
+    from services.testbed.rig import Rig, wait_linked
+
+    if not kernels.available():
+        pytest.skip("numba is not installed (or TELEOP_KERNELS=python): nothing compiles")
+    monkeypatch.setenv(kernels.ENV, "compiled")
+    rig = Rig()
+    rig.start("master")
+    rig.start("slave")
+    session = rig.session()
+    try:
+        wait_linked(session, rig.name, online_s=300.0, link_s=60.0)
+        out = collect(session, rig.name, 5.0)
+    finally:
+        session.close()
+        rig.stop_all()
+    for side in ("master", "slave"):
+        st, win = out["status"][side], out["window"][side]
+        assert st["kernels"] == "compiled", (side, st["kernels"])
+        assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
+        assert sum(win["sample_drops"].values()) <= 0.01 * win["samples_received"], (side, win)
+    # the band of the multi-host probe (the simulator's 0.32-0.37 / 0.37-0.42 deg, widened for the
+    # probe's window and scheduling noise)
+    print(f"compiled stations: L2 ms {out['l2_ms_deg']:.3f} ds {out['l2_ds_deg']:.3f} deg")
+    assert 0.22 < out["l2_ms_deg"] < 0.52 and 0.27 < out["l2_ds_deg"] < 0.57
