@@ -2,7 +2,8 @@
 
 Starts one ``teleop router`` on loopback and then 1, 2, 4 and 8 master/slave pairs (each its own
 rig name, Zenoh clients of that router, 200 Hz, the loop under SCHED_FIFO 50 when run as root, as
-the tests run them), arms every pair and runs free space on all of them at once. Over the window it
+the tests run them), arms every pair (the table counts those that linked and armed: a machine that
+cannot carry them all trips their links) and runs free space on all of them at once. Over the window it
 prints, per number of pairs: the achieved loop rate, deadline misses per 10,000 ticks (each
 station's, from its own counters), the stations' process CPU and the router's. The single pair
 is the baseline of the same run. Prints, asserts nothing.
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -38,6 +40,23 @@ def _spawn(*args: str) -> subprocess.Popen[str]:
     )
 
 
+def _wait_listening(router: subprocess.Popen[str], port: int, timeout_s: float = 60.0) -> None:
+    """Until the router accepts connections on ``port`` (its start takes a second or more on a
+    loaded machine); a router that exits says why."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if router.poll() is not None:
+            err = router.stderr.read() if router.stderr else ""
+            raise RuntimeError(f"the router exited ({router.returncode}): {err[-400:]}")
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the router did not listen on port {port} within {timeout_s:g} s") from None
+            time.sleep(0.1)
+
+
 def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     """``pairs`` rigs through one router; the window's figures."""
     port = free_port()
@@ -52,8 +71,9 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     session = None
+    armed = 0
     try:
-        time.sleep(0.5)  # the router's listener (a client that finds none retries for a while)
+        _wait_listening(router, port)  # (a client that finds no router gives up: the stations, this session)
         for rig in rigs:
             for side in SIDES:
                 stations[(rig, side)] = _spawn(
@@ -61,11 +81,17 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
                 )
         procs += list(stations.values())
         session = zenoh.open(conf)
-        for rig in rigs:
-            wait_linked(session, rig, online_s=60.0, link_s=30.0)
+        for rig in rigs:  # a machine that cannot carry them all: the pairs that could not link or arm are counted
+            try:
+                wait_linked(session, rig, online_s=60.0, link_s=30.0)
+            except AssertionError as err:
+                print(f"rig {rig}: {err}", file=sys.stderr)
+                continue
             ok, line = arm_linked(session, rig)
             if not ok:
-                raise RuntimeError(f"rig {rig}: {line}")
+                print(f"rig {rig}: {line}", file=sys.stderr)
+                continue
+            armed += 1
             for side in SIDES:
                 assert ask(session, rig, side, "scenario.start", {"name": "free-space"}).ok
         time.sleep(1.0)  # settle
@@ -93,6 +119,7 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     links = sum(after[k]["link_trips"] - before[k]["link_trips"] for k in stations)
     return {
         "pairs": pairs,
+        "armed": armed,
         "rate_min": float(rates.min()),
         "rate_median": float(np.median(rates)),
         "misses_median": float(np.median(misses)),
@@ -114,14 +141,14 @@ def main(quick: bool = False) -> int:
         print(f"{n} pair(s) for {seconds:g} s ...", file=sys.stderr, flush=True)
         rows.append(run_pairs(n, rate, seconds))
     print(
-        "| pairs | stations | rate min / median [Hz] | misses / 10k ticks, median / worst station | "
+        "| pairs | armed | stations | rate min / median [Hz] | misses / 10k ticks, median / worst station | "
         "CPU per station [% of a core] | router [%] | all [% of the machine] | link trips |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     cores = os.cpu_count() or 1
     for r in rows:
         print(
-            f"| {r['pairs']} | {2 * r['pairs']} | {r['rate_min']:.1f} / {r['rate_median']:.1f} | "
+            f"| {r['pairs']} | {r['armed']} | {2 * r['pairs']} | {r['rate_min']:.1f} / {r['rate_median']:.1f} | "
             f"{r['misses_median']:.1f} / {r['misses_max']:.1f} | {r['cpu_station']:.1f} | {r['router_cpu']:.1f} | "
             f"{r['cpu_total'] / cores:.0f} | {r['link_trips']} |"
         )
