@@ -148,6 +148,7 @@ class StationRuntime:
         plant_factory: PlantFactory = simulated_plant,
         record: str = "",
         overwrite: bool = False,
+        spin_s: float | None = None,
     ) -> None:
         if side not in keys.SIDES:
             raise ValueError(side)
@@ -160,7 +161,8 @@ class StationRuntime:
         # (gains, laws, impedance, delay, coupling, scenario) makes the next one
         self.config = dataclasses.replace(config, dt_s=self.period_s)
         self.zconf = zconf
-        self.clock = MonotonicClock()
+        # the deadline's busy-wait: learnt from this machine's wake-ups (None), or as the user set it
+        self.clock = MonotonicClock(spin_s=spin_s)
         self.plant: Plant = plant_factory(side, self.config, self.clock, self.period_s)
         sim = simulated(self.plant)
         self.world = sim.world if sim is not None else None  # a simulated arm's wall or hand
@@ -418,6 +420,7 @@ class StationRuntime:
             rate_target_hz=1.0 / self.period_s,
             scheduling=self.scheduling,
             kernels=self.kernels,
+            spin_us=self.clock.spin_s * 1e6,
             rtt_s=st.rtt_s,
             clock_offset_s=st.clock_offset_s,
             sample_age_s=(now - (peer.t_s - st.clock_offset_s)) if peer is not None else math.nan,
@@ -773,9 +776,12 @@ def run_station(
     plant_factory: PlantFactory = simulated_plant,
     record: str = "",
     overwrite: bool = False,
+    spin_s: float | None = None,
 ) -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
-    rt = StationRuntime(side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory, record, overwrite)
+    rt = StationRuntime(
+        side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory, record, overwrite, spin_s
+    )
     stop_on_signals(rt.stop_event)
     log.info("teleop %s: rig %r, %g Hz, scenario %s", side, rig, rate_hz, scenario)
     peer = "slave" if side == "master" else "master"

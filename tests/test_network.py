@@ -250,7 +250,8 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
 def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_ones(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """``TELEOP_KERNELS=compiled``: each station runs its tick and door as one compiled call (compiled
     at start; the first start of a version takes tens of seconds, so the link gets minutes). Both say
-    so in their status, link, arm, and track the free-space chirp in the band the plain stations do."""
+    so in their status, link, arm, and track the free-space chirp in the band the plain stations do.
+    The slave runs with ``--spin-us 0`` (no busy-wait before its deadlines) and says so too."""
     from bilateral import kernels
     from services.testbed.probe import collect
     from services.testbed.rig import Rig, wait_linked
@@ -260,7 +261,7 @@ def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_on
     monkeypatch.setenv(kernels.ENV, "compiled")
     rig = Rig()
     rig.start("master")
-    rig.start("slave")
+    rig.start("slave", "--spin-us", "0")  # and the slave sleeps to each deadline without busy-waiting
     session = rig.session()
     try:
         wait_linked(session, rig.name, online_s=300.0, link_s=60.0)
@@ -273,6 +274,7 @@ def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_on
         assert st["kernels"] == "compiled", (side, st["kernels"])
         assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
         assert sum(win["sample_drops"].values()) <= 0.01 * win["samples_received"], (side, win)
+    assert out["status"]["slave"]["spin_us"] == 0.0 and out["status"]["master"]["spin_us"] > 0.0
     # the band of the multi-host probe (the simulator's 0.32-0.37 / 0.37-0.42 deg, widened for the
     # probe's window and scheduling noise)
     print(f"compiled stations: L2 ms {out['l2_ms_deg']:.3f} ds {out['l2_ds_deg']:.3f} deg")

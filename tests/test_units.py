@@ -129,6 +129,14 @@ def test_sim_warns_of_surprising_network_settings_and_runs() -> None:
             "teleop: error: link-timeout-ms: -5 ms is out of range (allowed 1 to 60000 ms)",
         ),
         (["slave", "--rate-hz", "5000"], "teleop: error: rate-hz: 5000 Hz is out of range (allowed 1 to 1000 Hz)"),
+        (
+            ["slave", "--spin-us", "-1"],
+            "teleop: error: spin-us: -1 us is out of range (allowed 0 to 2500 us: half the period)",
+        ),
+        (
+            ["master", "--rate-hz", "1000", "--spin-us", "nan"],
+            "teleop: error: spin-us: nan us is out of range (allowed 0 to 500 us: half the period)",
+        ),
         (["demo", "--rate-hz", "0.5"], "teleop: error: rate-hz: 0.5 Hz is out of range (allowed 1 to 1000 Hz)"),
         (
             ["demo", "--duration", "-1"],

@@ -8,6 +8,7 @@ from typing import Any
 from bilateral.config import SimConfig, apply
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
+from bilateral.params import ConfigError
 from bilateral.scenarios import SCENARIOS
 from bilateral.station import WatchdogParams
 from services.cli.common import (
@@ -46,6 +47,9 @@ def run(args: argparse.Namespace) -> int:
     from services.zenoh_setup import make_config
 
     check_rate_hz(args.rate_hz)
+    if args.spin_us is not None and not 0.0 <= args.spin_us <= 0.5e6 / args.rate_hz:
+        half = 0.5e6 / args.rate_hz
+        raise ConfigError("spin-us", f"{args.spin_us:g} us is out of range (allowed 0 to {half:g} us: half the period)")
     check_record_path(args.record, args.overwrite)
     cfg = _station_config(args, args.command)
     check_runnable(cfg, 1.0 / args.rate_hz, (args.command,))
@@ -61,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         factory,
         args.record or "",
         args.overwrite,
+        None if args.spin_us is None else args.spin_us * 1e-6,
     )
 
 
@@ -99,6 +104,14 @@ def add_parser(sub: Any) -> None:
             default=0,
             metavar="N",
             help="run the control loop under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE)",
+        )
+        st.add_argument(
+            "--spin-us",
+            type=float,
+            metavar="US",
+            help="busy-wait the last US microseconds before each deadline (0: sleep only, the least CPU, "
+            "wake-ups as late as this machine wakes a thread); default: learnt from this machine's "
+            "wake-ups, at most 200",
         )
         st.add_argument(
             "--record",
