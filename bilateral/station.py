@@ -640,60 +640,13 @@ def slave_step(
     return dp
 
 
-def _master_tick(
-    kc: Any,
-    pc: Any,
-    xs: Any,
-    smp: Row,
-    has: bool,
-    arrived_s: float,
-    released_s: float,
-    budget_s: float,
-    theta: float,
-    p1: float,
-    p2: float,
-    now_s: float,
-    dt: float,
-    th: float,
-    dth: float,
-    ddth: float,
-    out: State,
-    sample: State,
-) -> float:
-    """:func:`master_step` as one compiled call (what :meth:`Station.compile` runs; the step and
-    everything it calls is inlined into it)."""
-    return master_step(
-        kc, pc, xs, smp, has, arrived_s, released_s, budget_s, theta, p1, p2, now_s, dt, th, dth, ddth, out, sample
-    )  # fmt: skip
-
-
-def _slave_tick(
-    kc: Any,
-    pc: Any,
-    xs: Any,
-    smp: Row,
-    has: bool,
-    arrived_s: float,
-    released_s: float,
-    budget_s: float,
-    theta: float,
-    p1: float,
-    p2: float,
-    now_s: float,
-    dt: float,
-    out: State,
-    sample: State,
-) -> float:
-    """:func:`slave_step` as one compiled call."""
-    return slave_step(kc, pc, xs, smp, has, arrived_s, released_s, budget_s, theta, p1, p2, now_s, dt, out, sample)
-
-
 _TICKS: dict[str, Any] = {}
 
 
 def compiled_tick(master: bool) -> Any:
-    """The compiled :func:`_master_tick` (``master``) or :func:`_slave_tick`: compiled once per
-    process, loaded from the kernels' cache where it has been compiled before.
+    """:func:`master_step` (``master``) or :func:`slave_step` compiled as one call (everything it
+    calls inlined into it): compiled once per process, loaded from the kernels' cache where it has
+    been compiled before.
 
     Raises:
         RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
@@ -701,7 +654,7 @@ def compiled_tick(master: bool) -> Any:
     name = "master" if master else "slave"
     fn = _TICKS.get(name)
     if fn is None:
-        fn = _TICKS[name] = kernels.compile_kernel(_master_tick if master else _slave_tick)
+        fn = _TICKS[name] = kernels.compile_kernel(master_step if master else slave_step)
     return fn
 
 
