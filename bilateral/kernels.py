@@ -353,8 +353,21 @@ def advance(
     return th, om, pc1 + d1 * math.exp(-a1 * dt_s), pc2 + d2 * math.exp(-a2 * dt_s)
 
 
-_compiled: dict[str, Callable[..., Any]] = {}
+_compiled: dict[Callable[..., Any], Callable[..., Any]] = {}
 _prefer = [False]
+
+
+def compiled_once(fn: F) -> F:
+    """``fn`` compiled (:func:`compile_kernel`) the first time this process asks, the same
+    compiled function every time after.
+
+    Raises:
+        RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
+    """
+    out = _compiled.get(fn)
+    if out is None:
+        out = _compiled[fn] = compile_kernel(fn)
+    return out  # type: ignore[return-value]
 
 
 @contextlib.contextmanager
@@ -399,10 +412,7 @@ def rig_advance(compiled: bool | None = None) -> Callable[..., tuple[float, floa
         if explicit:
             raise RuntimeError("numba is not installed (or compiling is off: TELEOP_KERNELS=python)")
         return advance
-    fn = _compiled.get("advance")
-    if fn is None:
-        fn = _compiled["advance"] = compile_kernel(advance)
-    return fn
+    return compiled_once(advance)
 
 
 def available() -> bool:

@@ -241,16 +241,8 @@ def _run(
         _after(srig, mq, rec_s, k, now, transport, meas, sout, sso, dp, sq)
 
 
-_compiled: dict[str, Any] = {}
-
-
 def _kernel(compiled: bool) -> Any:
-    if not compiled:
-        return _run
-    fn = _compiled.get("run")
-    if fn is None:
-        fn = _compiled["run"] = kernels.compile_kernel(_run)
-    return fn
+    return kernels.compiled_once(_run) if compiled else _run
 
 
 def unsupported(sim: Simulation) -> str | None:

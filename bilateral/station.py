@@ -640,24 +640,6 @@ def slave_step(
     return dp
 
 
-_TICKS: dict[str, Any] = {}
-
-
-def compiled_tick(master: bool) -> Any:
-    """:func:`master_step` (``master``) or :func:`slave_step` compiled as one call (everything it
-    calls inlined into it): compiled once per process, loaded from the kernels' cache where it has
-    been compiled before.
-
-    Raises:
-        RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
-    """
-    name = "master" if master else "slave"
-    fn = _TICKS.get(name)
-    if fn is None:
-        fn = _TICKS[name] = kernels.compile_kernel(master_step if master else slave_step)
-    return fn
-
-
 _SAMPLE_INTS = tuple(i for i, name in enumerate(SAMPLE_FIELDS) if name in SAMPLE_INT_FIELDS)
 _NO_SAMPLE = np.zeros(len(SAMPLE_FIELDS))
 
@@ -886,7 +868,8 @@ class Station:
         return self._tick is not None
 
     def compile(self, dt: float) -> None:
-        """From the next tick on (of period ``dt``), run each tick as one compiled call of the same kernels (the
+        """From the next tick on (of period ``dt``), run each tick as one compiled call of the same
+        kernels: :func:`master_step` or :func:`slave_step` with everything it calls inlined (the
         records stay the same to the bit: tests/test_kernels.py). The states become float64 arrays,
         held by the same objects, so every view and operation reads and writes them as before.
         The first compile of a version of the package takes tens of seconds; afterwards the
@@ -895,14 +878,16 @@ class Station:
         Raises:
             RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
         """
-        self._tick = tick = compiled_tick(isinstance(self, MasterStation))
+        master = isinstance(self, MasterStation)
+        tick: Any = kernels.compiled_once(master_step if master else slave_step)
+        self._tick = tick
         self._rebuild()
         # numba compiles at the first call: make it on copies now, not in a tick
         kc, pc, xs = self.kernel_args(dt)
         copies = tuple(x.copy() for x in xs)
-        out, sample = self._out.copy(), self._sample_out.copy()
         head = (kc, pc, copies, _NO_SAMPLE.copy(), False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, dt)
-        tick(*head, 0.0, 0.0, 0.0, out, sample) if isinstance(self, MasterStation) else tick(*head, out, sample)
+        task = (0.0, 0.0, 0.0) if master else ()  # (the master's theta_d and its rates)
+        tick(*head, *task, self._out.copy(), self._sample_out.copy())
 
     def _as_arrays(self) -> None:
         """Every state a compiled tick takes as a float64 array, in the object that holds it (and in

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .coupling import CODE as _CODES
-from .kernels import Row, State, compile_kernel, int_field, jitable, state_field
+from .kernels import Row, State, compiled_once, int_field, jitable, state_field
 from .kernels import cmax as _max
 from .kernels import cmin as _min
 from .link import DelayLine, Received
@@ -236,9 +236,6 @@ def freshness_check(c: tuple[float, ...], s: State, sent_s: float, arrived_s: fl
     s[F_HAS_OFFSET], s[F_OFFSET] = 1.0, est
     s[F_ARRIVAL] = sent_s + est
     return OK
-
-
-_COMPILED: dict[str, Any] = {}
 
 
 class Freshness:
@@ -503,9 +500,7 @@ class Door:
         Raises:
             RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
         """
-        fn: Any = _COMPILED.get("door")
-        if fn is None:
-            fn = _COMPILED["door"] = compile_kernel(door_check)
+        fn: Any = compiled_once(door_check)
         s: Any = np.array(self.s, dtype=np.float64)
         fs: Any = np.array(self.freshness.s, dtype=np.float64)
         self.s, self.freshness.s = s, fs
