@@ -176,12 +176,10 @@ class StationRuntime:
             make_door(side, self.config, self.station),
             self.config.seed,
         )
-        self.kernels = "python"
         if kernels.default() and kernels.available():  # TELEOP_KERNELS=compiled
             t0 = time.monotonic()
             self.station.compile(self.period_s)
             self.link.door.compile()
-            self.kernels = "compiled"
             log.info("teleop %s: the tick and the door compiled (%.1f s)", side, time.monotonic() - t0)
         self.mailbox = Mailbox()
         self.stop_event = threading.Event()
@@ -419,7 +417,7 @@ class StationRuntime:
             t_start_mono=self.t_start,
             rate_target_hz=1.0 / self.period_s,
             scheduling=self.scheduling,
-            kernels=self.kernels,
+            kernels="compiled" if st.compiled else "python",
             spin_us=self.clock.spin_s * 1e6,
             rtt_s=st.rtt_s,
             clock_offset_s=st.clock_offset_s,
