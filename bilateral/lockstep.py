@@ -12,7 +12,7 @@ plumbing between the kernels: the delay line's queue (its release times are
 rig's clock, the record's row.
 
 :func:`unsupported` says which runs it does not take (the object path runs them): journaled
-operations after the start, replay logs, a plant other than the simulated rig, arming other than
+operations after the start, a plant other than the simulated rig, arming other than
 ``auto`` (its transitions are worded by the class, tick by tick), the manual scenario (its hand is
 set live).
 """
@@ -32,8 +32,9 @@ from .kernels import HAND, cmin
 from .link import RELEASE_TOLERANCE_S, Received, release_time
 from .plant import Shifted, SimulatedAPAM, sensors, valve
 from .record import FIELDS as RECORD_FIELDS
+from .record import TickLog
 from .sample import FIELDS as SAMPLE_FIELDS
-from .sample import I_THETA, Sample
+from .sample import I_THETA, Sample, from_values, values
 from .sample import INT_FIELDS as SAMPLE_INT_FIELDS
 from .scenarios import ChirpIntent, ChirpParams, chirp, zero_reference
 from .station import X_ARMING, Station, master_step, slave_step
@@ -94,7 +95,8 @@ def _rig_tick(
 
 
 def _poll(q_rel: Any, q_arr: Any, q_rows: Any, qs: Any, newest: Any, now: Any, tol: Any) -> Any:
-    """:meth:`DelayLine.latest`: the newest sample released by ``now`` into ``newest``."""
+    """:meth:`DelayLine.latest`: the newest sample released by ``now`` into ``newest``; whether one
+    was released (a new newest)."""
     due = now + tol
     cap = q_rel.shape[0]
     head, count = int(qs[Q_HEAD]), int(qs[Q_COUNT])
@@ -108,6 +110,7 @@ def _poll(q_rel: Any, q_arr: Any, q_rows: Any, qs: Any, newest: Any, now: Any, t
             newest[j] = q_rows[got, j]
         qs[Q_HAS], qs[Q_ARRIVED_S], qs[Q_RELEASED_S] = 1.0, q_arr[got], q_rel[got]
     qs[Q_HEAD], qs[Q_COUNT] = float(head), float(count)
+    return got >= 0
 
 
 def _accept(
@@ -171,12 +174,31 @@ def _record(rec: Any, k: Any, now: Any, rs: Any, meas: Any, out: Any, dp: Any, p
 
 
 def _before(rig: Any, q: Any, now: Any, tol: Any) -> Any:
-    """A tick's start: the rig read (advanced to now), the newest sample the line released."""
+    """A tick's start: the rig read (advanced to now), the newest sample the line released (and
+    whether it is new this tick)."""
     kind, c, sc, rs, hand, ik, ic, it0, max_adv, _ = rig
     meas = _rig_tick(kind, c, sc, rs, hand, ik, ic, it0, max_adv, now)
     _, _, _, _, _, _, _, q_rel, q_arr, q_rows, qs, _, _, newest = q
-    _poll(q_rel, q_arr, q_rows, qs, newest, now, tol)
-    return meas
+    return meas, _poll(q_rel, q_arr, q_rows, qs, newest, now, tol)
+
+
+def _log(lg: Any, k: Any, meas: Any, so: Any, fresh: Any, q: Any) -> Any:
+    """:meth:`bilateral.record.TickLog.add`'s numbers: the tick's measurement and the sample sent;
+    the received sample when a new one was released (its row: the tick, its values, its arrival,
+    release and budget)."""
+    inputs, sent, received, count = lg
+    inputs[k, 0], inputs[k, 1], inputs[k, 2] = meas[0], meas[1], meas[2]
+    for j in range(len(so)):
+        sent[k, j] = so[j]
+    if fresh:
+        i = int(count[0])
+        newest, qs, lc = q[13], q[10], q[11]
+        received[i, 0] = k
+        for j in range(len(newest)):
+            received[i, 1 + j] = newest[j]
+        w = len(newest)
+        received[i, w + 1], received[i, w + 2], received[i, w + 3] = qs[Q_ARRIVED_S], qs[Q_RELEASED_S], lc[0] + lc[1]
+        count[0] += 1.0
 
 
 def _after(
@@ -207,6 +229,9 @@ def _run(
     ref: Any,
     rec_m: Any,
     rec_s: Any,
+    keep: Any,
+    log_m: Any,
+    log_s: Any,
 ) -> Any:
     """Ticks 0..n-1 of both sides, master first (its sample reaches the slave's line in the same tick).
 
@@ -214,14 +239,15 @@ def _run(
     ``mq``, ``sq``: each station's inbound (door, freshness, the coupling's wave b and wall k_max,
     drops, the queue, the line's settings and draws, the newest sample); ``mrig``, ``srig``: each
     rig's (kind, constants, sensors, state, hand rows, intent and its start, max advance, valve limit); ``ref``:
-    the master's task (kind: 0 home, 1 the chirp; its constants; its start)."""
+    the master's task (kind: 0 home, 1 the chirp; its constants; its start); ``keep``: fill each
+    side's replay log (``log_m``, ``log_s``: :func:`_log`'s arrays)."""
     rk, rc, t0 = ref
     mkc, mpc, mxs, mout, mso = m
     skc, spc, sxs, sout, sso = s
     for k in range(n):
         now = k * dt
         # the master
-        meas = _before(mrig, mq, now, tol)
+        meas, fresh = _before(mrig, mq, now, tol)
         qs, lc, newest = mq[10], mq[11], mq[13]
         th, dth, ddth = chirp(rc, now - t0) if rk == 1 else (0.0, 0.0, 0.0)
         dp = master_step(
@@ -229,15 +255,19 @@ def _run(
             meas[0], meas[1], meas[2], now, dt, th, dth, ddth, mout, mso,
         )  # fmt: skip
         mxs[X_ARMING][A_LOGGED] = 0.0  # (arming is auto: nothing for the class to word)
+        if keep:
+            _log(log_m, k, meas, mso, fresh, mq)
         _after(mrig, sq, rec_m, k, now, transport, meas, mout, mso, dp, mq)
         # the slave
-        meas = _before(srig, sq, now, tol)
+        meas, fresh = _before(srig, sq, now, tol)
         qs, lc, newest = sq[10], sq[11], sq[13]
         dp = slave_step(
             skc, spc, sxs, newest, qs[Q_HAS] != 0.0, qs[Q_ARRIVED_S], qs[Q_RELEASED_S], lc[0] + lc[1],
             meas[0], meas[1], meas[2], now, dt, sout, sso,
         )  # fmt: skip
         sxs[X_ARMING][A_LOGGED] = 0.0
+        if keep:
+            _log(log_s, k, meas, sso, fresh, sq)
         _after(srig, mq, rec_s, k, now, transport, meas, sout, sso, dp, sq)
 
 
@@ -249,8 +279,6 @@ def unsupported(sim: Simulation) -> str | None:
     """Why :func:`run` cannot take ``sim`` (None: it can)."""
     if sim.k != 0:
         return "the run has started"
-    if sim.logs:
-        return "replay logs are kept"
     if sim.config.arming.mode != "auto":
         return "arming is not auto (its transitions are worded tick by tick)"
     if sim.scenario.name == "manual":
@@ -355,7 +383,10 @@ def run(sim: Simulation, compiled: bool = True) -> None:
     ref = (1 if chirped else 0, task.consts if chirped else (0.0,) * 5, float(master.t0_s))
     recs = np.zeros((n, len(RECORD_FIELDS))), np.zeros((n, len(RECORD_FIELDS)))
     transport = float(sim.config.link.transport_s)
-    _kernel(compiled)(n, dt, transport, RELEASE_TOLERANCE_S, *args, *inbound, *rigs, ref, *recs)
+    keep = bool(sim.logs)
+    width, rows = len(SAMPLE_FIELDS), n if keep else 0
+    logs = [(np.zeros((rows, 3)), np.zeros((rows, width)), np.zeros((rows, width + 4)), np.zeros(1)) for _ in range(2)]
+    _kernel(compiled)(n, dt, transport, RELEASE_TOLERANCE_S, *args, *inbound, *rigs, ref, *recs, keep, *logs)
     # the states are the objects' again
     for (xs, xs_run), st, (_, _, _, out, so) in zip(states, stations, args, strict=True):
         for a, b in zip(xs, xs_run, strict=True):
@@ -391,8 +422,25 @@ def run(sim: Simulation, compiled: bool = True) -> None:
             plant.load.intent_rad = rs[R_INTENT]
     for side, table in zip(("master", "slave"), recs, strict=True):
         sim.records[side].load(table)
+    if keep:
+        for side, lg in zip(("master", "slave"), logs, strict=True):
+            _fill_log(sim.logs[side], lg, dt)
     sim.clock.t_s = (n - 1) * dt if n else 0.0
     sim.k = n
+
+
+def _fill_log(log: TickLog, lg: Any, dt: float) -> None:
+    """A side's :class:`TickLog` as the objects' ticks fill it, from the loop's arrays: the journal's
+    operations (all done before tick 0), each tick's inputs and sample sent, each new sample received."""
+    inputs, sent, received, count = (x.tolist() for x in lg)
+    log.ops_before(0)
+    log.inputs.extend((k, k * dt, dt, th, p1, p2) for k, (th, p1, p2) in enumerate(inputs))
+    log.sent.extend((k, from_values(row)) for k, row in enumerate(sent))
+    w = len(SAMPLE_FIELDS)
+    for row in received[: int(count[0])]:
+        s = from_values(row[1 : w + 1])
+        log.received.append((int(row[0]), values(s), row[w + 1], row[w + 2], row[w + 3]))
+        log._last = (s, row[w + 3])
 
 
 def _draws(line: Any, count: int) -> np.ndarray:
@@ -410,7 +458,7 @@ def _advance_draws(line: Any, used: int) -> None:
 
 
 # the loop's parts (compiled into it)
-_PARTS: tuple[Any, ...] = (_intent, _rig_tick, _poll, _accept, _record)
+_PARTS: tuple[Any, ...] = (_intent, _rig_tick, _poll, _accept, _record, _log)
 for _part in _PARTS:
     kernels.jitable(_part)
 for _part in (_before, _after):

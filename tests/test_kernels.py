@@ -418,6 +418,26 @@ def _same_drops(a: SimResult, b: SimResult) -> None:
     assert {k: dict(v) for k, v in a.drops.items()} == {k: dict(v) for k, v in b.drops.items()}
 
 
+def _bits(xs: Any) -> list[tuple[type, bytes]]:
+    """Each value's type and its bytes (a float's IEEE bits: NaN equals NaN, -0.0 differs from 0.0)."""
+    return [(type(x), np.float64(x).tobytes() if isinstance(x, float) else repr(x).encode()) for x in xs]
+
+
+def _same_logs(a: SimResult, b: SimResult) -> None:
+    """What replay needs of each tick (:class:`bilateral.record.TickLog`), the same to the bit: the
+    inputs, every sample sent, every new sample received with its stamps, the operations."""
+    from bilateral.sample import values
+
+    for side in ("master", "slave"):
+        (ia, sa, ra, oa), (ib, sb, rb, ob) = a.logs[side].take(), b.logs[side].take()
+        assert len(ia) == len(ib) == len(a.t) and len(sa) == len(sb) == len(a.t), side
+        assert [_bits(x) for x in ia] == [_bits(x) for x in ib], side
+        assert [(k, _bits(values(x))) for k, x in sa] == [(k, _bits(values(x))) for k, x in sb], side
+        assert len(ra) == len(rb) > 0, side
+        assert [(r[0], _bits(r[1]), _bits(r[2:])) for r in ra] == [(r[0], _bits(r[1]), _bits(r[2:])) for r in rb], side
+        assert repr(oa) == repr(ob) and oa, side
+
+
 #: The matrix the compiled loop must match: every law x observer x coupling, in a short contact with
 #: the literal stiff wall (the push starts at 0.2 s and meets the wall within the run).
 QUICK_PUSH = {"push_stiff": {"up_s": 0.2, "down_s": 2.6, "ramp_s": 1.2}}
@@ -442,11 +462,12 @@ MATRIX = {
 def test_the_compiled_lockstep_run_gives_the_objects_records_bit_for_bit(name: str) -> None:
     """The whole lock-step loop compiled (:mod:`bilateral.lockstep`: both stations, doors, delay
     lines and rigs) against the objects stepping one tick at a time: every record column, every
-    drop count, the same to the bit."""
+    drop count, every entry of the replay logs (a recording is written from them), the same to the bit."""
     cfg = SimConfig().replace(**CASES[name])
-    objects, compiled = simulate(cfg, compiled=False), simulate(cfg, compiled=True)
+    objects, compiled = simulate(cfg, compiled=False, keep_log=True), simulate(cfg, compiled=True, keep_log=True)
     _same(objects, compiled)
     _same_drops(objects, compiled)
+    _same_logs(objects, compiled)
     assert repr(objects.metrics) == repr(compiled.metrics)  # (NaN where a metric does not apply)
 
 
@@ -470,9 +491,11 @@ def test_the_loop_in_plain_python_is_the_objects_run() -> None:
     from bilateral.simulator import Simulation
 
     cfg = SimConfig().replace(**CASES["loss and jitter"])
-    sim = Simulation(cfg)
+    sim = Simulation(cfg, keep_log=True)
     lockstep.run(sim, compiled=False)
-    _same(simulate(cfg, compiled=False), sim.result())
+    objects = simulate(cfg, compiled=False, keep_log=True)
+    _same(objects, sim.result())
+    _same_logs(objects, sim.result())
 
 
 def test_a_run_the_compiled_loop_does_not_take_says_why_and_runs_as_objects() -> None:
@@ -484,7 +507,7 @@ def test_a_run_the_compiled_loop_does_not_take_says_why_and_runs_as_objects() ->
     explicit = SimConfig().replace(duration_s=1.0, arming={"mode": "explicit"})
     assert "arming is not auto" in str(lockstep.unsupported(Simulation(explicit)))
     logged = Simulation(SimConfig().replace(duration_s=1.0), keep_log=True)
-    assert lockstep.unsupported(logged) == "replay logs are kept"
+    assert lockstep.unsupported(logged) is None  # a run that keeps replay logs is compiled too
     with pytest.raises(ValueError, match="manual scenario"):
         Simulation(manual).run(compiled=True) if kernels.available() else lockstep.run(Simulation(manual))
     # where the process prefers compiling, such a run still runs (as objects)
