@@ -49,7 +49,27 @@ def apply() -> str:
     return mode
 
 
+def one_blas_thread() -> bool:
+    """Run the linear algebra's thread pools (numpy's and scipy's OpenBLAS: a thread per core each)
+    on this thread alone; whether it was applied (False without threadpoolctl).
+
+    Nothing here does heavy linear algebra (a filter's 3x3 ``expm`` when it is built), but after each
+    use OpenBLAS's threads spin for about 0.1 s. A study's worker builds a run, then steps it: the
+    spinning thread took the other worker's core and halved the delay map's throughput on 2 cores
+    (``teleop experiment delay --quick``: 12.1 s, 24 s of CPU; one thread: 6.4 s, 12.6 s of CPU).
+    A station rebuilds its filters at a gains change: its loop does not get a spinning thread beside it."""
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # a pool loaded from now on (scipy's, at a filter's first build)
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return False
+    threadpool_limits(1)  # the pools loaded already (numpy's)
+    return True
+
+
 def study_worker() -> None:
-    """A study's worker process: compile (where numba is installed) unless the variable says ``python``."""
+    """A study's worker process: one core's worth of threads (:func:`one_blas_thread`); compile
+    (where numba is installed) unless the variable says ``python``."""
+    one_blas_thread()
     if apply() != "python":
         kernels.compile_in_this_process()

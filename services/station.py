@@ -777,6 +777,9 @@ def run_station(
     spin_s: float | None = None,
 ) -> int:
     """Entry point of ``teleop master`` / ``teleop slave``: run until SIGINT or SIGTERM."""
+    from services import kernels_env
+
+    kernels_env.one_blas_thread()  # a filter's expm (at a gains change) leaves no thread spinning beside the loop
     rt = StationRuntime(
         side, config, rig, rate_hz, zconf, scenario, rt_priority, plant_factory, record, overwrite, spin_s
     )

@@ -9,6 +9,7 @@ record column must be equal to the bit. Without numba installed the compiled hal
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -616,3 +617,36 @@ def test_a_compiled_station_takes_every_operation_as_the_objects_do() -> None:
     assert float(np.max(np.abs(compiled.result().slave["theta_rad"]))) > 0.01
     # the compiled station held its states as arrays throughout (the parts replaced included)
     assert isinstance(compiled.master.coupling.s, np.ndarray) and isinstance(compiled.slave.controller.st, np.ndarray)
+
+
+def _blas_pools_after_a_build() -> list[tuple[str, int]]:
+    """(In a study's worker) build a run, which loads scipy's linear algebra for a filter's expm; the
+    threads each BLAS pool of the process would use."""
+    from threadpoolctl import threadpool_info
+
+    from bilateral.simulator import Simulation
+
+    Simulation(SimConfig().replace(duration_s=0.1))
+    return [(str(p["filepath"]).rsplit("/", 1)[-1], int(p["num_threads"])) for p in threadpool_info()]
+
+
+def test_a_study_worker_runs_its_linear_algebra_on_one_thread() -> None:
+    """A study's worker (the delay map's, the Z-width's, a sweep's) is one core's worth of work: the
+    BLAS pools of numpy and scipy (OpenBLAS, a thread per core, spinning ~0.1 s after each use) run
+    on its own thread, the one loaded before the worker started (numpy's) and the one loaded after
+    (scipy's, by the run's first filter). With the pools left at 2, the spinning took the other
+    worker's core and doubled the map's CPU."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from services import kernels_env
+
+    with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=kernels_env.study_worker) as pool:
+        pools = pool.submit(_blas_pools_after_a_build).result(timeout=120)
+    print(pools)
+    assert len(pools) >= 2 and all(n == 1 for _, n in pools), pools
+    if "OPENBLAS_NUM_THREADS" in os.environ or (os.cpu_count() or 1) < 2:
+        print("this process's environment already limits BLAS: no unlimited process to compare with")
+        return
+    with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:  # a process left alone has more
+        assert any(n > 1 for _, n in pool.submit(_blas_pools_after_a_build).result(timeout=120))
