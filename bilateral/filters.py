@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .kernels import State, jitable, state_field
 
 # SecondOrderZOH's state: y, y', y'', the period it is discretised for, and its discretisation.
@@ -74,7 +72,9 @@ class SecondOrderZOH:
         # scipy.linalg is imported here, when a filter is first discretised, not with the package: it
         # is a quarter of a second of every `teleop` command's start. The 2x2 system has a closed form,
         # but scipy's Pade expm is kept on purpose: every recording made so far replays bit for bit,
-        # and the paper's figures stay bit-identical (tests/test_purity.py pins both choices).
+        # and the paper's figures stay bit-identical (tests/test_purity.py pins both choices). numpy
+        # too loads here, not when the package's names are read (`teleop`'s parser lists the observers).
+        import numpy as np
         from scipy.linalg import expm
 
         m, b, k, g = self.c

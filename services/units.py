@@ -16,7 +16,6 @@ import argparse
 import re
 from typing import Any
 
-from bilateral.config import LinkParams
 from bilateral.params import ConfigError, Params
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
@@ -27,8 +26,13 @@ _PERCENT = re.compile(rf"^({_NUMBER})\s*%$")
 DELAY_FIELDS = {"m2s": "m2s_delay_s", "s2m": "s2m_delay_s", "jitter": "jitter_s"}
 
 
-def within_ms(name: str, value_ms: float, params: type[Params] = LinkParams, field: str = "m2s_delay_s") -> float:
-    """``value_ms`` checked against the bounds of a parameter in seconds, the error in milliseconds."""
+def within_ms(name: str, value_ms: float, params: type[Params] | None = None, field: str = "m2s_delay_s") -> float:
+    """``value_ms`` checked against the bounds of a parameter in seconds (default: the link's), the
+    error in milliseconds."""
+    if params is None:
+        from bilateral.config import LinkParams  # (the configuration loads when a value is checked)
+
+        params = LinkParams
     meta = params.schema()[field]
     lo, hi = meta["lo"] * 1e3, meta["hi"] * 1e3
     if not lo <= value_ms <= hi:
@@ -80,7 +84,7 @@ def check_ms(name: str, value: float, typed: str | None = None) -> float:
     if value < 0:
         shown = typed if typed is not None else f"{value:g}"
         raise ConfigError(name, f"{shown} is negative; a delay is 0 ms or more")
-    return within_ms(name, value, LinkParams, DELAY_FIELDS.get(name, "m2s_delay_s"))
+    return within_ms(name, value, None, DELAY_FIELDS.get(name, "m2s_delay_s"))
 
 
 def parse_percent(name: str, text: str) -> float:

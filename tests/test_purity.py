@@ -137,15 +137,18 @@ def test_the_cli_docstring_lists_every_command() -> None:
 
 def test_the_cli_starts_without_the_heavy_science() -> None:
     """`teleop --version` and every command's start import neither scipy.linalg nor scipy.integrate,
-    viser nor matplotlib: each is imported where it is used (a filter's first discretisation, a
-    reference run, the dashboard, a figure). (zenoh's binding itself costs 3 ms and comes with the
-    connection arguments.)"""
+    viser nor matplotlib, nor numpy and the configuration's modules (bilateral.config, the station,
+    the rig): each is imported where it is used (a filter's first discretisation, a reference run,
+    the dashboard, a figure, a command that builds a configuration). numpy and the configuration were
+    0.55 s of `teleop --help`'s 0.8 s on a slow VM; without them it takes 0.28 s there. (zenoh's
+    binding itself costs 3 ms and comes with the connection arguments.)"""
     import subprocess
     import sys
 
     code = (
         "import sys, services.cli as c; c.build_parser(); "
-        "print(' '.join(m for m in ('scipy.linalg', 'scipy.integrate', 'viser', 'matplotlib') "
+        "print(' '.join(m for m in ('scipy.linalg', 'scipy.integrate', 'viser', 'matplotlib', 'numpy', "
+        "'bilateral.config', 'bilateral.station', 'bilateral.plant') "
         "if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=PROJECT)

@@ -8,10 +8,12 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bilateral.config import SimConfig, parse_toml
 from bilateral.params import ConfigError
+
+if TYPE_CHECKING:
+    from bilateral.config import SimConfig
 
 
 def jsonable(x: Any) -> Any:
@@ -61,8 +63,13 @@ class Progress:
             print(f"[{i + 1}/{n}] {label} done · {self.timing(i, n, frac)}", file=sys.stderr, flush=True)
 
 
-def load_config_file(path: str | None, base: SimConfig = SimConfig()) -> SimConfig:
-    """``base`` (the reference configuration), overridden by a TOML file if one is given."""
+def load_config_file(path: str | None, base: SimConfig | None = None) -> SimConfig:
+    """``base`` (default: the reference configuration), overridden by a TOML file if one is given.
+    (The configuration's modules, numpy with them, load here: not when ``teleop`` starts.)"""
+    from bilateral.config import SimConfig, parse_toml
+
+    if base is None:
+        base = SimConfig()
     if not path:
         return base
     try:
@@ -74,7 +81,7 @@ def load_config_file(path: str | None, base: SimConfig = SimConfig()) -> SimConf
     return parse_toml(text, path, base)
 
 
-def base_config(args: argparse.Namespace, base: SimConfig = SimConfig()) -> SimConfig:
+def base_config(args: argparse.Namespace, base: SimConfig | None = None) -> SimConfig:
     return load_config_file(getattr(args, "config", None), base)
 
 

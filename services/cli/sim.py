@@ -7,9 +7,8 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bilateral.config import SimConfig, apply
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from bilateral.scenarios import SCENARIOS
@@ -23,8 +22,12 @@ from services.cli.common import (
 from services.cli.coupling import add_coupling_options, coupling_overrides
 from services.units import duration_in
 
+if TYPE_CHECKING:
+    from bilateral.config import SimConfig
+
 
 def run(args: argparse.Namespace) -> int:
+    from bilateral.config import apply
     from bilateral.observers import observer_warning
     from bilateral.simulator import Simulation, summary
     from services.units import check_ms, delay_warnings, parse_duration_ms, parse_percent
@@ -167,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
 def relate_to_direct(metrics: dict[str, Any], cfg: SimConfig, quiet: bool) -> None:
     """A contact run's slave force against ``direct`` at 0 ms with the same hand and wall
     (``metrics.transparency.slave_force_ratio``): that run too, unless this is it."""
+    from bilateral.config import apply
     from bilateral.simulator import simulate
     from bilateral.transparency import REFERENCE_OVERRIDES, relate
 

@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bilateral.config import SimConfig, apply
 from bilateral.controllers import CONTROLLERS
 from bilateral.observers import OBSERVERS
 from bilateral.params import ConfigError
 from bilateral.scenarios import SCENARIOS
-from bilateral.station import WatchdogParams
 from services.cli.common import (
     base_config,
     check_rate_hz,
@@ -21,13 +19,20 @@ from services.cli.coupling import add_coupling_options, coupling_overrides
 from services.units import within_ms
 from services.zenoh_setup import add_zenoh_arguments
 
+if TYPE_CHECKING:
+    from bilateral.config import SimConfig
+
 #: A networked station starts disarmed and couples on ``teleop arm`` (bilateral/arming.py); a
 #: configuration file's ``arming.mode`` and ``--arming`` override it.
-STATION_BASE = apply(SimConfig(), {"arming": {"mode": "explicit"}})
+STATION_BASE = {"arming": {"mode": "explicit"}}
 
 
 def _station_config(args: argparse.Namespace, side: str) -> SimConfig:
-    cfg = base_config(args, STATION_BASE)
+    # (the configuration's modules, numpy with them, load here: not when `teleop` starts)
+    from bilateral.config import SimConfig, apply
+    from bilateral.station import WatchdogParams
+
+    cfg = base_config(args, apply(SimConfig(), STATION_BASE))
     over: dict[str, Any] = {}
     if args.arming:
         over["arming"] = {"mode": args.arming}
