@@ -10,9 +10,10 @@ Prints, asserts nothing, each figure beside its baseline in the same run:
   two runs' records (0: bit for bit);
 * a Monte-Carlo study (contact-stiff at 1 s, +-10 % on the slave's inertia, muscle force, spring
   and damping coefficients and regulator lags) through ``teleop experiment sweep``'s local
-  backend on every core, plain and compiled: runs per second and the rows compared.
+  backend on every core: 100 runs plain, 1000 compiled (the issue's study), runs per second and
+  the first 100 rows compared.
 
-``--quick``: 3 s holds and a 12-run study.
+``--quick``: 3 s holds and a 12-run study both ways.
 """
 
 from __future__ import annotations
@@ -102,27 +103,30 @@ def main(quick: bool = False) -> int:
 
     from services import sweep as runner
 
-    n = 12 if quick else 100
-    s = study(n, hold)
+    n_plain = 12 if quick else 100  # the baseline: plain Python at ~1.6 runs/s would take 10 min for 1000
+    n = 12 if quick else 1000
     jobs = len(os.sched_getaffinity(0))
-    print(f"\n## A {n}-run Monte-Carlo (contact-stiff at 1 s, +-10 % slave plant), {jobs} processes\n")
-    print("| path | wall [s] | runs/s | rows |")
-    print("|---|---:|---:|---|")
+    print(f"\n## A Monte-Carlo (contact-stiff at 1 s, +-10 % slave plant), {jobs} processes\n")
+    print("| path | runs | wall [s] | runs/s | rows |")
+    print("|---|---:|---:|---:|---|")
     rows = {}
-    for mode in ("python", "compiled"):
+    for mode, runs in (("python", n_plain), ("compiled", n)):
         old = os.environ.get(kernels.ENV)
         os.environ[kernels.ENV] = mode  # the workers inherit it
         try:
             with tempfile.TemporaryDirectory() as d:
-                res = runner.run(s, Path(d) / "s", "local", jobs)
+                res = runner.run(study(runs, hold), Path(d) / "s", "local", jobs)
         finally:
             if old is None:
                 os.environ.pop(kernels.ENV, None)
             else:
                 os.environ[kernels.ENV] = old
         rows[mode] = res["rows"]
-        same = "" if mode == "python" else ("equal to plain" if _same_rows(rows["python"], rows[mode]) else "DIFFER")
-        print(f"| {mode} | {res['wall_s']:.1f} | {n / res['wall_s']:.2f} | {same} |")
+        same = ""
+        if mode != "python":  # run i is the study's seed and i alone: the first runs are the plain ones
+            first = rows[mode][:n_plain]
+            same = f"the first {n_plain} " + ("equal to plain" if _same_rows(rows["python"], first) else "DIFFER")
+        print(f"| {mode} | {runs} | {res['wall_s']:.1f} | {runs / res['wall_s']:.2f} | {same} |")
     return 0
 
 
