@@ -17,6 +17,10 @@ from services import kernels_env
 # source): a test process loads them instead of compiling the lock-step loop (~25 s) afresh
 kernels.set_cache_dir(str(kernels_env.cache_dir()))
 kernels_env.quiet()
+# one BLAS thread in every test process and what it starts (the variable is inherited): a spinning
+# OpenBLAS thread after each run's build took the other lane's core (a third of the simulation
+# tests' time here), and the real-time lane's stations run beside it
+kernels_env.one_blas_thread()
 
 
 @functools.cache

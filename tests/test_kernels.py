@@ -630,7 +630,7 @@ def _blas_pools_after_a_build() -> list[tuple[str, int]]:
     return [(str(p["filepath"]).rsplit("/", 1)[-1], int(p["num_threads"])) for p in threadpool_info()]
 
 
-def test_a_study_worker_runs_its_linear_algebra_on_one_thread() -> None:
+def test_a_study_worker_runs_its_linear_algebra_on_one_thread(monkeypatch: pytest.MonkeyPatch) -> None:
     """A study's worker (the delay map's, the Z-width's, a sweep's) is one core's worth of work: the
     BLAS pools of numpy and scipy (OpenBLAS, a thread per core, spinning ~0.1 s after each use) run
     on its own thread, the one loaded before the worker started (numpy's) and the one loaded after
@@ -645,8 +645,9 @@ def test_a_study_worker_runs_its_linear_algebra_on_one_thread() -> None:
         pools = pool.submit(_blas_pools_after_a_build).result(timeout=120)
     print(pools)
     assert len(pools) >= 2 and all(n == 1 for _, n in pools), pools
-    if "OPENBLAS_NUM_THREADS" in os.environ or (os.cpu_count() or 1) < 2:
-        print("this process's environment already limits BLAS: no unlimited process to compare with")
+    if (os.cpu_count() or 1) < 2:
+        print("one CPU: OpenBLAS has one thread anyway; no unlimited process to compare with")
         return
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)  # (the suite's own processes set it)
     with cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:  # a process left alone has more
         assert any(n > 1 for _, n in pool.submit(_blas_pools_after_a_build).result(timeout=120))
