@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from bilateral import kernels
+
 
 def teleop(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
     proc = subprocess.run(
@@ -127,6 +129,34 @@ def test_experiment_paper_json_and_tables(
     assert "- FNTSMC+AFOB free-space errors within a factor 2 of Table 3: **NOT reproduced** (" in md
     assert "from the received ω_m" in md
     assert len(kept) == 1
+
+
+def test_experiment_paper_runs_compiled_and_prints_what_the_objects_print() -> None:
+    """`teleop experiment paper` runs its eight runs as the compiled loop (where numba is installed;
+    8 runs in 10.3 s as objects, 1.7 s compiled, on the VM this was chosen on): every table and claim
+    it prints is the plain-Python run's, character for character, but for the line that says how long
+    it took."""
+    import os
+
+    def paper(mode: str) -> list[str]:
+        env = (
+            {**os.environ, "TELEOP_KERNELS": mode}
+            if mode
+            else {k: v for k, v in os.environ.items() if k != "TELEOP_KERNELS"}
+        )
+        r = subprocess.run(
+            [sys.executable, "-m", "services.cli", "experiment", "paper", "--quiet"],
+            capture_output=True, text=True, timeout=600, env=env, cwd=Path(__file__).resolve().parents[1],
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        return r.stdout.splitlines()
+
+    plain, default = paper("python"), paper("")
+    assert re.match(r"^\(8 runs in [0-9.]+ s, as objects, plain Python\)$", plain[-1]), plain[-1]
+    compiled = "the compiled loop" if kernels.available() else "as objects, plain Python"
+    assert re.match(rf"^\(8 runs in [0-9.]+ s, {compiled}\)$", default[-1]), default[-1]
+    assert plain[:-1] == default[:-1] and "## Table 3" in "\n".join(plain)
+    print(plain[-1], "as objects;", default[-1], "by default")
 
 
 def test_rtob_driving_a_controller_warns_in_one_line_and_runs() -> None:

@@ -270,9 +270,15 @@ def run(args: argparse.Namespace) -> int:
         return run_zwidth(args)
     if args.which != "paper":
         raise ConfigError("experiment", f"{args.which!r} is not one of: paper, delay, zwidth, sweep")
+    from bilateral import kernels
+
     base = base_config(args)
     t0 = time.perf_counter()
-    runs = experiment.run_paper(base, progress=Progress(not args.quiet), keep_log=bool(args.out))
+    # eight 25-30 s runs: the compiled loop pays for its load (~1 s) here, as in a study's worker
+    # (the same records to the bit; plain Python without numba or with TELEOP_KERNELS=python)
+    compiled = kernels.available()
+    with kernels.preferred(compiled):
+        runs = experiment.run_paper(base, progress=Progress(not args.quiet), keep_log=bool(args.out))
     wall_s = time.perf_counter() - t0
     if args.out:
         from services.report import write_runs
@@ -289,11 +295,13 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         out = experiment.as_json(runs)
         out["wall_s"] = wall_s
+        out["kernels"] = "compiled" if compiled else "python"
         print_json(out)
     else:
         print("# Paper experiment (simulated rig, reference configuration)\n")
         print(experiment.render_markdown(runs))
-        print(f"({len(runs.free) + len(runs.free_received) + len(runs.contact)} runs in {wall_s:.1f} s)")
+        how = "the compiled loop" if compiled else "as objects, plain Python"
+        print(f"({len(runs.free) + len(runs.free_received) + len(runs.contact)} runs in {wall_s:.1f} s, {how})")
     return 0
 
 
