@@ -18,8 +18,8 @@ from services import kernels_env
 kernels.set_cache_dir(str(kernels_env.cache_dir()))
 kernels_env.quiet()
 # one BLAS thread in every test process and what it starts (the variable is inherited): a spinning
-# OpenBLAS thread after each run's build took the other lane's core (a third of the simulation
-# tests' time here), and the real-time lane's stations run beside it
+# OpenBLAS thread after each run's build takes the other lane's core, where the real-time lane's
+# stations run (the simulation, transparency and coupling tests: 143.8 s -> 132.4 s, one run each)
 kernels_env.one_blas_thread()
 
 
