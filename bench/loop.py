@@ -22,7 +22,7 @@ import numpy as np
 
 from bilateral import kernels
 from protocol.client import ask
-from services.testbed.rig import TelemetryLog, cpu_s, running_rig
+from services.testbed.rig import ROOT, TelemetryLog, cpu_s, running_rig
 
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:
@@ -101,15 +101,71 @@ print(timer.stats.misses, cpu, " ".join(f"{v:.7f}" for v in late))
 """
 
 
-def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]:
+BARE_ZENOH = """
+import collections, json, os, sys, time
+import zenoh
+from services.loop import LoopTimer, MonotonicClock
+rate, sched, ticks, me, peer, size = float(sys.argv[1]), sys.argv[2], int(sys.argv[3]), *sys.argv[4:6], int(sys.argv[6])
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"')
+c.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{me}"]))
+c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{peer}"]))
+c.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(c)
+inbox = collections.deque(maxlen=1024)
+pub = s.declare_publisher(
+    f"bench/bare/{me}", express=True, priority=zenoh.Priority.REAL_TIME,
+    congestion_control=zenoh.CongestionControl.DROP,
+)
+sub = s.declare_subscriber(f"bench/bare/{peer}", lambda z: inbox.append((z.payload.to_bytes(), time.monotonic())))
+time.sleep(1.5)  # both sessions up and linked
+if sched == "fifo":
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+payload = bytes(size)
+timer = LoopTimer(MonotonicClock(), 1.0 / rate)
+late, got = [], 0
+c0, t0 = time.process_time(), time.monotonic()
+for _ in range(ticks):
+    late.append(timer.wait() - timer.deadline)
+    while inbox:
+        inbox.popleft()
+        got += 1
+    pub.put(payload)
+    timer.done()
+cpu = (time.process_time() - c0) / (time.monotonic() - t0) * 100
+time.sleep(0.5)  # the peer's last samples
+sub.undeclare(); pub.undeclare(); s.close()
+print(timer.stats.misses, cpu, " ".join(f"{v:.7f}" for v in late))
+"""
+
+
+def bare_zenoh_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]:
+    """The floor with the wire: the same timer and, each tick, one sample-sized put and the peer's
+    arrivals taken from a callback's inbox, two Zenoh peers as the stations are, nothing else."""
+    from bilateral.sample import Sample
+    from protocol.messages import ControlSample
+    from services.testbed.rig import free_port
+
+    size = len(ControlSample.encode(Sample()))
+    ports = (free_port(), free_port())
+    return bare_loops(
+        rate_hz,
+        ticks,
+        sched,
+        "bare Zenoh loop",
+        [[BARE_ZENOH, str(rate_hz), sched, str(ticks), str(a), str(b), str(size)] for a, b in (ports, ports[::-1])],
+    )
+
+
+def bare_loops(
+    rate_hz: float, ticks: int, sched: str, label: str = "bare loop", argvs: list[list[str]] | None = None
+) -> list[dict[str, float]]:
     """The floor: two bare Python loops (same timer, no Zenoh, no control law) side by side."""
     import subprocess
 
+    argvs = argvs or [[BARE, str(rate_hz), sched, str(ticks)]] * 2
     procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", BARE, str(rate_hz), sched, str(ticks)], stdout=subprocess.PIPE, text=True
-        )
-        for _ in range(2)
+        subprocess.Popen([sys.executable, "-c", *argv], stdout=subprocess.PIPE, text=True, cwd=ROOT) for argv in argvs
     ]
     rows = []
     for i, p in enumerate(procs):
@@ -118,7 +174,7 @@ def bare_loops(rate_hz: float, ticks: int, sched: str) -> list[dict[str, float]]
         late = np.array([float(v) for v in vals]) * 1e3
         rows.append(
             {
-                "side": f"bare loop {i + 1}",
+                "side": f"{label} {i + 1}",
                 "rate": rate_hz,
                 "ticks": len(late),
                 "p50": float(np.percentile(late, 50)),
@@ -232,10 +288,13 @@ def main(quick: bool = False) -> int:
                 print(f"measuring {rate:g} Hz for {secs:g} s, {title} ...", file=sys.stderr, flush=True)
                 rows += measure(rate, secs, extra)
                 rows += bare_loops(rate, int(rate * secs), "fifo" if extra else "normal")
+                rows += bare_zenoh_loops(rate, int(rate * secs), "fifo" if extra else "normal")
         print_table(rows, title)
     print(
         "(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
-        "machine's scheduler allows)\n"
+        "machine's scheduler allows; bare Zenoh loop: the same timer, one sample-sized put a tick and the "
+        "peer's arrivals taken from a callback's inbox, two Zenoh peers as the stations are: the floor of "
+        "a station that talks)\n"
     )
     one_tick(quick)
     return 0

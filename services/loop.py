@@ -3,9 +3,10 @@
 One :class:`LoopTimer` owns the pacing of a station: it sleeps to the next absolute deadline
 (sleep, then a short spin for the last fraction of a millisecond, because ``time.sleep`` alone
 overshoots by tens of microseconds; the spin is as long as this machine's wake-ups need, learnt
-from the last few hundred), measures how late each tick started and how long its work
-took, and counts deadline misses. A tick that overruns does not cause a burst of catch-up ticks:
-the schedule skips to the next deadline in the future and the skipped ticks count as misses.
+from the last few hundred, and never more than 5 % of the period), measures how late each tick
+started and how long its work took, and counts deadline misses. A tick that overruns does not
+cause a burst of catch-up ticks: the schedule skips to the next deadline in the future and the
+skipped ticks count as misses.
 """
 
 from __future__ import annotations
@@ -44,12 +45,16 @@ class MonotonicClock:
     SPIN_MIN_S = 2e-5
     #: Added to the learnt overshoot: the spin covers the 99th percentile and this much more.
     SPIN_MARGIN_S = 2e-5
+    #: The most of each period a learnt spin may take (:meth:`pace`): a spin burns a core while it
+    #: lasts, so at 1 kHz a 0.2 ms spin is a fifth of a core for a few microseconds of punctuality.
+    SPIN_SHARE = 0.05
 
     def __init__(self, spin_s: float | None = None, offset_s: float | None = None) -> None:
         # None: learn the spin from this machine's own wake-ups (the 99th percentile of how late the
         # last 256 sleeps woke, plus a margin, within the bounds); a number: spin exactly that
         self.spin_s = self.SPIN_MAX_S if spin_s is None else spin_s
         self.learning = spin_s is None
+        self.spin_cap_s = self.SPIN_MAX_S  # a learnt spin's ceiling (:meth:`pace`)
         self.overshoot_s: collections.deque[float] = collections.deque(maxlen=256)
         self._sleeps = 0
         # another host's clock, emulated: TELEOP_EMULATE_CLOCK_OFFSET_S seconds added to every reading
@@ -70,13 +75,20 @@ class MonotonicClock:
         while time.monotonic() < t_s:
             time.sleep(0)  # yield the GIL to the network threads while spinning
 
+    def pace(self, period_s: float) -> None:
+        """Bound a learnt spin to :attr:`SPIN_SHARE` of ``period_s`` (the loop's period; a spin
+        given explicitly is kept as given)."""
+        self.spin_cap_s = min(self.SPIN_MAX_S, self.SPIN_SHARE * period_s)
+        if self.learning:
+            self.spin_s = min(self.spin_s, self.spin_cap_s)
+
     def _learn(self, overshoot_s: float) -> None:
         self.overshoot_s.append(overshoot_s)
         self._sleeps += 1
         if self._sleeps % 64 == 0 and len(self.overshoot_s) >= 128:
             late = sorted(self.overshoot_s)
             p99 = late[int(0.99 * (len(late) - 1))]
-            self.spin_s = min(self.SPIN_MAX_S, max(self.SPIN_MIN_S, p99 + self.SPIN_MARGIN_S))
+            self.spin_s = min(self.spin_cap_s, max(self.SPIN_MIN_S, p99 + self.SPIN_MARGIN_S))
 
 
 class LoopStats:
@@ -109,6 +121,8 @@ class LoopTimer:
 
     def __init__(self, clock: MonotonicClock, period_s: float) -> None:
         tighten_timer_slack()  # the thread that makes the timer is the one that waits on it
+        if isinstance(clock, MonotonicClock):
+            clock.pace(period_s)
         self.clock = clock
         self.period_s = period_s
         self.stats = LoopStats(period_s)

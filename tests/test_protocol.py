@@ -299,6 +299,27 @@ def test_the_deadline_spin_is_learnt_from_this_machines_wake_ups_within_its_boun
     assert fixed.spin_s == 5e-4 and not fixed.overshoot_s
 
 
+@pytest.mark.parametrize("rate_hz, cap_us", [(200.0, 200.0), (1000.0, 50.0), (4000.0, 12.5)])
+def test_a_learnt_spin_takes_at_most_a_twentieth_of_the_loops_period(rate_hz: float, cap_us: float) -> None:
+    """A spin burns its core while it lasts: at 1 kHz the 0.2 ms a busy station's wake-ups asked
+    for was a fifth of a core (the station's CPU 55 % -> 36 % with 50 us, the same period error's
+    median; `teleop bench loop`). The timer bounds a learnt spin to 5 % of its period, below the
+    floor too; a spin given explicitly (``--spin-us``) is the user's and is kept."""
+    clock = MonotonicClock()
+    timer = LoopTimer(clock, 1.0 / rate_hz)
+    assert timer.clock.spin_cap_s == pytest.approx(cap_us * 1e-6)
+    assert clock.spin_s == pytest.approx(cap_us * 1e-6)  # from the start, before anything is learnt
+    for _ in range(256):  # wake-ups 0.3 ms late: the 99th percentile asks for more than the cap
+        clock._learn(3e-4)
+    assert clock.spin_s == pytest.approx(cap_us * 1e-6)
+    for _ in range(256):  # a quiet machine: the floor, or the cap where that is lower
+        clock._learn(0.0)
+    assert clock.spin_s == pytest.approx(min(clock.SPIN_MIN_S, cap_us * 1e-6))
+    given = MonotonicClock(spin_s=5e-4)
+    LoopTimer(given, 1e-3)
+    assert given.spin_s == 5e-4
+
+
 def test_events_round_trip_and_a_hostile_event_is_refused() -> None:
     from protocol.messages import EVENT_KINDS, Event
 
