@@ -36,7 +36,10 @@ class StationStatus:
     compute_max_s: Any = _f("the largest, last 2 s")
     scheduling: Any = _f("normal, or fifo:PRIORITY under SCHED_FIFO")
     kernels: Any = _f("how the tick runs: python (the kernels as plain Python), or compiled (TELEOP_KERNELS=compiled)")
-    spin_us: Any = _f("the busy-wait before each deadline [µs]: learnt from this machine's wake-ups, or --spin-us")
+    spin_us: Any = _f(
+        "the busy-wait before each deadline [µs]: learnt from this machine's wake-ups "
+        "(at most 200 µs and 5 % of the period), or --spin-us"
+    )
     rtt_s: Any = _f("measured round-trip time (null before the first echo)")
     clock_offset_s: Any = _f(
         "the peer's clock minus this station's, estimated from the echoes (shortest round trip of the last 2 s)"
