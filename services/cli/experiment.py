@@ -14,6 +14,7 @@ from services.cli.common import (
     base_config,
     jsonable,
     print_json,
+    study_pool,
 )
 
 
@@ -63,31 +64,26 @@ def map_corner(args: argparse.Namespace) -> tuple[tuple[str, ...], tuple[str, ..
 
 def run_delay(args: argparse.Namespace) -> int:
     """The stability map: every cell on its own process (both cores), progress per finished cell."""
-    import concurrent.futures as cf
     import json
-    import multiprocessing as mp
-    import os
 
-    from bilateral import delaymap
-    from services import kernels_env
-
-    base = base_config(args)
-    todo = delaymap.cells(args.quick, *map_corner(args))
-    jobs = args.jobs or max(1, min(len(os.sched_getaffinity(0)), len(todo)))
-    prog = Progress(not args.quiet)
-    t0 = time.perf_counter()
     rows: dict[int, dict[str, Any]] = {}
-    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=kernels_env.study_worker) as pool:
+    with study_pool(args.jobs) as pool:  # the workers start while the map is built
+        from bilateral import delaymap
+
+        base = base_config(args)
+        todo = delaymap.cells(args.quick, *map_corner(args))
+        jobs = pool.jobs
+        prog = Progress(not args.quiet)
+        t0 = time.perf_counter()
         out_dir = str(Path(args.out)) if args.out else ""
         # the literal walls' runs take several times longer (the rig sub-steps the stiff contact):
         # started first, they do not leave one core idle at the end
         order = sorted(range(len(todo)), key=lambda i: "literal" not in todo[i].scenario)
-        futures = {pool.submit(recorded_cell, (todo[i], base, out_dir)): i for i in order}
-        for n, fut in enumerate(cf.as_completed(futures)):
-            i = futures[fut]
-            rows[i] = fut.result()
+        cells = [(c, base, out_dir) for c in todo]
+        for n, (i, row) in enumerate(pool.run(recorded_cell, cells, order)):
+            rows[i] = row
             prog(todo[i].label, n, len(todo), 1.0)
-    wall_s = time.perf_counter() - t0
+        wall_s = time.perf_counter() - t0
     ordered = [rows[i] for i in range(len(todo))]
     delaymap.relate(ordered)
     for r in ordered:
@@ -126,28 +122,22 @@ def run_delay(args: argparse.Namespace) -> int:
 
 def run_zwidth(args: argparse.Namespace) -> int:
     """The master's Z-width: every (K, B) wall on its own process, the stable region and the map."""
-    import concurrent.futures as cf
     import json
-    import multiprocessing as mp
-    import os
 
-    from bilateral import zwidth
-    from services import kernels_env
-
-    base = base_config(args)
-    hold = zwidth.QUICK_HOLD_S if args.quick else zwidth.HOLD_S
-    todo = [(k, b, base, hold) for b in zwidth.DAMPING_NMS_RAD for k in zwidth.STIFFNESS_NM_RAD]
-    jobs = args.jobs or max(1, min(len(os.sched_getaffinity(0)), len(todo)))
-    prog = Progress(not args.quiet)
-    t0 = time.perf_counter()
     rows: dict[int, dict[str, Any]] = {}
-    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=kernels_env.study_worker) as pool:
-        futures = {pool.submit(zwidth.cell, a): i for i, a in enumerate(todo)}
-        for n, fut in enumerate(cf.as_completed(futures)):
-            i = futures[fut]
-            rows[i] = fut.result()
+    with study_pool(args.jobs) as pool:  # the workers start while the walls are listed
+        from bilateral import zwidth
+
+        base = base_config(args)
+        hold = zwidth.QUICK_HOLD_S if args.quick else zwidth.HOLD_S
+        todo = [(k, b, base, hold) for b in zwidth.DAMPING_NMS_RAD for k in zwidth.STIFFNESS_NM_RAD]
+        jobs = pool.jobs
+        prog = Progress(not args.quiet)
+        t0 = time.perf_counter()
+        for n, (i, row) in enumerate(pool.run(zwidth.cell, todo, range(len(todo)))):
+            rows[i] = row
             prog(f"K {todo[i][0]:g} N m/rad, B {todo[i][1]:g} N m s/rad", n, len(todo), 1.0)
-    wall_s = time.perf_counter() - t0
+        wall_s = time.perf_counter() - t0
     ordered = [rows[i] for i in range(len(todo))]
     summary = {"walls": ordered, **zwidth.summary(ordered), "hold_s": hold, "wall_s": wall_s, "jobs": jobs}
     if args.out:
