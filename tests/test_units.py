@@ -154,6 +154,16 @@ def test_station_demo_and_coupling_mistakes_are_one_line_before_starting(args: l
     assert proc.stderr.strip().splitlines() == [line]
 
 
+@pytest.mark.parametrize("jobs", ["-1", "1025"])
+def test_a_study_asked_for_impossible_workers_is_one_line_before_starting_any(jobs: str) -> None:
+    """``--jobs`` below 0 or above 1024 (a typo of 10 000 would fork the machine to a halt): refused
+    before a worker starts, naming the range, for the map, the Z-width and a sweep alike."""
+    line = f"teleop: error: jobs: {jobs} is out of range (allowed 0 to 1024; 0: one per core)"
+    for which in ("delay", "zwidth", "sweep"):
+        proc = teleop("experiment", which, "--quick", "--jobs", jobs)
+        assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [line], proc.stderr
+
+
 def test_help_shows_percent_once() -> None:
     out = teleop("delay", "--help").stdout
     assert "1%" in out and "1%%" not in out and "80ms" in out

@@ -62,6 +62,10 @@ def map_corner(args: argparse.Namespace) -> tuple[tuple[str, ...], tuple[str, ..
     return couplings, walls, delays
 
 
+#: The most worker processes (or a Ray study's chunks) ``--jobs`` may ask for.
+MAX_JOBS = 1024
+
+
 def run_delay(args: argparse.Namespace) -> int:
     """The stability map: every cell on its own process (both cores), progress per finished cell."""
     import json
@@ -252,6 +256,8 @@ def run_sweep(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     from bilateral import experiment
 
+    if args.jobs is not None and not 0 <= args.jobs <= MAX_JOBS:
+        raise ConfigError("jobs", f"{args.jobs} is out of range (allowed 0 to {MAX_JOBS}; 0: one per core)")
     if args.which == "sweep":
         return run_sweep(args)
     if args.which == "delay":
@@ -306,7 +312,7 @@ def add_parser(sub: Any) -> None:
     e.add_argument(
         "--quick", action="store_true", help="delay, zwidth: 3 s holds instead of 27 s / 8 s (a faster, weaker map)"
     )
-    e.add_argument("--jobs", type=int, help="delay, zwidth: processes (default: the cores available)")
+    e.add_argument("--jobs", type=int, help="delay, zwidth, sweep: processes (default, or 0: the cores available)")
     e.add_argument(
         "--couplings", metavar="C,C", help="delay: only these couplings (direct always runs: the ratios are to it)"
     )
