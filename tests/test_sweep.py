@@ -249,7 +249,10 @@ def test_the_ray_backend_gives_the_local_backends_rows(
         pytest.skip("ray is not installed (pip install '.[cluster]'): the ray backend cannot be compared")
     d, whole, _ = finished
     out = d / "ray"
-    # no --address: the backend starts a local Ray head of its own (2 CPUs) and stops it after
-    r = _teleop("experiment", "sweep", "--study", str(d / "study.toml"), "--out", str(out), "--backend", "ray")
+    # no --address: the backend starts a local Ray head of its own and stops it after. One CPU: this
+    # lane runs beside the real-time lane's stations, and a head of 2 (two workers at full speed and
+    # Ray's daemons) starved them into link trips in three of four runs today (the whole study ran on 2)
+    cmd = ["experiment", "sweep", "--study", str(d / "study.toml"), "--out", str(out), "--backend", "ray"]
+    r = _teleop(*cmd, "--jobs", "1")
     assert r.returncode == 0, r.stderr[-3000:]
     _equal(_rows(out), _rows(whole))
