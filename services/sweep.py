@@ -18,12 +18,48 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from bilateral import sweep
 from bilateral.sweep import Study
+
+
+def _indexed(job: tuple[Callable[[Any], Any], int, Any]) -> tuple[int, Any]:
+    fn, i, arg = job
+    return i, fn(arg)
+
+
+class StudyPool:
+    """A study's worker processes on this machine (spawned, :func:`services.kernels_env.study_worker`):
+    the sweep's local backend, the delay map's and the Z-width's. They start at once, so they import
+    and load while the caller builds its work; :meth:`run` hands them that work. On leaving, the
+    workers are killed rather than waited for through their interpreters' teardown (numba and scipy
+    loaded: 0.2-0.3 s); a study writes what they return, so a killed worker loses nothing written.
+
+    Args:
+        jobs: Worker processes (None or 0: the cores this process may use).
+    """
+
+    def __init__(self, jobs: int | None = None) -> None:
+        import multiprocessing as mp
+
+        from services import kernels_env
+
+        self.jobs = jobs or max(1, len(os.sched_getaffinity(0)))
+        self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=kernels_env.study_worker)
+
+    def run(self, fn: Callable[[Any], Any], args: Sequence[Any], order: Sequence[int]) -> Iterator[tuple[int, Any]]:
+        """``(i, fn(args[i]))`` as each finishes, handed out in ``order``; a run's error is raised here."""
+        yield from self._pool.imap_unordered(_indexed, [(fn, i, args[i]) for i in order])
+
+    def __enter__(self) -> StudyPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._pool.terminate()
+        self._pool.join()
 
 
 class StudyMismatch(Exception):
@@ -123,20 +159,11 @@ def chunks(todo: list[int], workers: int) -> list[list[int]]:
 
 
 def _local(s: Study, work: list[list[int]], jobs: int) -> Iterator[list[dict[str, Any]]]:
-    import concurrent.futures as cf
-    import multiprocessing as mp
+    import functools
 
-    from services import kernels_env
-
-    ctx = mp.get_context("spawn")
-    with cf.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=kernels_env.study_worker) as pool:
-        futures = [pool.submit(sweep.run_rows, s, c) for c in work]
-        try:
-            for fut in cf.as_completed(futures):
-                yield fut.result()
-        finally:
-            for f in futures:
-                f.cancel()
+    with StudyPool(jobs) as pool:
+        for _, rows in pool.run(functools.partial(sweep.run_rows, s), work, range(len(work))):
+            yield rows
 
 
 def _ray(s: Study, work: list[list[int]], jobs: int, address: str | None) -> Iterator[list[dict[str, Any]]]:

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -16,46 +14,6 @@ from bilateral.params import ConfigError
 
 if TYPE_CHECKING:
     from bilateral.config import SimConfig
-
-
-def _indexed(job: tuple[Callable[[Any], Any], int, Any]) -> tuple[int, Any]:
-    fn, i, arg = job
-    return i, fn(arg)
-
-
-class StudyPool:
-    """A study's worker processes (spawned, :func:`services.kernels_env.study_worker`), started at
-    once: they import and load while the caller builds its work, and :meth:`run` hands them that
-    work as it is ready. On leaving, the workers, idle by then, are killed rather than waited for
-    through their interpreters' teardown (numba and scipy loaded: 0.2-0.3 s)."""
-
-    def __init__(self, jobs: int) -> None:
-        import multiprocessing as mp
-
-        from services import kernels_env
-
-        self.jobs = jobs
-        self._pool = mp.get_context("spawn").Pool(jobs, initializer=kernels_env.study_worker)
-
-    def run(self, fn: Callable[[Any], Any], args: Sequence[Any], order: Sequence[int]) -> Iterator[tuple[int, Any]]:
-        """``(i, fn(args[i]))`` as each finishes, handed out in ``order``; a run's error is raised here."""
-        yield from self._pool.imap_unordered(_indexed, [(fn, i, args[i]) for i in order])
-
-    def __enter__(self) -> StudyPool:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._pool.terminate()
-        self._pool.join()
-
-
-@contextlib.contextmanager
-def study_pool(jobs: int | None) -> Iterator[StudyPool]:
-    """:class:`StudyPool` with ``jobs`` workers (default: the cores this process may use)."""
-    import os
-
-    with StudyPool(jobs or max(1, len(os.sched_getaffinity(0)))) as pool:
-        yield pool
 
 
 def jsonable(x: Any) -> Any:

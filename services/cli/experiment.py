@@ -14,7 +14,6 @@ from services.cli.common import (
     base_config,
     jsonable,
     print_json,
-    study_pool,
 )
 
 
@@ -70,8 +69,10 @@ def run_delay(args: argparse.Namespace) -> int:
     """The stability map: every cell on its own process (both cores), progress per finished cell."""
     import json
 
+    from services.sweep import StudyPool
+
     rows: dict[int, dict[str, Any]] = {}
-    with study_pool(args.jobs) as pool:  # the workers start while the map is built
+    with StudyPool(args.jobs) as pool:  # the workers start while the map is built
         from bilateral import delaymap
 
         base = base_config(args)
@@ -128,8 +129,10 @@ def run_zwidth(args: argparse.Namespace) -> int:
     """The master's Z-width: every (K, B) wall on its own process, the stable region and the map."""
     import json
 
+    from services.sweep import StudyPool
+
     rows: dict[int, dict[str, Any]] = {}
-    with study_pool(args.jobs) as pool:  # the workers start while the walls are listed
+    with StudyPool(args.jobs) as pool:  # the workers start while the walls are listed
         from bilateral import zwidth
 
         base = base_config(args)
