@@ -50,9 +50,13 @@ class StudyPool:
         self.jobs = jobs or max(1, len(os.sched_getaffinity(0)))
         self._pool = mp.get_context("spawn").Pool(self.jobs, initializer=kernels_env.study_worker)
 
-    def run(self, fn: Callable[[Any], Any], args: Sequence[Any], order: Sequence[int]) -> Iterator[tuple[int, Any]]:
-        """``(i, fn(args[i]))`` as each finishes, handed out in ``order``; a run's error is raised here."""
-        yield from self._pool.imap_unordered(_indexed, [(fn, i, args[i]) for i in order])
+    def run(
+        self, fn: Callable[[Any], Any], args: Sequence[Any], order: Sequence[int] | None = None
+    ) -> Iterator[tuple[int, Any]]:
+        """``(i, fn(args[i]))`` as each finishes, handed out in ``order`` (default: as listed); a
+        run's error is raised here."""
+        jobs = [(fn, i, args[i]) for i in (range(len(args)) if order is None else order)]
+        yield from self._pool.imap_unordered(_indexed, jobs)
 
     def __enter__(self) -> StudyPool:
         return self
@@ -162,7 +166,7 @@ def _local(s: Study, work: list[list[int]], jobs: int) -> Iterator[list[dict[str
     import functools
 
     with StudyPool(jobs) as pool:
-        for _, rows in pool.run(functools.partial(sweep.run_rows, s), work, range(len(work))):
+        for _, rows in pool.run(functools.partial(sweep.run_rows, s), work):
             yield rows
 
 

@@ -141,7 +141,7 @@ def run_zwidth(args: argparse.Namespace) -> int:
         jobs = pool.jobs
         prog = Progress(not args.quiet)
         t0 = time.perf_counter()
-        for n, (i, row) in enumerate(pool.run(zwidth.cell, todo, range(len(todo)))):
+        for n, (i, row) in enumerate(pool.run(zwidth.cell, todo)):
             rows[i] = row
             prog(f"K {todo[i][0]:g} N m/rad, B {todo[i][1]:g} N m s/rad", n, len(todo), 1.0)
         wall_s = time.perf_counter() - t0
