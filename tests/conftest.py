@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -12,6 +13,7 @@ from bilateral import kernels
 from bilateral.config import SimConfig
 from bilateral.simulator import SimResult, simulate
 from services import kernels_env
+from services.testbed import stalls
 
 # compiled kernels are cached where the teleop commands keep them (one folder per version of the
 # source): a test process loads them instead of compiling the lock-step loop (~25 s) afresh
@@ -37,6 +39,10 @@ def run(scenario: str, controller: str = "fntsmc", observer: str = "afob", durat
 #: same priority: at nice 10, under load 8 the in-process lane got a hundredth of the machine.)
 REALTIME_LANE, INPROCESS_LANE = "realtime", "inprocess"
 _START = pytest.StashKey["tuple[float, float] | None"]()
+_BEGAN = pytest.StashKey[float]()
+#: Started with the first real-time test of this process: when the machine as a whole stopped
+#: (:mod:`services.testbed.stalls`), printed beside a failed real-time test.
+_WATCH: list[stalls.StallWatch] = []
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -59,16 +65,25 @@ def _cpu_times() -> tuple[float, float] | None:
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
     """Remember the machine's CPU counters when a real-time test starts (see the report hook)."""
+    if item.get_closest_marker("network") and not _WATCH:
+        _WATCH.append(stalls.StallWatch())
     item.stash[_START] = _cpu_times()
+    item.stash[_BEGAN] = time.monotonic()
     yield
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    while _WATCH:
+        _WATCH.pop().close()
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
     """A failed real-time test says how much of the machine the hypervisor took meanwhile (steal
     time: on a shared VM, a host that runs something else on our CPUs stalls every station at once,
-    and a test that expects an unbroken link then fails for a reason outside the code). A figure
-    beside the failure, not an excuse: nothing is re-run or skipped."""
+    and a test that expects an unbroken link then fails for a reason outside the code), and when
+    the machine stopped as a whole (a host's quota shows in no steal counter). Figures beside the
+    failure, not an excuse: nothing is re-run or skipped."""
     outcome = yield
     report = outcome.get_result()
     start, now = item.stash.get(_START, None), _cpu_times()
@@ -78,3 +93,6 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
         report.sections.append(
             ("host", f"the hypervisor took {steal:.2f} s of this machine's CPU during this test ({share:.1f} %)")
         )
+        if _WATCH:
+            t0 = item.stash.get(_BEGAN, 0.0)
+            report.sections.append(("machine", stalls.describe(_WATCH[0].between(t0, time.monotonic()), t0)))

@@ -84,6 +84,9 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
 def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # type: ignore[no-untyped-def]
     r, s = rig
     base = wait_until(lambda: ask(s, r.name, "master", "status").data.get("rtt_s"), 5.0, what="an RTT")
+    # the trips before it (the module's rig ran other tests first): a whole machine stopped for the
+    # link's margin (a VM's host, services/testbed/stalls.py) trips the link wherever it happens
+    trips0 = {side: ask(s, r.name, side, "status").data["link_trips"] for side in keys.SIDES}
     proc = teleop("delay", "set", "--m2s", "100ms", "--s2m", "100ms", *r.tool_args())
     t_set = time.monotonic()
     assert proc.returncode == 0, proc.stderr
@@ -101,8 +104,9 @@ def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # ty
         assert rtt - base == pytest.approx(0.200, abs=0.010)
         shown = json.loads(teleop("delay", "show", "--json", *r.tool_args()).stdout)
         assert shown["master"]["m2s_s"] == 0.1 and shown["slave"]["s2m_s"] == 0.1
-        st = ask(s, r.name, "slave", "status").data
-        assert st["link"] == "ok" and st["link_trips"] == 0  # raising the delay is not a link loss
+        for side in keys.SIDES:  # raising the delay is not a link loss, either way
+            st = ask(s, r.name, side, "status").data
+            assert st["link"] == "ok" and st["link_trips"] == trips0[side], (side, trips0, st["link_trips"])
     finally:
         assert teleop("delay", "set", "--m2s", "0ms", "--s2m", "0ms", *r.tool_args()).returncode == 0
 

@@ -268,3 +268,30 @@ def test_every_teleop_line_of_the_readme_parses_as_pasted() -> None:
             assert not extra or args.command == "gains", f"{line}: unrecognized {extra}"
             seen += 1
     assert seen >= 10, seen
+
+
+def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
+    """The suite's account of a machine that stopped (services/testbed/stalls.py): its process,
+    stopped for 150 ms, reports a late wake-up of about that length."""
+    import os
+    import signal
+    import time
+
+    from services.testbed.stalls import StallWatch, describe
+
+    watch = StallWatch()
+    try:
+        time.sleep(1.0)  # started, and running
+        t0 = time.monotonic()
+        os.kill(watch._proc.pid, signal.SIGSTOP)
+        time.sleep(0.15)
+        os.kill(watch._proc.pid, signal.SIGCONT)
+        deadline = time.monotonic() + 5.0
+        while not watch.between(t0 - 0.01, time.monotonic()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        seen = watch.between(t0 - 0.01, time.monotonic())
+    finally:
+        watch.close()
+    assert len(seen) == 1 and 0.14 <= seen[0][1] <= 1.0, seen
+    line = describe(seen, t0)
+    assert line.startswith("the machine stopped 1 time(s) for more than 20 ms") and "longest" in line, line
