@@ -3,8 +3,9 @@
 Starts a real master and slave on loopback at 200 Hz and then at 1 kHz, collects every tick's
 period error (start minus absolute deadline) and compute time from their telemetry, and prints
 p50/p99/max, deadline misses per 10,000 ticks, compute per tick and each process's CPU, beside two
-bare loops on the same timer (the floor); then the same station tick in one process, back to back
-and paced (what sleeping between ticks costs the interpreter). Prints, asserts nothing.
+bare loops on the same timer (the floor), and how often the machine as a whole stopped meanwhile;
+then the same station tick in one process, back to back and paced (what sleeping between ticks
+costs the interpreter). Prints, asserts nothing.
 Targets (issue 3): at 1 kHz, p99 period error < 0.25 ms and < 10 misses per 10,000 ticks.
 """
 
@@ -15,7 +16,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,7 @@ import numpy as np
 from bilateral import kernels
 from protocol.client import ask
 from services.testbed.rig import ROOT, TelemetryLog, cpu_s, running_rig
+from services.testbed.stalls import StallWatch
 
 
 def measure(rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> list[dict[str, float]]:
@@ -69,17 +71,20 @@ def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None)
     return out
 
 
-def print_table(rows: list[dict[str, float]], title: str) -> None:
+def print_table(rows: list[dict[str, Any]], title: str) -> None:
+    stops = any("stops" in r for r in rows)  # (measured by bench loop only)
     print(f"## {title}\n")
     print(
         "| station | rate (Hz) | achieved | ticks | period error p50 (ms) | p99 (ms) | max (ms) | "
         "misses / 10k ticks | compute p50 (ms) | compute p99 (ms) | process CPU (% of a core) |"
+        + (" machine stops |" if stops else "")
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if stops else ""))
     for r in rows:
         print(
             f"| {r['side']} | {r['rate']:g} | {r['achieved']:.1f} | {r['ticks']} | {r['p50']:.3f} | {r['p99']:.3f} | "
             f"{r['max']:.3f} | {r['misses_per_10k']:.1f} | {r['comp_p50']:.3f} | {r['comp_p99']:.3f} | {r['cpu']:.1f} |"
+            + (f" {r.get('stops', '')} |" if stops else "")
         )
     print()
 
@@ -271,8 +276,38 @@ def _kernels_env(mode: str) -> Iterator[None]:
             os.environ[kernels.ENV] = old
 
 
+def _stops(watch: StallWatch, fn: Callable[..., list[dict[str, float]]], *args: Any) -> list[dict[str, Any]]:
+    """``fn(*args)``'s rows, each with the times the machine as a whole stopped meanwhile (a
+    wake-up of :mod:`services.testbed.stalls` over :data:`STOP_S` late): a miss then is the
+    host's, not the loop's."""
+    t0 = time.monotonic()
+    rows: list[dict[str, Any]] = list(fn(*args))
+    seen = watch.between(t0, time.monotonic())
+    for r in rows:
+        r["stops"] = f"{len(seen)} (longest {max(late for _, late in seen) * 1e3:.1f} ms)" if seen else "0"
+    return rows
+
+
+#: A wake-up this late [s] of the stall watch counts as the machine stopping (a loop at 1 kHz misses).
+STOP_S = 0.002
+
+
 def main(quick: bool = False) -> int:
     print("# teleop bench loop: master and slave together on this machine\n")
+    watch = StallWatch(STOP_S)
+    try:
+        _main(quick, watch)
+    finally:
+        watch.close()
+    print(
+        f"(machine stops: wake-ups of a small SCHED_FIFO 60 process more than {STOP_S * 1e3:g} ms late while "
+        "the row's loops ran; a VM's host stops every process at once, and no steal counter shows it)\n"
+    )
+    one_tick(quick)
+    return 0
+
+
+def _main(quick: bool, watch: StallWatch) -> None:
     setups = (
         ("normal scheduling", (), ""),
         ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50"), ""),
@@ -286,9 +321,10 @@ def main(quick: bool = False) -> int:
         with _kernels_env(mode):
             for rate, secs in ((200.0, 10.0 if quick else 50.0), (1000.0, 4.0 if quick else 10.0)):
                 print(f"measuring {rate:g} Hz for {secs:g} s, {title} ...", file=sys.stderr, flush=True)
-                rows += measure(rate, secs, extra)
-                rows += bare_loops(rate, int(rate * secs), "fifo" if extra else "normal")
-                rows += bare_zenoh_loops(rate, int(rate * secs), "fifo" if extra else "normal")
+                sched = "fifo" if extra else "normal"
+                rows += _stops(watch, measure, rate, secs, extra)
+                rows += _stops(watch, bare_loops, rate, int(rate * secs), sched)
+                rows += _stops(watch, bare_zenoh_loops, rate, int(rate * secs), sched)
         print_table(rows, title)
     print(
         "(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
@@ -296,8 +332,6 @@ def main(quick: bool = False) -> int:
         "peer's arrivals taken from a callback's inbox, two Zenoh peers as the stations are: the floor of "
         "a station that talks)\n"
     )
-    one_tick(quick)
-    return 0
 
 
 if __name__ == "__main__":
