@@ -283,9 +283,9 @@ def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
     try:
         time.sleep(1.0)  # started, and running
         t0 = time.monotonic()
-        os.kill(watch._proc.pid, signal.SIGSTOP)
+        os.kill(watch.pid, signal.SIGSTOP)
         time.sleep(0.15)
-        os.kill(watch._proc.pid, signal.SIGCONT)
+        os.kill(watch.pid, signal.SIGCONT)
         deadline = time.monotonic() + 5.0
         while not watch.between(t0 - 0.01, time.monotonic()) and time.monotonic() < deadline:
             time.sleep(0.01)

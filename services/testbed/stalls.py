@@ -55,6 +55,7 @@ class StallWatch:
             stderr=subprocess.DEVNULL,
             text=True,
         )
+        self.pid = self._proc.pid
         threading.Thread(target=self._read, name="stall-watch", daemon=True).start()
 
     def _read(self) -> None:
