@@ -95,4 +95,4 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
         )
         if _WATCH:
             t0 = item.stash.get(_BEGAN, 0.0)
-            report.sections.append(("machine", stalls.describe(_WATCH[0].between(t0, time.monotonic()), t0)))
+            report.sections.append(("machine", _WATCH[0].describe(t0, time.monotonic())))

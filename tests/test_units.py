@@ -277,7 +277,7 @@ def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
     import signal
     import time
 
-    from services.testbed.stalls import StallWatch, describe
+    from services.testbed.stalls import StallWatch
 
     watch = StallWatch()
     try:
@@ -293,5 +293,5 @@ def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
     finally:
         watch.close()
     assert len(seen) == 1 and 0.14 <= seen[0][1] <= 1.0, seen
-    line = describe(seen, t0)
+    line = watch.describe(t0 - 0.01, time.monotonic())
     assert line.startswith("the machine stopped 1 time(s) for more than 20 ms") and "longest" in line, line

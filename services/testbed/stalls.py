@@ -70,21 +70,21 @@ class StallWatch:
         with self._lock:
             return [(d, late) for d, late in self.stalls if t0 <= d <= t1]
 
+    def describe(self, t0: float, t1: float) -> str:
+        """One line for a test report: the stalls that began in [t0, t1] (t0: when the test began)."""
+        seen, ms = self.between(t0, t1), self.threshold_s * 1e3
+        if not seen:
+            return f"the machine never stopped for more than {ms:.0f} ms during this test"
+        worst = max(seen, key=lambda s: s[1])
+        return (
+            f"the machine stopped {len(seen)} time(s) for more than {ms:.0f} ms during this test "
+            f"(the longest {worst[1] * 1e3:.0f} ms, {worst[0] - t0:.1f} s after it began): every process on it "
+            "stalled at once, as a link loss does"
+        )
+
     def close(self) -> None:
         self._proc.kill()
         self._proc.wait()
-
-
-def describe(stalls: list[tuple[float, float]], t0: float, threshold_s: float = THRESHOLD_S) -> str:
-    """One line for a test report."""
-    if not stalls:
-        return f"the machine never stopped for more than {threshold_s * 1e3:.0f} ms during this test"
-    worst = max(stalls, key=lambda s: s[1])
-    return (
-        f"the machine stopped {len(stalls)} time(s) for more than {threshold_s * 1e3:.0f} ms during this test "
-        f"(the longest {worst[1] * 1e3:.0f} ms, {worst[0] - t0:.1f} s after it began): every process on it "
-        "stalled at once, as a link loss does"
-    )
 
 
 if __name__ == "__main__":
