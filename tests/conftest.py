@@ -62,11 +62,24 @@ def _cpu_times() -> tuple[float, float] | None:
     return ticks[7] / hz if len(ticks) > 7 else 0.0, sum(ticks[:8]) / hz
 
 
+def _watch() -> stalls.StallWatch:
+    if not _WATCH:
+        _WATCH.append(stalls.StallWatch())
+    return _WATCH[0]
+
+
+@pytest.fixture
+def machine() -> stalls.StallWatch:
+    """The stall watch, for a real-time test whose claim is an unbroken link: the machine as a whole
+    stopping long enough to trip one (``link_stops``) is the one trip it may see, and says so."""
+    return _watch()
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
     """Remember the machine's CPU counters when a real-time test starts (see the report hook)."""
-    if item.get_closest_marker("network") and not _WATCH:
-        _WATCH.append(stalls.StallWatch())
+    if item.get_closest_marker("network"):
+        _watch()
     item.stash[_START] = _cpu_times()
     item.stash[_BEGAN] = time.monotonic()
     yield

@@ -20,13 +20,15 @@ import pytest
 
 from protocol.client import ask
 from services.testbed.rig import ROOT, TelemetryLog, arm_linked, free_port, running_rig, teleop, wait_until
+from services.testbed.stalls import StallWatch
 
 pytestmark = [pytest.mark.network]
 
 RAD2DEG = 180.0 / math.pi
 
 
-def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() -> None:
+def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly(machine: StallWatch) -> None:
+    t0 = time.monotonic()
     with running_rig() as (r, s):
         log = TelemetryLog(s, r.name)
         try:
@@ -43,7 +45,7 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly() 
                 0.02,
                 "master watchdog",
             )
-            assert st["link_trips"] == 1
+            assert 1 <= st["link_trips"] <= 1 + machine.link_stops(t0, time.monotonic())
             time.sleep(0.5)
             t_restart = time.monotonic()
             r.start("slave")

@@ -6,10 +6,12 @@ Skips, printing why, where namespaces cannot be made (not root, no iproute2).
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 
 from services.testbed.netns import Hosts, why_not
+from services.testbed.stalls import StallWatch
 
 REASON = why_not()
 pytestmark = [
@@ -19,10 +21,15 @@ pytestmark = [
 ]
 
 
-def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]
+def probe(h: Hosts, machine: StallWatch, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict:  # type: ignore[type-arg]
+    t0 = time.monotonic()
     r = h.run(host, ["-m", "services.testbed.probe", "--seconds", str(seconds), *zenoh_args])
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
+    # (namespaces share the machine and its clock: the watch sees their stops too)
+    out["machine_stops"] = machine.link_stops(t0, time.monotonic())
+    if out["machine_stops"]:
+        print(f"{host}: the machine as a whole stopped {out['machine_stops']} time(s) long enough to trip a link")
     print(
         f"{host}: L2 θm−θs {out['l2_ms_deg']:.3f} deg, θd−θs {out['l2_ds_deg']:.3f} deg, "
         f"RTT p50 {out['rtt_ms_p50']:.2f} ms, p99 {out['rtt_ms_p99']:.2f} ms"
@@ -33,7 +40,7 @@ def probe(h: Hosts, host: str, *zenoh_args: str, seconds: float = 5.0) -> dict: 
 def check(out: dict) -> None:  # type: ignore[type-arg]
     for side in ("master", "slave"):
         st, win = out["status"][side], out["window"][side]
-        assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
+        assert st["link"] == "ok" and out["link_trips"][side] <= out["machine_stops"], (side, st)
         drops = dict(st["sample_drops"])  # since the station started
         drops.pop("stale", 0)  # a backlog arrived over 100 ms later than the best path: dropped by design
         # a start on a loaded host: the first samples came slow, the offset was learnt from them, and the
@@ -56,16 +63,18 @@ def check(out: dict) -> None:  # type: ignore[type-arg]
     assert 0.0 < out["rtt_ms_p50"] < 20.0  # measured, and sane for a local link
 
 
-def test_peer_to_peer_across_two_namespaces() -> None:
+def test_peer_to_peer_across_two_namespaces(machine: StallWatch) -> None:
     with Hosts("a", "b") as h:
         h.link("a", "10.231.0.1", "b", "10.231.0.2")
         h.spawn("a", ["master", "--rig", "mh", "--listen", "tcp/10.231.0.1:7447", "--connect", "tcp/10.231.0.2:7448"])
         h.spawn("b", ["slave", "--rig", "mh", "--listen", "tcp/10.231.0.2:7448", "--connect", "tcp/10.231.0.1:7447"])
-        out = probe(h, "a", "--rig", "mh", "--connect", "tcp/10.231.0.1:7447", "--connect", "tcp/10.231.0.2:7448")
+        out = probe(
+            h, machine, "a", "--rig", "mh", "--connect", "tcp/10.231.0.1:7447", "--connect", "tcp/10.231.0.2:7448"
+        )
         check(out)
 
 
-def test_each_station_estimates_the_others_clock_and_the_age_of_its_samples() -> None:
+def test_each_station_estimates_the_others_clock_and_the_age_of_its_samples(machine: StallWatch) -> None:
     """Old code: the first status across two namespaces showed `rtt -26.5 ms` and nothing about the
     clocks. Namespaces share this machine's clock, so host b's is moved 5 s ahead (the clock of
     another PC, emulated); each station estimates the other's offset from the echoes."""
@@ -79,7 +88,9 @@ def test_each_station_estimates_the_others_clock_and_the_age_of_its_samples() ->
             ["slave", "--rig", "mh", "--listen", "tcp/10.233.0.2:7448", "--connect", "tcp/10.233.0.1:7447"],
             env={CLOCK_OFFSET_ENV: "5.0"},
         )
-        out = probe(h, "a", "--rig", "mh", "--connect", "tcp/10.233.0.1:7447", "--connect", "tcp/10.233.0.2:7448")
+        out = probe(
+            h, machine, "a", "--rig", "mh", "--connect", "tcp/10.233.0.1:7447", "--connect", "tcp/10.233.0.2:7448"
+        )
     m, s = out["status"]["master"], out["status"]["slave"]
     print(
         f"offset: master sees {m['clock_offset_s']:+.4f} s, slave {s['clock_offset_s']:+.4f} s; "
@@ -91,7 +102,7 @@ def test_each_station_estimates_the_others_clock_and_the_age_of_its_samples() ->
     check(out)  # and the 5 s cost nothing: no drops, the same tracking
 
 
-def test_through_a_router_in_a_third_namespace() -> None:
+def test_through_a_router_in_a_third_namespace(machine: StallWatch) -> None:
     with Hosts("a", "b", "r") as h:
         h.link("r", "10.232.1.1", "a", "10.232.1.2")
         h.link("r", "10.232.2.1", "b", "10.232.2.2")
@@ -100,7 +111,7 @@ def test_through_a_router_in_a_third_namespace() -> None:
         h.wait_listening("r", 7446)  # clients give up at once if their router is not there yet
         h.spawn("a", ["master", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.1.1:7446"])
         h.spawn("b", ["slave", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.2.1:7446"])
-        out = probe(h, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.1.1:7446")
+        out = probe(h, machine, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.232.1.1:7446")
         check(out)
 
 
@@ -129,7 +140,7 @@ def test_dashboard_default_bind_is_loopback_only() -> None:
         assert can_connect(h, "b", "10.237.0.1", 8081)
 
 
-def test_two_sites_router_to_router() -> None:
+def test_two_sites_router_to_router(machine: StallWatch) -> None:
     """Site A: master + router A; site B: slave + router B, which dials router A across the 'WAN'."""
     with Hosts("a", "b", "ra", "rb") as h:
         h.link("ra", "10.238.1.1", "a", "10.238.1.2")  # site A LAN
@@ -141,5 +152,5 @@ def test_two_sites_router_to_router() -> None:
         h.wait_listening("rb", 7446)
         h.spawn("a", ["master", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.1.1:7446"])
         h.spawn("b", ["slave", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.2.1:7446"])
-        out = probe(h, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.1.1:7446")
+        out = probe(h, machine, "a", "--rig", "mh", "--mode", "client", "--connect", "tcp/10.238.1.1:7446")
         check(out)

@@ -23,6 +23,7 @@ from protocol import keys
 from protocol.client import ask
 from protocol.messages import SCHEMA_VERSION, ControlSample, Request
 from services.testbed.rig import TelemetryLog, running_rig, teleop, wait_until
+from services.testbed.stalls import StallWatch
 
 pytestmark = [pytest.mark.network]
 
@@ -81,8 +82,9 @@ def test_free_space_over_the_network_matches_the_simulator(rig) -> None:  # type
     assert np.isfinite(m["peer_theta_rad"][sel]).all() and np.isfinite(sl["peer_theta_rad"]).any()  # both ways
 
 
-def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # type: ignore[no-untyped-def]
+def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig, machine: StallWatch) -> None:  # type: ignore[no-untyped-def]
     r, s = rig
+    t0 = time.monotonic()
     base = wait_until(lambda: ask(s, r.name, "master", "status").data.get("rtt_s"), 5.0, what="an RTT")
     # the trips before it (the module's rig ran other tests first): a whole machine stopped for the
     # link's margin (a VM's host, services/testbed/stalls.py) trips the link wherever it happens
@@ -106,7 +108,8 @@ def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig) -> None:  # ty
         assert shown["master"]["m2s_s"] == 0.1 and shown["slave"]["s2m_s"] == 0.1
         for side in keys.SIDES:  # raising the delay is not a link loss, either way
             st = ask(s, r.name, side, "status").data
-            assert st["link"] == "ok" and st["link_trips"] == trips0[side], (side, trips0, st["link_trips"])
+            stops = machine.link_stops(t0, time.monotonic())
+            assert st["link"] == "ok" and st["link_trips"] - trips0[side] <= stops, (side, trips0, st, stops)
     finally:
         assert teleop("delay", "set", "--m2s", "0ms", "--s2m", "0ms", *r.tool_args()).returncode == 0
 
@@ -200,8 +203,9 @@ def hostile_payloads() -> list[bytes]:
     return out
 
 
-def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None:  # type: ignore[no-untyped-def]
+def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig, machine: StallWatch) -> None:  # type: ignore[no-untyped-def]
     r, s = rig
+    t0 = time.monotonic()
     before = {side: ask(s, r.name, side, "status").data for side in ("master", "slave")}
     gains_before = ask(s, r.name, "slave", "gains.show").data
     # BLOCK: every hostile message is delivered (not shed by Zenoh), so the counts below are exact
@@ -244,14 +248,16 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig) -> None: 
         assert drops >= 5000, (side, a["sample_drops"])  # each side got half the flood (and dropped it)
         for reason in ("undecodable", "wrong_version", "non_finite", "out_of_range", "oversized", "bad_type"):
             assert a["sample_drops"].get(reason, 0) > 0, (side, reason, a["sample_drops"])
-        assert a["link"] == "ok" and a["link_trips"] == b["link_trips"]
+        assert a["link"] == "ok" and a["link_trips"] - b["link_trips"] <= machine.link_stops(t0, time.monotonic())
         assert a["ticks"] > b["ticks"] + 100  # the loop kept ticking through it all (figures refresh at 1 Hz)
         assert a["rate_hz"] > 150.0  # loose functional bound (target 200 Hz); timing is benchmarked
     assert sum(after["slave"]["request_drops"].values()) >= len(bad_requests) - 1
     assert ask(s, r.name, "slave", "gains.show").data == gains_before
 
 
-def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_ones(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_ones(
+    monkeypatch, machine: StallWatch
+) -> None:  # type: ignore[no-untyped-def]
     """``TELEOP_KERNELS=compiled``: each station runs its tick and door as one compiled call (compiled
     at start; the first start of a version takes tens of seconds, so the link gets minutes). Both say
     so in their status, link, arm, and track the free-space chirp in the band the plain stations do.
@@ -269,14 +275,16 @@ def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_on
     session = rig.session()
     try:
         wait_linked(session, rig.name, online_s=300.0, link_s=60.0)
+        t0 = time.monotonic()
         out = collect(session, rig.name, 5.0)
+        stops = machine.link_stops(t0, time.monotonic())
     finally:
         session.close()
         rig.stop_all()
     for side in ("master", "slave"):
         st, win = out["status"][side], out["window"][side]
         assert st["kernels"] == "compiled", (side, st["kernels"])
-        assert st["link"] == "ok" and out["link_trips"][side] == 0, (side, st)
+        assert st["link"] == "ok" and out["link_trips"][side] <= stops, (side, st, stops)
         assert sum(win["sample_drops"].values()) <= 0.01 * win["samples_received"], (side, win)
     assert out["status"]["slave"]["spin_us"] == 0.0 and out["status"]["master"]["spin_us"] > 0.0
     # the band of the multi-host probe (the simulator's 0.32-0.37 / 0.37-0.42 deg, widened for the

@@ -20,6 +20,7 @@ from protocol import keys
 from protocol.client import ask
 from services.testbed.forger import Forger
 from services.testbed.rig import TelemetryLog, running_rig, teleop, wait_until
+from services.testbed.stalls import StallWatch
 
 pytestmark = [pytest.mark.network]
 RAD2DEG = 180.0 / math.pi
@@ -43,7 +44,7 @@ def steps_around(series: dict[str, np.ndarray], t_fault: float, t_resume: float,
 
 
 @pytest.mark.parametrize("side", ["slave", "master"])
-def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(side: str) -> None:
+def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(side: str, machine: StallWatch) -> None:
     """SIGSTOP one station for 2 s in free space (the chirp moving), then SIGCONT. Its peer's
     samples pile up meanwhile; the stalled station must see an outage, drop the backlog, and glide
     back: no reference jump, no delta P step beyond the steady envelope + 0.2 bar."""
@@ -54,7 +55,7 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
                 assert ask(s, r.name, x, "scenario.start", {"name": "free-space"}).ok
             # stopped 3 s into the chirp for 2 s, theta_d moves on by about 12 deg meanwhile
             time.sleep(3.0)
-            trips0 = ask(s, r.name, side, "status").data["link_trips"]
+            trips0, t0 = ask(s, r.name, side, "status").data["link_trips"], time.monotonic()
             pid = r.procs[side].pid
             t_stop = time.monotonic()
             os.kill(pid, signal.SIGSTOP)
@@ -63,10 +64,11 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
             t_cont = time.monotonic()
             time.sleep(4.0)
             st = ask(s, r.name, side, "status").data
+            stops = machine.link_stops(t0, time.monotonic())  # the whole machine's, not the SIGSTOP
             series = log.series(side)
         finally:
             log.close()
-    assert st["link_trips"] == trips0 + 1, "the stalled station saw its outage"
+    assert trips0 + 1 <= st["link_trips"] <= trips0 + 1 + stops, "the stalled station saw its outage"
     assert st["link"] == "ok"
     dp_before, dp_after = steps_around(series, t_stop, t_cont, "delta_p_bar")
     ref_before, ref_after = steps_around(series, t_stop, t_cont, "ref_rad")

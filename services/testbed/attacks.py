@@ -190,5 +190,9 @@ def fake_master(
         "dp_step_steady_bar": steady[2],
         "dp_step_attack_bar": attacked[2],
         "ref_pp_attack_deg": float(np.ptp(series["ref_rad"][(t >= t0 + 0.5) & (t < t0 + seconds)])) * RAD2DEG,
+        # the slave's link going down during the attack: it then holds, and glides back on
+        "link_trips_attack": int(
+            np.sum(np.diff((series["link_ok"][(t >= t0) & (t < t0 + seconds)] >= 0.5).astype(int)) < 0)
+        ),
         "door": st.get("sample_drops", {}),
     }

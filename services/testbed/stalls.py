@@ -23,6 +23,10 @@ import time
 #: The loop's sleep [s] and the lateness [s] worth a line.
 PERIOD_S = 0.005
 THRESHOLD_S = 0.02
+#: A stop at least this long can trip a link [s]: the watchdog's margin is 100 ms beyond the delay, and
+#: after a stop of L the newest sample is L plus up to a period and its transport old. Half the margin
+#: errs towards counting a stop that could not have tripped, never against one that did.
+LINK_STOP_S = 0.05
 
 
 def main(threshold_s: float = THRESHOLD_S) -> None:
@@ -69,6 +73,12 @@ class StallWatch:
         """The stalls that began in [t0, t1] on the monotonic clock: (due, late) pairs."""
         with self._lock:
             return [(d, late) for d, late in self.stalls if t0 <= d <= t1]
+
+    def link_stops(self, t0: float, t1: float) -> int:
+        """How many stops that began in [t0, t1] were long enough to trip a link (LINK_STOP_S): each
+        trips both stations' links at most once, so a test whose claim is an unbroken link allows
+        that many trips per side, and no more."""
+        return sum(1 for _, late in self.between(t0, t1) if late >= LINK_STOP_S)
 
     def describe(self, t0: float, t1: float) -> str:
         """One line for a test report: the stalls that began in [t0, t1] (t0: when the test began)."""
