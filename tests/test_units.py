@@ -272,7 +272,8 @@ def test_every_teleop_line_of_the_readme_parses_as_pasted() -> None:
 
 def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
     """The suite's account of a machine that stopped (services/testbed/stalls.py): its process,
-    stopped for 150 ms, reports a late wake-up of about that length."""
+    stopped for 150 ms, reports a late wake-up of about that length, which counts as one stop that
+    can trip a link; one of 30 ms is reported and does not count."""
     import os
     import signal
     import time
@@ -290,8 +291,22 @@ def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
         while not watch.between(t0 - 0.01, time.monotonic()) and time.monotonic() < deadline:
             time.sleep(0.01)
         seen = watch.between(t0 - 0.01, time.monotonic())
+        long_stops = watch.link_stops(t0 - 0.01, time.monotonic())
+        time.sleep(0.5)
+        t1 = time.monotonic()
+        os.kill(watch.pid, signal.SIGSTOP)
+        time.sleep(0.03)
+        os.kill(watch.pid, signal.SIGCONT)
+        deadline = time.monotonic() + 5.0
+        while not watch.between(t1 - 0.01, time.monotonic()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        short = watch.between(t1 - 0.01, time.monotonic())
+        short_link_stops = watch.link_stops(t1 - 0.01, time.monotonic())
     finally:
         watch.close()
     assert len(seen) == 1 and 0.14 <= seen[0][1] <= 1.0, seen
-    line = watch.describe(t0 - 0.01, time.monotonic())
+    assert long_stops == 1
+    line = watch.describe(t0 - 0.01, t1 - 0.01)
     assert line.startswith("the machine stopped 1 time(s) for more than 20 ms") and "longest" in line, line
+    # (a busy machine may wake it later than the 30 ms; the count is judged against what it saw)
+    assert len(short) == 1 and short_link_stops == (1 if short[0][1] >= 0.05 else 0), short
