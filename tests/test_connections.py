@@ -21,7 +21,7 @@ def teleop(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize(
     ("args", "fixed"),
     [
-        (["status", "--connect", "127.0.0.1:7447"], "tcp/127.0.0.1:7447"),
+        (["status", "--connect", "127.0.0.1:7601"], "tcp/127.0.0.1:7601"),  # refused before any connection
         (["master", "--listen", "0.0.0.0:7520"], "tcp/0.0.0.0:7520"),
         (["slave", "--connect", "udp:/10.0.0.2:7447"], "<protocol>/<host>:<port>"),
         (["gains", "show", "--connect", ""], "<protocol>/<host>:<port>"),

@@ -132,7 +132,9 @@ def test_foxglove_sees_the_live_rig_and_sets_a_gain_the_station_reports() -> Non
             first = json.loads(msgs[0][1])
             assert abs(first["theta_rad"]) < 1.0 and isinstance(first["tick"], int)
             stamps = [ns for ns, _ in msgs]
-            assert stamps == sorted(stamps) and abs(stamps[-1] / 1e9 - time.time()) < 60 * PATIENCE  # wall clock
+            # stamped on the wall clock (nanoseconds since 1970), not on a clock since boot: within a day of now
+            wall_now_s = time.time()
+            assert stamps == sorted(stamps) and abs(stamps[-1] / 1e9 - wall_now_s) < 86_400.0
             print(f"{len(msgs)} /slave/state messages, first {first['theta_rad']:+.4f} rad")
 
             # the parameters are the stations' own values

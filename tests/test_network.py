@@ -248,7 +248,8 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig, machine: 
         assert drops >= 5000, (side, a["sample_drops"])  # each side got half the flood (and dropped it)
         for reason in ("undecodable", "wrong_version", "non_finite", "out_of_range", "oversized", "bad_type"):
             assert a["sample_drops"].get(reason, 0) > 0, (side, reason, a["sample_drops"])
-        assert a["link"] == "ok" and a["link_trips"] - b["link_trips"] <= machine.link_stops(t0, time.monotonic())
+        stops = machine.link_stops(t0, time.monotonic())
+        assert a["link"] == "ok" and a["link_trips"] - b["link_trips"] <= stops, (side, a["link_trips"], stops)
         assert a["ticks"] > b["ticks"] + 100  # the loop kept ticking through it all (figures refresh at 1 Hz)
         assert a["rate_hz"] > 150.0  # loose functional bound (target 200 Hz); timing is benchmarked
     assert sum(after["slave"]["request_drops"].values()) >= len(bad_requests) - 1

@@ -281,32 +281,29 @@ def test_the_stall_watch_sees_a_stop_of_its_process() -> None:
     from services.testbed.stalls import StallWatch
 
     watch = StallWatch()
+
+    def stopped(seconds: float) -> tuple[float, list[tuple[float, float]], int]:
+        """Stop the watch's process for ``seconds``: when, what it reported, how many link stops."""
+        t = time.monotonic() - 0.01
+        os.kill(watch.pid, signal.SIGSTOP)
+        time.sleep(seconds)
+        os.kill(watch.pid, signal.SIGCONT)
+        deadline = time.monotonic() + 5.0
+        while not watch.between(t, time.monotonic()) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        now = time.monotonic()
+        return t, watch.between(t, now), watch.link_stops(t, now)
+
     try:
         time.sleep(1.0)  # started, and running
-        t0 = time.monotonic()
-        os.kill(watch.pid, signal.SIGSTOP)
-        time.sleep(0.15)
-        os.kill(watch.pid, signal.SIGCONT)
-        deadline = time.monotonic() + 5.0
-        while not watch.between(t0 - 0.01, time.monotonic()) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        seen = watch.between(t0 - 0.01, time.monotonic())
-        long_stops = watch.link_stops(t0 - 0.01, time.monotonic())
+        t0, seen, long_stops = stopped(0.15)
         time.sleep(0.5)
-        t1 = time.monotonic()
-        os.kill(watch.pid, signal.SIGSTOP)
-        time.sleep(0.03)
-        os.kill(watch.pid, signal.SIGCONT)
-        deadline = time.monotonic() + 5.0
-        while not watch.between(t1 - 0.01, time.monotonic()) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        short = watch.between(t1 - 0.01, time.monotonic())
-        short_link_stops = watch.link_stops(t1 - 0.01, time.monotonic())
+        t1, short, short_link_stops = stopped(0.03)
     finally:
         watch.close()
     assert len(seen) == 1 and 0.14 <= seen[0][1] <= 1.0, seen
     assert long_stops == 1
-    line = watch.describe(t0 - 0.01, t1 - 0.01)
+    line = watch.describe(t0, t1)
     assert line.startswith("the machine stopped 1 time(s) for more than 20 ms") and "longest" in line, line
     # (a busy machine may wake it later than the 30 ms; the count is judged against what it saw)
     assert len(short) == 1 and short_link_stops == (1 if short[0][1] >= 0.05 else 0), short
