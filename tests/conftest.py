@@ -71,7 +71,7 @@ def _watch() -> stalls.StallWatch:
 @pytest.fixture
 def machine() -> stalls.StallWatch:
     """The stall watch, for a real-time test whose claim is an unbroken link: the machine as a whole
-    stopping long enough to trip one (``link_stops``) is the one trip it may see, and says so."""
+    stopping long enough to trip one (``trips_allowed``) is the one trip it may see, and says so."""
     return _watch()
 
 

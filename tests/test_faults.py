@@ -45,7 +45,7 @@ def test_sigkill_of_the_slave_trips_the_master_and_a_restart_resumes_smoothly(ma
                 0.02,
                 "master watchdog",
             )
-            stops = machine.link_stops(t0, time.monotonic())  # the whole machine's, beside the kill
+            stops = machine.trips_allowed(t0, "slave killed")  # the whole machine's, beside the kill
             assert 1 <= st["link_trips"] <= 1 + stops, (st["link_trips"], stops)
             time.sleep(0.5)
             t_restart = time.monotonic()

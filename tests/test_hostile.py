@@ -15,7 +15,7 @@ import pytest
 from protocol.client import ask
 from services.testbed import attacks
 from services.testbed.rig import running_rig
-from services.testbed.stalls import LINK_STOP_S, StallWatch
+from services.testbed.stalls import StallWatch
 
 pytestmark = [pytest.mark.network]
 
@@ -35,14 +35,6 @@ def show(name: str, d: dict[str, object]) -> None:
     print(f"{name}: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in d.items()))
 
 
-def stops(machine: StallWatch, t0: float, name: str) -> int:
-    """How many times the machine stopped long enough to trip a link since ``t0`` (said if any)."""
-    n = machine.link_stops(t0, time.monotonic())
-    if n:
-        print(f"{name}: the machine as a whole stopped {n} time(s) for >= {LINK_STOP_S * 1e3:.0f} ms meanwhile")
-    return n
-
-
 def test_an_in_range_wave_neither_throws_the_operators_arm_nor_the_slave(machine: StallWatch) -> None:
     """Old code: one s2m sample with wave = 1e4 (inside the protocol's range) made the reflected
     torque 4597 N m, the master's reference jump 153.7 deg, the arm 0 -> 75.5 deg at full 3 bar
@@ -53,7 +45,7 @@ def test_an_in_range_wave_neither_throws_the_operators_arm_nor_the_slave(machine
             d = attacks.one_forgery(s, r, direction, wave=1e4)
             show(f"wave 1e4 on {direction}", d)
             assert d["door"] == {"implausible_wave": 1}
-            assert d["outage_s"] <= STOP_OUTAGE_S * stops(machine, t0, direction)
+            assert d["outage_s"] <= STOP_OUTAGE_S * machine.trips_allowed(t0, direction)
             assert d["reflected_max_nm"] <= d["reflected_steady_nm"] + 0.05
             assert d["dp_step_after_bar"] <= max(d["dp_step_steady_bar"] + 0.05, LEGIT_DP_STEP_BAR)
             assert d["travel_deg"] <= 0.5
@@ -78,12 +70,12 @@ def test_forged_stamps_sequences_and_replays_cut_nothing_and_a_fake_master_is_he
             d = attacks.one_forgery(s, r, direction, window_s=1.5, **fields)
             show(f"{name} on {direction}", d)
             assert d["door"] == {reason: 1}
-            assert d["outage_s"] <= STOP_OUTAGE_S * stops(machine, t0, name)
+            assert d["outage_s"] <= STOP_OUTAGE_S * machine.trips_allowed(t0, name)
         t0 = time.monotonic()
         d = attacks.replay(s, r, later_s=7.0)
         show("replay of 4 s of m2s, 7 s later", d)
         assert d["door"] == {"out_of_order": d["replayed"]}
-        assert d["outage_s"] <= STOP_OUTAGE_S * stops(machine, t0, "replay")
+        assert d["outage_s"] <= STOP_OUTAGE_S * machine.trips_allowed(t0, "replay")
         assert d["link"] == "ok" and d["link_out"] == "ok"
         # (refused whole, the replay leaves the chirp's own delta P, which grows with its frequency)
         assert ask(s, r.name, "slave", "scenario.stop", {}).ok
@@ -102,7 +94,7 @@ def test_forged_stamps_sequences_and_replays_cut_nothing_and_a_fake_master_is_he
             # reference, one claim, and glides from it back onto the next: that adds at most the
             # claims' own span, once
             tripped = f["link_trips_attack"]
-            assert tripped <= stops(machine, t0, f"+-{amplitude_deg} deg")
+            assert tripped <= machine.trips_allowed(t0, f"+-{amplitude_deg} deg")
             assert f["ref_pp_attack_deg"] <= 2 * amplitude_deg * (2 if tripped else 1) + 1e-6
         assert f["dp_pp_attack_bar"] <= 2 * LEGIT_DP_STEP_BAR
 

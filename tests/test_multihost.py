@@ -27,9 +27,7 @@ def probe(h: Hosts, machine: StallWatch, host: str, *zenoh_args: str, seconds: f
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     # (namespaces share the machine and its clock: the watch sees their stops too)
-    out["machine_stops"] = machine.link_stops(t0, time.monotonic())
-    if out["machine_stops"]:
-        print(f"{host}: the machine as a whole stopped {out['machine_stops']} time(s) long enough to trip a link")
+    out["machine_stops"] = machine.trips_allowed(t0, host)
     print(
         f"{host}: L2 θm−θs {out['l2_ms_deg']:.3f} deg, θd−θs {out['l2_ds_deg']:.3f} deg, "
         f"RTT p50 {out['rtt_ms_p50']:.2f} ms, p99 {out['rtt_ms_p99']:.2f} ms"

@@ -108,7 +108,7 @@ def test_delay_raises_rtt_by_twice_the_delay_within_a_second(rig, machine: Stall
         assert shown["master"]["m2s_s"] == 0.1 and shown["slave"]["s2m_s"] == 0.1
         for side in keys.SIDES:  # raising the delay is not a link loss, either way
             st = ask(s, r.name, side, "status").data
-            stops = machine.link_stops(t0, time.monotonic())
+            stops = machine.trips_allowed(t0, side)
             assert st["link"] == "ok" and st["link_trips"] - trips0[side] <= stops, (side, trips0, st, stops)
     finally:
         assert teleop("delay", "set", "--m2s", "0ms", "--s2m", "0ms", *r.tool_args()).returncode == 0
@@ -248,7 +248,7 @@ def test_hostile_input_is_dropped_and_counted_and_changes_nothing(rig, machine: 
         assert drops >= 5000, (side, a["sample_drops"])  # each side got half the flood (and dropped it)
         for reason in ("undecodable", "wrong_version", "non_finite", "out_of_range", "oversized", "bad_type"):
             assert a["sample_drops"].get(reason, 0) > 0, (side, reason, a["sample_drops"])
-        stops = machine.link_stops(t0, time.monotonic())
+        stops = machine.trips_allowed(t0, side)
         assert a["link"] == "ok" and a["link_trips"] - b["link_trips"] <= stops, (side, a["link_trips"], stops)
         assert a["ticks"] > b["ticks"] + 100  # the loop kept ticking through it all (figures refresh at 1 Hz)
         assert a["rate_hz"] > 150.0  # loose functional bound (target 200 Hz); timing is benchmarked
@@ -278,7 +278,7 @@ def test_stations_running_their_tick_compiled_link_arm_and_track_as_the_plain_on
         wait_linked(session, rig.name, online_s=300.0, link_s=60.0)
         t0 = time.monotonic()
         out = collect(session, rig.name, 5.0)
-        stops = machine.link_stops(t0, time.monotonic())
+        stops = machine.trips_allowed(t0, "compiled stations")
     finally:
         session.close()
         rig.stop_all()

@@ -64,7 +64,7 @@ def test_a_two_second_stall_of_a_station_moves_nothing_faster_than_steady_state(
             t_cont = time.monotonic()
             time.sleep(4.0)
             st = ask(s, r.name, side, "status").data
-            stops = machine.link_stops(t0, time.monotonic())  # the whole machine's, not the SIGSTOP
+            stops = machine.trips_allowed(t0, f"{side} stall")  # the whole machine's, not the SIGSTOP
             series = log.series(side)
         finally:
             log.close()

@@ -80,6 +80,14 @@ class StallWatch:
         that many trips per side, and no more."""
         return sum(1 for _, late in self.between(t0, t1) if late >= LINK_STOP_S)
 
+    def trips_allowed(self, t0: float, what: str) -> int:
+        """:meth:`link_stops` from ``t0`` until now: the trips per side a test whose claim is an
+        unbroken link allows since ``t0``; printed with ``what`` when there are any."""
+        n = self.link_stops(t0, time.monotonic())
+        if n:
+            print(f"{what}: the machine as a whole stopped {n} time(s) for >= {LINK_STOP_S * 1e3:.0f} ms meanwhile")
+        return n
+
     def describe(self, t0: float, t1: float) -> str:
         """One line for a test report: the stalls that began in [t0, t1] (t0: when the test began)."""
         seen, ms = self.between(t0, t1), self.threshold_s * 1e3
