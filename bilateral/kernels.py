@@ -136,6 +136,14 @@ def compile_kernel(fn: F, cache: bool = True) -> F:
     """``fn`` compiled by numba (``cache``: on disk, where :func:`set_cache_dir` says; nowhere
     before it is said), every :func:`jitable` helper compiled into it.
 
+    Compiled without numba's reference counting (``_nrt=False``): a kernel allocates nothing, it
+    only reads and writes the arrays its caller holds, so counting their references guards nothing.
+    Counted, each tuple item taken and each array handed to a helper is an atomic increment and
+    decrement: measured with ``perf`` on the delay map's runs, ``NRT_incref``/``NRT_decref`` took
+    35 % of the worker's samples and the loop's own code 3 %; uncounted, a 25 s run of the
+    lock-step loop takes 10-11 ms where it took 35-56 ms. (A kernel that did allocate would not
+    compile: numba says the runtime is off.)
+
     Raises:
         RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).
     """
@@ -149,7 +157,7 @@ def compile_kernel(fn: F, cache: bool = True) -> F:
     cache = cache and where is not None
     if cache:
         numba.config.CACHE_DIR = where
-    out: F = numba.njit(cache=cache)(fn)
+    out: F = numba.njit(cache=cache, _nrt=False)(fn)
     return out
 
 
