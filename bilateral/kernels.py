@@ -141,8 +141,8 @@ def compile_kernel(fn: F, cache: bool = True) -> F:
     Counted, each tuple item taken and each array handed to a helper is an atomic increment and
     decrement: measured with ``perf`` on the delay map's runs, ``NRT_incref``/``NRT_decref`` took
     35 % of the worker's samples and the loop's own code 3 %; uncounted, a 25 s run of the
-    lock-step loop takes 10-11 ms where it took 35-56 ms. (A kernel that did allocate would not
-    compile: numba says the runtime is off.)
+    lock-step loop takes 10-11 ms where it took 35-56 ms. (A kernel that allocated an array would not
+    compile: numba refuses to type it.)
 
     Raises:
         RuntimeError: numba is not installed (or ``TELEOP_KERNELS=python``).

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bilateral import arming, controllers, coupling, filters, kernels, linkstate, observers, trajectories
+from bilateral import arming, controllers, coupling, filters, kernels, linkstate, lockstep, observers, trajectories
 from bilateral.config import SimConfig
 from bilateral.coupling import COUPLINGS
 from bilateral.environment import NoLoad, Wall, wall_preset
@@ -135,6 +135,22 @@ def test_the_plain_path_runs_without_numba_and_a_forced_compile_says_why() -> No
         kernels.forbid(False)
     # a rig that does not say runs plain outside a study (a short run or a live station)
     assert SimulatedAPAM()._kernel is kernels.advance
+
+
+@needs_numba
+def test_the_kernels_compile_without_reference_counting() -> None:
+    """The choice that made the compiled loop 3-5x faster (``bilateral.kernels.compile_kernel``):
+    no reference counting of the arrays a kernel is handed, and so no allocating inside one."""
+    import numba
+
+    for fn in (kernels.advance, lockstep._run):
+        assert kernels.compiled_once(fn).targetoptions["_nrt"] is False
+
+    def allocates(n: int) -> Any:
+        return np.zeros(n)
+
+    with pytest.raises(numba.core.errors.TypingError):
+        kernels.compile_kernel(allocates, cache=False)(3)
 
 
 def test_teleop_kernels_in_the_environment_is_applied_by_the_commands() -> None:
