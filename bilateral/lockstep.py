@@ -20,7 +20,6 @@ set live).
 from __future__ import annotations
 
 import math
-import random
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -443,18 +442,28 @@ def _fill_log(log: TickLog, lg: Any, dt: float) -> None:
         log._last = (s, row[w + 3])
 
 
+def _twister(line: Any) -> np.random.RandomState:
+    """The line's generator as numpy's legacy one: the same Mersenne Twister, making a double from
+    two words as ``random.random`` does (``a >> 5``, ``b >> 6``, over 2**53), so the same numbers."""
+    internal = line._rng.getstate()[1]
+    mt = np.random.RandomState()
+    mt.set_state(("MT19937", np.array(internal[:-1], dtype=np.uint32), internal[-1]))
+    return mt
+
+
 def _draws(line: Any, count: int) -> np.ndarray:
     """The next ``count`` draws of the line's generator, without using them up."""
-    rng = random.Random()
-    rng.setstate(line._rng.getstate())
-    draw = rng.random
-    return np.fromiter((draw() for _ in range(count)), dtype=np.float64, count=count)
+    out: np.ndarray = _twister(line).random_sample(count)
+    return out
 
 
 def _advance_draws(line: Any, used: int) -> None:
     """Use up the ``used`` draws the loop took of the line's generator."""
-    for _ in range(used):
-        line._rng.random()
+    mt = _twister(line)
+    mt.random_sample(used)
+    _, keys, pos = mt.get_state()[:3]
+    version, _, gauss = line._rng.getstate()
+    line._rng.setstate((version, (*(int(k) for k in keys), int(pos)), gauss))
 
 
 # the loop's parts (compiled into it)

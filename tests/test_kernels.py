@@ -515,6 +515,28 @@ def test_the_loop_in_plain_python_is_the_objects_run() -> None:
     _same_logs(objects, sim.result())
 
 
+def test_the_loops_draws_are_the_lines_own_generator_number_for_number() -> None:
+    """The compiled loop takes a delay line's loss and jitter draws from numpy's Mersenne Twister set to
+    the line's ``random.Random`` state: the same doubles in the same order, and after the loop the line's
+    generator stands where drawing them one by one would have left it (its Gaussian cache kept)."""
+    import random
+
+    from bilateral.link import DelayLine, SimClock
+
+    for seed in (0, 1, 7, 2**31 - 1, 123456789):
+        for count in (0, 1, 2, 623, 624, 625, 5000):
+            line: DelayLine[float] = DelayLine(SimClock(), 0.01, seed=seed)
+            line._rng.gauss(0.0, 1.0)  # a cached second Gaussian must survive the hand-over
+            reference = random.Random()
+            reference.setstate(line._rng.getstate())
+            expected = [reference.random() for _ in range(count)]
+            assert lockstep._draws(line, count).tolist() == expected
+            assert lockstep._draws(line, count).tolist() == expected  # peeking uses nothing up
+            lockstep._advance_draws(line, count)
+            assert line._rng.getstate() == reference.getstate()
+            assert line._rng.gauss(0.0, 1.0) == reference.gauss(0.0, 1.0)
+
+
 def test_a_run_the_compiled_loop_does_not_take_says_why_and_runs_as_objects() -> None:
     from bilateral import lockstep
     from bilateral.simulator import Simulation
