@@ -4,7 +4,8 @@
   (the baseline: the paper's coupling, which only passes values through);
 * a whole simulated contact run per coupling: wall time and real-time factor, beside ``direct``;
 * ``teleop experiment delay --quick`` (the stability map with 3 s holds) on all cores: wall time and
-  runs per second (goal: under 60 s on 2 cores); without ``--quick``, the full map (27 s holds) too.
+  runs per second (issue 20's goal: at most 3 s on 2 idle cores); without ``--quick``, the full map
+  (27 s holds; goal at most 10 s) too.
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ def main(quick: bool = False) -> int:
     print("|---|---:|---:|---:|---:|---:|")
     for q in (True,) if quick else (True, False):
         d = delay_map(q)
-        label = "--quick (3 s holds; goal < 60 s on 2 cores)" if q else "full (27 s holds)"
+        label = "--quick (3 s holds; goal ≤ 3 s on 2 idle cores)" if q else "full (27 s holds; goal ≤ 10 s)"
         print(
             f"| {label} | {d['runs']:.0f} | {d['jobs']:.0f} | {d['wall_s']:.1f} | {d['total_s']:.1f} | "
             f"{d['runs_per_s']:.2f} |"
