@@ -447,7 +447,8 @@ def _twister(line: Any) -> np.random.RandomState:
     two words as ``random.random`` does (``a >> 5``, ``b >> 6``, over 2**53), so the same numbers."""
     internal = line._rng.getstate()[1]
     mt = np.random.RandomState()
-    mt.set_state(("MT19937", np.array(internal[:-1], dtype=np.uint32), internal[-1]))
+    key = np.array(internal[:-1], dtype=np.uint32)
+    mt.set_state({"bit_generator": "MT19937", "state": {"key": key, "pos": internal[-1]}, "has_gauss": 0, "gauss": 0.0})
     return mt
 
 
@@ -461,9 +462,9 @@ def _advance_draws(line: Any, used: int) -> None:
     """Use up the ``used`` draws the loop took of the line's generator."""
     mt = _twister(line)
     mt.random_sample(used)
-    _, keys, pos = mt.get_state()[:3]
+    state = mt.get_state(legacy=False)["state"]
     version, _, gauss = line._rng.getstate()
-    line._rng.setstate((version, (*(int(k) for k in keys), int(pos)), gauss))
+    line._rng.setstate((version, (*(int(k) for k in state["key"]), int(state["pos"])), gauss))
 
 
 # the loop's parts (compiled into it)
