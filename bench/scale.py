@@ -6,7 +6,9 @@ the tests run them), arms every pair (the table counts those that linked and arm
 cannot carry them all trips their links) and runs free space on all of them at once. Over the window it
 prints, per number of pairs: the achieved loop rate, deadline misses per 10,000 ticks (each
 station's, from its own counters), the stations' process CPU and the router's. The single pair
-is the baseline of the same run. Prints, asserts nothing.
+is the baseline of the same run. The most pairs are run once more with ``--spin-us 0`` (the stations
+sleep to each deadline without the busy-wait before it): what a crowded machine gains from giving up
+the last tenth of a millisecond of punctuality. Prints, asserts nothing.
 """
 
 from __future__ import annotations
@@ -57,8 +59,8 @@ def _wait_listening(router: subprocess.Popen[str], port: int, timeout_s: float =
             time.sleep(0.1)
 
 
-def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
-    """``pairs`` rigs through one router; the window's figures."""
+def run_pairs(pairs: int, rate_hz: float, seconds: float, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``pairs`` rigs through one router, each station started with ``extra`` too; the window's figures."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     procs: list[subprocess.Popen[str]] = []
@@ -77,7 +79,17 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
         for rig in rigs:
             for side in SIDES:
                 stations[(rig, side)] = _spawn(
-                    side, "--rig", rig, "--mode", "client", "--connect", endpoint, "--rate-hz", f"{rate_hz:g}", *prio
+                    side,
+                    "--rig",
+                    rig,
+                    "--mode",
+                    "client",
+                    "--connect",
+                    endpoint,
+                    "--rate-hz",
+                    f"{rate_hz:g}",
+                    *prio,
+                    *extra,
                 )
         procs += list(stations.values())
         session = zenoh.open(conf)
@@ -119,6 +131,7 @@ def run_pairs(pairs: int, rate_hz: float, seconds: float) -> dict[str, Any]:
     links = sum(after[k]["link_trips"] - before[k]["link_trips"] for k in stations)
     return {
         "pairs": pairs,
+        "how": " ".join(extra),
         "armed": armed,
         "rate_min": float(rates.min()),
         "rate_median": float(np.median(rates)),
@@ -140,15 +153,19 @@ def main(quick: bool = False) -> int:
     for n in counts:
         print(f"{n} pair(s) for {seconds:g} s ...", file=sys.stderr, flush=True)
         rows.append(run_pairs(n, rate, seconds))
+    print(f"{counts[-1]} pair(s) for {seconds:g} s, --spin-us 0 ...", file=sys.stderr, flush=True)
+    rows.append(run_pairs(counts[-1], rate, seconds, ("--spin-us", "0")))
     print(
-        "| pairs | armed | stations | rate min / median [Hz] | misses / 10k ticks, median / worst station | "
-        "CPU per station [% of a core] | router [%] | all [% of the machine] | link trips |"
+        "| pairs | stations started with | armed | stations | rate min / median [Hz] | "
+        "misses / 10k ticks, median / worst station | CPU per station [% of a core] | router [%] | "
+        "all [% of the machine] | link trips |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     cores = os.cpu_count() or 1
     for r in rows:
         print(
-            f"| {r['pairs']} | {r['armed']} | {2 * r['pairs']} | {r['rate_min']:.1f} / {r['rate_median']:.1f} | "
+            f"| {r['pairs']} | {r['how'] or '(defaults)'} | {r['armed']} | {2 * r['pairs']} | "
+            f"{r['rate_min']:.1f} / {r['rate_median']:.1f} | "
             f"{r['misses_median']:.1f} / {r['misses_max']:.1f} | {r['cpu_station']:.1f} | {r['router_cpu']:.1f} | "
             f"{r['cpu_total'] / cores:.0f} | {r['link_trips']} |"
         )
