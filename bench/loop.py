@@ -4,9 +4,13 @@ Starts a real master and slave on loopback at 200 Hz and then at 1 kHz, collects
 period error (start minus absolute deadline) and compute time from their telemetry, and prints
 p50/p99/max, deadline misses per 10,000 ticks, compute per tick and each process's CPU, beside two
 bare loops on the same timer (the floor), and how often the machine as a whole stopped meanwhile;
-then the same station tick in one process, back to back and paced (what sleeping between ticks
-costs the interpreter). Prints, asserts nothing.
+where each station's CPU went by thread (the loop, Zenoh's runtime, the rest) with their wake-ups
+a tick, beside what one wake-up costs this machine, measured first; then the same station tick in
+one process, back to back and paced (what sleeping between ticks costs the interpreter). Prints,
+asserts nothing.
 Targets (issue 3): at 1 kHz, p99 period error < 0.25 ms and < 10 misses per 10,000 ticks.
+Targets (issue 20): a 200 Hz station within 3 % of a core; at 1 kHz under SCHED_FIFO no more
+misses than the bare loops of the same run.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import numpy as np
 
 from bilateral import kernels
 from protocol.client import ask
-from services.testbed.rig import ROOT, TelemetryLog, cpu_s, running_rig
+from services.testbed.rig import ROOT, TelemetryLog, cpu_s, running_rig, thread_cpu, thread_split
 from services.testbed.stalls import StallWatch
 
 
@@ -38,12 +42,16 @@ def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None)
     """Both stations' loop figures over the next ``seconds`` (``during()`` runs meanwhile)."""
     before = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
     log = TelemetryLog(s, rig.name)
-    cpu0, t0 = {side: cpu_s(rig.procs[side].pid) for side in rig.procs}, time.monotonic()
+    pids = {side: rig.procs[side].pid for side in rig.procs}
+    threads0 = {side: thread_cpu(pid) for side, pid in pids.items()}
+    cpu0, t0 = {side: cpu_s(pid) for side, pid in pids.items()}, time.monotonic()
     if during is not None:
         during(seconds)
     else:
         time.sleep(seconds)
-    cpu = {side: (cpu_s(rig.procs[side].pid) - cpu0[side]) / (time.monotonic() - t0) * 100 for side in cpu0}
+    elapsed = time.monotonic() - t0
+    cpu = {side: (cpu_s(pid) - cpu0[side]) / elapsed * 100 for side, pid in pids.items()}
+    threads = {side: thread_split(pid, threads0[side], thread_cpu(pid), elapsed) for side, pid in pids.items()}
     log.close()
     after = {side: ask(s, rig.name, side, "status").data for side in ("master", "slave")}
     out = []
@@ -66,9 +74,68 @@ def timing(rig: Any, s: Any, rate_hz: float, seconds: float, during: Any = None)
                 "comp_p99": float(np.percentile(comp, 99)),
                 "achieved": after[side]["rate_hz"],
                 "cpu": cpu.get(side, float("nan")),
+                "threads": threads.get(side, {}),
             }
         )
     return out
+
+
+WAKE = """
+import sys, threading, time
+from services.loop import tighten_timer_slack
+tighten_timer_slack()  # as the loop thread does
+n = int(sys.argv[1])
+c = time.process_time()
+for _ in range(n):
+    time.sleep(0.001)
+sleep_us = (time.process_time() - c) / n * 1e6
+a, b = threading.Semaphore(0), threading.Semaphore(0)
+def peer():
+    for _ in range(n):
+        a.acquire()
+        b.release()
+t = threading.Thread(target=peer)
+t.start()
+c = time.process_time()
+for _ in range(n):
+    a.release()
+    b.acquire()
+t.join()
+print(sleep_us, (time.process_time() - c) / (2 * n) * 1e6)
+"""
+
+
+def wake_cost(n: int) -> tuple[float, float]:
+    """CPU [µs] of one wake-up on this machine: a timed 1 ms sleep (the loop's kind), and one
+    thread woken by another (the kind a network thread and a callback thread pay per sample)."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", WAKE, str(n)], capture_output=True, text=True, check=True, cwd=ROOT)
+    sleep_us, handoff_us = (float(v) for v in out.stdout.split())
+    return sleep_us, handoff_us
+
+
+def print_threads(rows: list[dict[str, Any]], wake_us: float) -> None:
+    """Where each station's CPU went, by thread, and what its wake-ups alone cost here."""
+    print(
+        "| station | rate (Hz) | process CPU (% of a core) | loop thread: % (µs a tick) | Zenoh's threads: % "
+        "(wake-ups a tick) | other threads: % (wake-ups a tick) | wake-ups a tick in all | "
+        f"their cost alone at {wake_us:.0f} µs each (% of a core) |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        th = r.get("threads")
+        if not th:
+            continue
+        rate = r["rate"]
+        loop, zen, other = th["loop"], th["zenoh"], th["other"]
+        wakes = (loop[1] + zen[1] + other[1]) / rate
+        print(
+            f"| {r['side']} | {rate:g} | {r['cpu']:.1f} | {loop[0]:.1f} ({loop[0] / 100 / rate * 1e6:.0f}) | "
+            f"{zen[0]:.1f} ({zen[1] / rate:.1f}) | {other[0]:.1f} ({other[1] / rate:.1f}) | {wakes:.1f} | "
+            f"{wakes * wake_us * rate / 1e4:.1f} |"
+        )
+    print()
 
 
 def print_table(rows: list[dict[str, Any]], title: str) -> None:
@@ -308,6 +375,13 @@ def main(quick: bool = False) -> int:
 
 
 def _main(quick: bool, watch: StallWatch) -> None:
+    print("measuring what one wake-up costs ...", file=sys.stderr, flush=True)
+    wake_us, handoff_us = wake_cost(1000 if quick else 3000)
+    print(
+        f"One wake-up on this machine costs {wake_us:.0f} µs of CPU (a timed 1 ms sleep, with the loop's "
+        f"timer slack) and {handoff_us:.0f} µs when one thread wakes another: at 200 Hz each wake-up a tick "
+        f"is {wake_us * 200 / 1e4:.2f} % of a core before any work.\n"
+    )
     setups = (
         ("normal scheduling", (), ""),
         ("loop thread under SCHED_FIFO 50 (--rt-priority 50)", ("--rt-priority", "50"), ""),
@@ -326,6 +400,8 @@ def _main(quick: bool, watch: StallWatch) -> None:
                 rows += _stops(watch, bare_loops, rate, int(rate * secs), sched)
                 rows += _stops(watch, bare_zenoh_loops, rate, int(rate * secs), sched)
         print_table(rows, title)
+        print(f"### {title}: where each station's CPU went\n")
+        print_threads(rows, wake_us)
     print(
         "(bare loop: the same LoopTimer pacing ~10 µs of work, two at once, nothing else: the floor this "
         "machine's scheduler allows; bare Zenoh loop: the same timer, one sample-sized put a tick and the "

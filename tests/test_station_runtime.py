@@ -1,5 +1,6 @@
 """The station runtime's own state: the mailbox between the control thread and the loop, the
-running configuration, the recorded period, and a station that answers only once it has ticked."""
+running configuration, the recorded period, a station that answers only once it has ticked, and a
+process's CPU told thread by thread (what `teleop bench loop` reads of each station)."""
 
 from __future__ import annotations
 
@@ -158,3 +159,64 @@ def test_a_station_says_whom_it_waits_for_when_it_links_and_when_it_stops() -> N
     assert any("waiting for the master (connecting to " + rig.endpoint("master") in x for x in lines), err
     assert any("linked to the master: its samples arrive fresh" in x for x in lines), err
     assert lines[-1].endswith("teleop slave: stopped"), err
+
+
+_BURNER = """
+import sys, threading, time
+ready, go, burnt, stop = (threading.Event() for _ in range(4))
+def burn():
+    with open(f"/proc/self/task/{threading.get_native_id()}/comm", "w") as f:
+        f.write("tx-0")  # named as one of Zenoh's runtime threads
+    ready.set()
+    go.wait()
+    c = time.thread_time()
+    while time.thread_time() - c < 0.3:
+        pass
+    burnt.set()
+    stop.wait()
+t = threading.Thread(target=burn, daemon=True)
+t.start()
+ready.wait()
+print("ready", flush=True)
+sys.stdin.readline()
+go.set()
+burnt.wait()  # (not while it burns: waiting for the interpreter lock would be wake-ups too)
+for _ in range(50):
+    time.sleep(0.002)
+print("done", flush=True)
+sys.stdin.readline()
+"""
+
+
+def test_a_processes_cpu_is_told_thread_by_thread_with_its_wake_ups() -> None:
+    """`teleop bench loop` splits each station's CPU by thread (the loop, Zenoh's runtime, the rest)
+    with their wake-ups, from the scheduler's own counts. A child whose thread named as Zenoh's
+    burns 0.3 s of CPU and whose main thread then sleeps 50 times shows exactly that between two readings."""
+    import subprocess
+    import sys
+
+    from services.testbed.rig import thread_cpu, thread_split
+
+    child = subprocess.Popen([sys.executable, "-c", _BURNER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None and child.stdin is not None
+        assert child.stdout.readline().strip() == "ready"
+        before = thread_cpu(child.pid)
+        assert "tx-0" in {name for name, _, _ in before.values()}
+        child.stdin.write("\n")
+        child.stdin.flush()
+        assert child.stdout.readline().strip() == "done"
+        split = thread_split(child.pid, before, thread_cpu(child.pid), 1.0)  # per second: CPU s x 100
+        zenoh_cpu, _ = split["zenoh"]
+        loop_cpu, loop_wakes = split["loop"]
+        assert zenoh_cpu >= 30.0 * 0.99, split  # the 0.3 s it burnt (the scheduler's count, as thread_time's)
+        assert loop_cpu < 10.0, split  # 50 sleeps cost the main thread milliseconds, not the burner's 0.3 s
+        assert 50 <= loop_wakes <= 60, split  # each sleep is one wake-up (and a wait or two around them)
+        assert split["other"] == (0.0, 0.0), split  # no other thread ran
+        child.stdin.write("\n")
+        child.stdin.flush()
+        assert child.wait(timeout=10) == 0
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()

@@ -106,6 +106,47 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def thread_cpu(pid: int) -> dict[int, tuple[str, float, int]]:
+    """Each thread of a process now: its name, the CPU seconds it has run (the scheduler's own
+    count, ``/proc/PID/task/TID/schedstat``, not the clock ticks of ``stat``) and how many times it
+    has gone to sleep (voluntary context switches: its wake-ups). Threads that end meanwhile are
+    left out (Linux)."""
+    out: dict[int, tuple[str, float, int]] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        base = f"/proc/{pid}/task/{tid}"
+        try:
+            with open(f"{base}/comm", encoding="utf-8", errors="replace") as f:
+                name = f.read().strip()
+            with open(f"{base}/schedstat", encoding="ascii") as f:
+                run_ns = int(f.read().split()[0])
+            with open(f"{base}/status", encoding="ascii", errors="replace") as f:
+                status = f.read()
+        except OSError:  # the thread ended while we read it
+            continue
+        sleeps = int(status.split("voluntary_ctxt_switches:", 1)[1].split()[0])
+        out[int(tid)] = (name, run_ns / 1e9, sleeps)
+    return out
+
+
+#: Zenoh's runtime threads, by the names it gives them (``tx-0``, ``rx-1``, ``acc-0``, ...).
+ZENOH_THREADS = ("tx-", "rx-", "acc-", "app-", "net-")
+
+
+def thread_split(
+    pid: int, before: dict[int, tuple[str, float, int]], after: dict[int, tuple[str, float, int]], seconds: float
+) -> dict[str, tuple[float, float]]:
+    """A station's CPU [% of a core] and wake-ups [per second] between two :func:`thread_cpu`
+    readings, by kind of thread: the loop (the main thread), Zenoh's runtime, and the rest (the
+    interpreter's other threads: Zenoh's callback thread, telemetry, control)."""
+    out = {"loop": [0.0, 0.0], "zenoh": [0.0, 0.0], "other": [0.0, 0.0]}
+    for tid, (name, run_s, sleeps) in after.items():
+        _, run0, sleeps0 = before.get(tid, (name, 0.0, 0))
+        kind = "loop" if tid == pid else "zenoh" if name.startswith(ZENOH_THREADS) else "other"
+        out[kind][0] += (run_s - run0) / seconds * 100
+        out[kind][1] += (sleeps - sleeps0) / seconds
+    return {k: (v[0], v[1]) for k, v in out.items()}
+
+
 def http_ok(port: int, host: str = "127.0.0.1") -> bool:
     """Whether ``http://host:port/`` answers 200."""
     import urllib.request
