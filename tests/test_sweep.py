@@ -178,10 +178,20 @@ def test_a_study_writes_one_parquet_row_per_run_and_a_summary_with_intervals(
     assert flags.identity() == s.identity()
 
 
-def test_an_interrupted_study_resumes_without_redoing_its_finished_runs(
-    finished: tuple[Path, Path, subprocess.CompletedProcess[str]],
-) -> None:
-    d, whole, _ = finished
+#: The study the interruption stops: 200 runs, in chunks of 25 with one job, about 16 ms a run
+#: compiled, so a Ctrl-C after the first part finds seconds of runs still to do. (With the suite's 6
+#: runs in chunks of 2, a fast machine finished the other 4 between the first part and the signal.)
+BIG = STUDY.replace("draws = 3", "draws = 100")
+BIG_RUNS = 200
+
+
+def test_an_interrupted_study_resumes_without_redoing_its_finished_runs(tmp_path: Path) -> None:
+    d = tmp_path
+    (d / "study.toml").write_text(BIG, encoding="utf-8")
+    assert _study(BIG).runs == BIG_RUNS
+    whole = d / "whole"
+    r = _teleop("experiment", "sweep", "--study", str(d / "study.toml"), "--out", str(whole), "--jobs", "2")
+    assert r.returncode == 0, r.stderr
     out = d / "interrupted"
     cmd = [sys.executable, "-m", "services.cli", "experiment", "sweep", "--study", str(d / "study.toml")]
     cmd += ["--out", str(out), "--jobs", "1"]
@@ -206,10 +216,11 @@ def test_an_interrupted_study_resumes_without_redoing_its_finished_runs(
     parts = list((out / "parts").glob("*"))
     assert parts and all(x.suffix == ".parquet" for x in parts), parts  # whole parts only, no temporaries
     before = len(sweep_done(out))
-    assert 1 <= before < 6, before
+    print(f"interrupted after {before} of {BIG_RUNS} runs")
+    assert 1 <= before < BIG_RUNS, before
     r = _teleop("experiment", "sweep", "--study", str(d / "study.toml"), "--out", str(out), "--jobs", "2")
     assert r.returncode == 0, r.stderr
-    assert f"resumed: {before} runs were done already, {6 - before} run now" in r.stderr
+    assert f"resumed: {before} runs were done already, {BIG_RUNS - before} run now" in r.stderr
     _equal(_rows(out), _rows(whole))
     # a third start has nothing left to run
     r = _teleop("experiment", "sweep", "--study", str(d / "study.toml"), "--out", str(out), "--json")
